@@ -1,0 +1,188 @@
+"""Skeleton: joints, hierarchy, rest pose, forward kinematics, facing.
+
+Frames: ``W`` is the rig's world (a named frame of :mod:`imurig.frames`, ``Skeleton.frame``),
+``P`` a joint's parent, ``J`` the joint. The root joint's parent frame is ``root_parent``
+(``q_W,root``: e.g. a glTF armature node's world rotation; identity for BVH).
+
+* ``rest_local[j]`` is ``q_PJ`` at rest, ``offsets[j]`` the position of J in P's coordinates
+  (world units, scale baked in), so that ``p_WJ = p_WP + rotate(q_WP, offsets[j])``.
+* Forward kinematics composes ``q_WJ = q_WP ⊗ q_PJ`` down the hierarchy for all frames at
+  once: one Python step per joint, vectorised over time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from . import frames as fr
+from . import quat as Q
+from .errors import RigError
+
+
+@dataclass
+class Skeleton:
+    """A rig's joint hierarchy and rest pose (see the module docstring for frames).
+
+    Attributes: ``names`` (J,), ``parents`` (J,) int with -1 for roots and parents before
+    children, ``rest_local`` (J, 4) ``q_PJ``, ``offsets`` (J, 3), ``frame`` the world frame
+    name, ``humanoid`` canonical bone -> joint index, ``root_parent`` (4,) ``q_W,root-parent``,
+    ``root_parent_position`` (3,), ``end_sites`` joint index -> (3,) tip offset (for BVH),
+    ``source`` what the writers need to reproduce the original file (``kind``, ``path``...).
+    """
+
+    names: list[str]
+    parents: np.ndarray
+    rest_local: np.ndarray
+    offsets: np.ndarray
+    frame: str = "gltf"
+    humanoid: dict[str, int] = field(default_factory=dict)
+    root_parent: np.ndarray = field(default_factory=lambda: Q.identity())
+    root_parent_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    end_sites: dict[int, np.ndarray] = field(default_factory=dict)
+    name: str = "rig"
+    source: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.names = list(self.names)
+        self.parents = np.asarray(self.parents, dtype=np.int64)
+        self.rest_local = Q.normalize(np.asarray(self.rest_local, dtype=np.float64))
+        self.offsets = np.asarray(self.offsets, dtype=np.float64)
+        self.root_parent = Q.normalize(np.asarray(self.root_parent, dtype=np.float64))
+        self.root_parent_position = np.asarray(self.root_parent_position, dtype=np.float64)
+        J = len(self.names)
+        if self.parents.shape != (J,) or self.rest_local.shape != (J, 4) \
+                or self.offsets.shape != (J, 3):
+            raise RigError(
+                f"skeleton {self.name!r}: inconsistent sizes (names {J}, parents "
+                f"{self.parents.shape}, rest_local {self.rest_local.shape}, offsets "
+                f"{self.offsets.shape})")
+        for j, p in enumerate(self.parents):
+            if p >= j:
+                raise RigError(f"skeleton {self.name!r}: joint {self.names[j]!r} comes before "
+                               "its parent; joints must be in topological order")
+        fr.get(self.frame)
+
+    # -- queries ---------------------------------------------------------------------------
+    @property
+    def n_joints(self) -> int:
+        return len(self.names)
+
+    def index(self, name: str) -> int:
+        """Joint index of a joint name or a canonical humanoid bone name."""
+        if name in self.humanoid:
+            return self.humanoid[name]
+        try:
+            return self.names.index(name)
+        except ValueError:
+            raise RigError(f"rig {self.name!r} has no joint or humanoid bone {name!r}",
+                           expected="one of: " + ", ".join(sorted(self.humanoid) or self.names),
+                           fix="check the bone name or the rig's humanoid map "
+                               "(`imurig info RIG`)") from None
+
+    def bone_of_joint(self) -> dict[int, str]:
+        """Joint index -> canonical humanoid bone name."""
+        return {j: b for b, j in self.humanoid.items()}
+
+    def children(self, j: int) -> list[int]:
+        return [int(c) for c in np.nonzero(self.parents == j)[0]]
+
+    # -- kinematics ------------------------------------------------------------------------
+    def fk(self, local: np.ndarray) -> np.ndarray:
+        """World rotations ``q_WJ`` ``(..., J, 4)`` from local rotations ``q_PJ`` ``(..., J, 4)``."""
+        local = np.asarray(local, dtype=np.float64)
+        world = np.empty_like(local)
+        for j, p in enumerate(self.parents):
+            parent = self.root_parent if p < 0 else world[..., p, :]
+            world[..., j, :] = Q.mul(parent, local[..., j, :])
+        return world
+
+    def local_from_world(self, world: np.ndarray) -> np.ndarray:
+        """Inverse of :meth:`fk`: ``q_PJ = q_WP* ⊗ q_WJ`` for ``(..., J, 4)``."""
+        world = np.asarray(world, dtype=np.float64)
+        parent = np.empty_like(world)
+        roots = self.parents < 0
+        parent[..., roots, :] = self.root_parent
+        parent[..., ~roots, :] = world[..., self.parents[~roots], :]
+        return Q.mul(Q.conj(parent), world)
+
+    def positions(self, local: np.ndarray, root_translation=None) -> np.ndarray:
+        """World joint positions ``(..., J, 3)``; ``root_translation`` (..., 3) replaces the
+        root's offset (in the root parent's coordinates) when given."""
+        local = np.asarray(local, dtype=np.float64)
+        world = self.fk(local)
+        pos = np.empty(local.shape[:-1] + (3,))
+        for j, p in enumerate(self.parents):
+            if p < 0:
+                off = self.offsets[j] if root_translation is None else root_translation
+                pos[..., j, :] = self.root_parent_position + Q.rotate(self.root_parent, off)
+            else:
+                pos[..., j, :] = pos[..., p, :] + Q.rotate(world[..., p, :], self.offsets[j])
+        return pos
+
+    def rest_world(self) -> np.ndarray:
+        """Rest world rotations ``q_WJ(rest)`` (J, 4)."""
+        return self.fk(self.rest_local)
+
+    def rest_positions(self) -> np.ndarray:
+        """Rest world positions (J, 3)."""
+        return self.positions(self.rest_local)
+
+    # -- facing ----------------------------------------------------------------------------
+    def facing(self) -> np.ndarray:
+        """The character's forward in its world frame, found from its rest geometry.
+
+        ``left`` is the right-to-left vector between the upper legs (or the upper arms),
+        ``forward = left × up`` in the right-handed reference frame, projected horizontal.
+        Falls back to the frame's conventional forward when the rig has no sides.
+        """
+        F = fr.get(self.frame)
+        pos = self.rest_positions()
+        left = None
+        for lb, rb in (("leftUpperLeg", "rightUpperLeg"), ("leftUpperArm", "rightUpperArm"),
+                       ("leftShoulder", "rightShoulder")):
+            if lb in self.humanoid and rb in self.humanoid:
+                d = pos[self.humanoid[lb]] - pos[self.humanoid[rb]]
+                d = d - np.dot(d, F.up) * F.up
+                if np.linalg.norm(d) > 1e-9:
+                    left = d / np.linalg.norm(d)
+                    break
+        if left is None:
+            return F.forward
+        C_RW = F.C_FR.T  # reference <- W
+        fwd_R = np.cross(C_RW @ left, np.array([0.0, 0.0, 1.0]))
+        fwd = F.C_FR @ fwd_R
+        return fwd / np.linalg.norm(fwd)
+
+    # -- frames ----------------------------------------------------------------------------
+    def in_frame(self, name: str) -> Skeleton:
+        """The same rig with every rotation and offset written in another named frame."""
+        if fr.get(name).name == fr.get(self.frame).name:
+            return self
+        C = fr.matrix(name, self.frame)
+        return replace(
+            self,
+            rest_local=fr.convert_quat_by(self.rest_local, C),
+            offsets=self.offsets @ C.T,
+            root_parent=fr.convert_quat_by(self.root_parent, C),
+            root_parent_position=C @ self.root_parent_position,
+            end_sites={j: C @ v for j, v in self.end_sites.items()},
+            frame=fr.get(name).name,
+        )
+
+    def summary(self) -> dict:
+        """Plain-data description for ``imurig info``."""
+        F = fr.get(self.frame)
+        fwd = self.facing()
+        axis = "".join(
+            ("+" if c > 0 else "-") + "xyz"[i] for i, c in enumerate(fwd) if abs(c) > 0.9
+        ) or np.array2string(fwd, precision=2)
+        return {
+            "name": self.name,
+            "joints": self.n_joints,
+            "frame": F.name,
+            "humanoid_bones": len(self.humanoid),
+            "facing": axis,
+            "source": self.source.get("kind", "built-in"),
+        }

@@ -1,0 +1,289 @@
+"""The calibration-free mapper (DESIGN.md section 2).
+
+Frames: ``G`` the recording's earth frame, ``S`` a sensor, ``W`` the rig's world, ``J`` a joint.
+
+1. ``Δ_G(t) = q_GS(t) ⊗ q_GS(t0)*`` per sensor: the unknown mounting cancels.
+2. ``Δ_W = H ⊗ (C_WG Δ_G C_WGᵀ) ⊗ H*``: basis change G -> W (:mod:`imurig.frames`) and the
+   heading yaw ``H`` about W's up that turns the subject's facing at ``t0`` onto the
+   character's own forward (:meth:`Skeleton.facing`).
+3. ``q_WJ(t) = Δ_W(t) ⊗ q_WJ(rest)`` for joints with a sensor; the others follow their
+   parent rigidly (or are interpolated between two sensored joints along a chain).
+4. ``q_PJ(t) = q_WP(t)* ⊗ q_WJ(t)``.
+
+The rig's rest pose must be a T-pose facing its forward; the subject stands in one at ``t0``.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import frames as fr
+from . import quat as Q
+from .animation import Animation
+from .errors import MappingError
+from .recording import Recording, resolve_bones
+from .skeleton import Skeleton
+
+_AXIS = re.compile(r"^\s*(?P<bone>[A-Za-z]+)\s*:\s*(?P<vec>[+-]?[xyz]|"
+                   r"[-+0-9.eE]+\s*,\s*[-+0-9.eE]+\s*,\s*[-+0-9.eE]+)\s*$")
+_UNIT = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
+DEFAULT_HEADING = "pelvis:+x"
+
+
+@dataclass(frozen=True)
+class Heading:
+    """How the subject's facing at the T-pose is found.
+
+    Either ``sensor_axis``: the axis (sensor coordinates) of the ``bone``'s sensor that points
+    forward, as in the seed paper (``"pelvis:+x"``, ``"hips:-z"``, ``"hips:0,0.7,0.7"``), or
+    ``degrees``: the compass azimuth of the facing in the earth frame, clockwise seen from
+    above from the frame's forward axis (north for earth frames: 0 = north, 90 = east).
+    """
+
+    bone: str | None = None
+    sensor_axis: tuple[float, float, float] | None = None
+    degrees: float | None = None
+
+    @classmethod
+    def parse(cls, spec) -> Heading:
+        if isinstance(spec, Heading):
+            return spec
+        if isinstance(spec, (int, float)):
+            return cls(degrees=float(spec))
+        s = str(spec).strip()
+        try:
+            return cls(degrees=float(s))
+        except ValueError:
+            pass
+        m = _AXIS.match(s)
+        if not m:
+            raise MappingError(f"cannot read the heading {spec!r}",
+                               expected="pelvis:+x (sensor axis pointing forward) or degrees",
+                               fix="write e.g. --heading pelvis:+z or --heading 90")
+        bone = m["bone"]
+        bone = "hips" if bone.lower() in ("pelvis", "hips") else bone
+        vec = m["vec"]
+        if vec[-1] in "xyz":
+            axis = np.array(_UNIT[vec[-1]]) * (-1.0 if vec[0] == "-" else 1.0)
+        else:
+            axis = np.array([float(c) for c in vec.split(",")])
+            if np.linalg.norm(axis) == 0:
+                raise MappingError("the heading axis is zero", fix="give a non-zero axis")
+        return cls(bone=bone, sensor_axis=tuple(axis / np.linalg.norm(axis)))
+
+
+def _fill_missing(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Hold the last valid sample (the first valid one before any); returns (filled, held)."""
+    valid = np.all(np.isfinite(q), axis=-1)  # (N, S)
+    N = q.shape[0]
+    idx = np.where(valid, np.arange(N)[:, None], -1)
+    last = np.maximum.accumulate(idx, axis=0)
+    first = np.argmax(valid, axis=0)
+    src = np.where(last < 0, first[None, :], last)
+    filled = np.take_along_axis(q, src[..., None], axis=0)
+    return filled, ~valid
+
+
+def _tpose_index(times: np.ndarray, tpose) -> np.ndarray:
+    """Frame indices of the T-pose window from None (first sample), a time or (t0, t1)."""
+    if tpose is None:
+        return np.array([0])
+    if isinstance(tpose, str):
+        a, sep, b = tpose.partition(":")
+        try:
+            tpose = (float(a), float(b)) if sep else float(a)
+        except ValueError:
+            raise MappingError(f"cannot read the T-pose time {tpose!r}",
+                               expected="a time in seconds (1.5) or a window (0:2)",
+                               fix="write e.g. --tpose 0:1") from None
+    if np.ndim(tpose) == 0:
+        return np.array([int(np.argmin(np.abs(times - float(tpose))))])
+    t0, t1 = map(float, tpose)
+    sel = np.nonzero((times >= t0) & (times <= t1))[0]
+    if sel.size == 0:
+        raise MappingError(f"no samples in the T-pose window {t0}:{t1} s",
+                           expected=f"times between {times[0]:.3f} and {times[-1]:.3f} s",
+                           fix="choose a window inside the recording")
+    return sel
+
+
+def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
+                G: str, W: str, forward_W: np.ndarray) -> tuple[np.ndarray, dict]:
+    """Yaw ``H`` (4,) about W's up that turns the subject's facing onto ``forward_W``.
+
+    ``q0_GS`` (S, 4) the T-pose orientations; returns H and a report of the facing found.
+    """
+    FG, FW = fr.get(G), fr.get(W)
+    if heading.degrees is not None:
+        # compass azimuth: clockwise seen from above = negative about up
+        yaw = Q.from_axis_angle(FG.up, -np.deg2rad(heading.degrees))
+        facing_G = Q.rotate(yaw, FG.forward)
+        how = f"{heading.degrees:g}° azimuth (given)"
+    else:
+        if heading.bone not in sensor_bones:
+            raise MappingError(
+                f"the heading needs a sensor on {heading.bone!r} and there is none",
+                expected="a sensor assigned to " + heading.bone,
+                fix=f"add a {heading.bone} sensor to the map, or give the subject's facing "
+                    "in degrees with --heading DEG")
+        s = sensor_bones.index(heading.bone)
+        facing_G = Q.rotate(q0_GS[s], np.asarray(heading.sensor_axis))
+        horiz = facing_G - np.dot(facing_G, FG.up) * FG.up
+        if np.linalg.norm(horiz) < 0.5:
+            tilt = np.rad2deg(np.arccos(np.clip(np.linalg.norm(horiz), 0, 1)))
+            raise MappingError(
+                f"the {heading.bone} sensor's forward axis is {tilt:.0f}° from horizontal at "
+                "the T-pose, so it cannot give the subject's facing",
+                expected="the sensor axis that points forward (e.g. pelvis:+z)",
+                fix="name the axis that points forward, or give --heading DEG")
+        facing_G = horiz / np.linalg.norm(horiz)
+        how = f"{heading.bone} sensor axis {np.round(heading.sensor_axis, 3).tolist()}"
+    C = fr.matrix(W, G)
+    f_W = C @ facing_G
+    up = FW.up
+    f_W = f_W - np.dot(f_W, up) * up
+    tgt = forward_W - np.dot(forward_W, up) * up
+    f_W /= np.linalg.norm(f_W)
+    tgt /= np.linalg.norm(tgt)
+    # signed angle about up; cross product taken in W's components, so for a left-handed W the
+    # sign is consistent with quat.from_axis_angle applied to the same components
+    ang = np.arctan2(np.dot(np.cross(f_W, tgt), up), np.dot(f_W, tgt))
+    H = Q.from_axis_angle(up, ang)
+    az = np.rad2deg(np.arctan2(-np.dot(np.cross(FG.forward, facing_G), FG.up),
+                               np.dot(FG.forward, facing_G))) % 360
+    return H, {"heading_from": how, "facing_azimuth_deg": round(float(az), 3),
+               "character_forward": np.round(forward_W, 4).tolist()}
+
+
+def _chains(sk: Skeleton, sensored: np.ndarray):
+    """For each unsensored joint lying between two sensored joints on a single chain, yield
+    (joint, lower sensored ancestor, upper sensored descendant, weight in [0, 1])."""
+    J = sk.n_joints
+    pos = sk.rest_positions()
+    out = []
+    for j in range(J):
+        if sensored[j]:
+            continue
+        a = sk.parents[j]
+        while a >= 0 and not sensored[a]:
+            a = sk.parents[a]
+        if a < 0:
+            continue
+        # descend while the chain is unbranched
+        d, path = j, [j]
+        while not sensored[d]:
+            kids = sk.children(d)
+            if len(kids) != 1:
+                # spines branch at the upper chest: follow the child whose subtree is sensored
+                kids = [k for k in kids if _subtree_has(sk, k, sensored)]
+                if len(kids) != 1:
+                    d = -1
+                    break
+            d = kids[0]
+            path.append(d)
+        if d < 0:
+            continue
+        length = np.linalg.norm(pos[d] - pos[a])
+        w = np.linalg.norm(pos[j] - pos[a]) / length if length > 0 else 0.5
+        out.append((j, a, d, float(np.clip(w, 0, 1))))
+    return out
+
+
+def _subtree_has(sk: Skeleton, j: int, mask: np.ndarray) -> bool:
+    stack = [j]
+    while stack:
+        k = stack.pop()
+        if mask[k]:
+            return True
+        stack.extend(sk.children(k))
+    return False
+
+
+def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
+             tpose=None, heading=DEFAULT_HEADING, target_frame: str | None = None,
+             interpolate: bool = False) -> Animation:
+    """Map a recording onto a rig (module docstring) and return the :class:`Animation`.
+
+    ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
+    id -> canonical bone overriding ``recording.bones``; ``tpose`` None (first sample), a time
+    in seconds or a window ``(t0, t1)`` / ``"t0:t1"`` averaged with :func:`quat.mean`;
+    ``heading`` a :class:`Heading` spec, default ``"pelvis:+x"`` (the pelvis sensor's +x points
+    forward at the T-pose); ``target_frame`` the frame of the output (default the rig's own);
+    ``interpolate`` spreads the motion over unsensored joints between two sensored ones.
+    Missing samples hold the last valid pose; the counts are in ``animation.report``.
+    """
+    sk = rig.in_frame(target_frame) if target_frame else rig
+    bones = dict(recording.bones)
+    if sensor_map:
+        bones.update(resolve_bones(recording.sensors, sensor_map))
+    used = [(i, s, bones[s]) for i, s in enumerate(recording.sensors) if s in bones]
+    if not used:
+        raise MappingError(
+            "no sensor is assigned to a bone", file=recording.source,
+            expected="sensor columns named after bones (hips, rightUpperArm, ...) or a map",
+            fix="name the columns after bones, or pass --map MAP.toml with a [sensors] table")
+    report: dict = {"unmapped_sensors": [s for s in recording.sensors if s not in bones]}
+    cols, joints, names, bone_list = [], [], [], []
+    for i, s, b in used:
+        if b not in sk.humanoid:
+            report.setdefault("bones_not_in_rig", []).append(b)
+            continue
+        if sk.humanoid[b] in joints:
+            raise MappingError(f"two sensors drive the bone {b!r}", file=recording.source,
+                               fix="assign each bone one sensor")
+        cols.append(i)
+        joints.append(sk.humanoid[b])
+        names.append(s)
+        bone_list.append(b)
+    if not cols:
+        raise MappingError("none of the sensors' bones exists in the rig",
+                           file=recording.source,
+                           expected="bones among " + ", ".join(sorted(sk.humanoid)),
+                           fix="check the rig's humanoid map with `imurig info RIG`")
+    q, held = _fill_missing(recording.q_GS[:, cols])
+    never = ~np.any(~held, axis=0)
+    if np.any(never):
+        raise MappingError("sensor(s) " + ", ".join(np.array(names)[never]) + " have no "
+                           "valid sample", file=recording.source,
+                           fix="remove them from the map or fix the recording")
+    win = _tpose_index(recording.times, tpose)
+    if np.any(held[win].all(axis=0)):
+        bad = np.array(names)[held[win].all(axis=0)]
+        raise MappingError("no valid sample in the T-pose window for " + ", ".join(bad),
+                           file=recording.source, fix="choose another --tpose time")
+    if win.size == 1:
+        q0 = q[win[0]]
+    else:  # mean of the valid samples of each sensor in the window
+        q0 = np.stack([Q.mean(q[win][~held[win][:, k], k], axis=0) for k in range(len(cols))])
+
+    H, hrep = heading_yaw(q0, bone_list, Heading.parse(heading), recording.frame, sk.frame,
+                          sk.facing())
+    report.update(hrep)
+    delta_G = Q.mul(q, Q.conj(q0)[None])  # (N, S, 4)
+    delta_W = fr.convert_quat_by(delta_G, fr.matrix(sk.frame, recording.frame))
+    delta_W = Q.mul(Q.mul(H, delta_W), Q.conj(H))
+
+    rest_world = sk.rest_world()
+    N, J = recording.n_frames, sk.n_joints
+    sensored = np.zeros(J, bool)
+    sensored[joints] = True
+    delta_of = {j: delta_W[:, k] for k, j in enumerate(joints)}
+    if interpolate:
+        for j, a, d, w in _chains(sk, sensored):
+            delta_of[j] = Q.slerp(delta_of.get(a, Q.identity()), delta_of[d], w)
+    world = np.empty((N, J, 4))
+    for j, p in enumerate(sk.parents):
+        if j in delta_of:
+            world[:, j] = Q.mul(delta_of[j], rest_world[j])
+        else:
+            parent = sk.root_parent if p < 0 else world[:, p]
+            world[:, j] = Q.mul(parent, sk.rest_local[j])
+    local = Q.continuous(sk.local_from_world(world), axis=0)
+    report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
+                         for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
+    report["tpose_frames"] = [int(win[0]), int(win[-1])]
+    report["frame"] = sk.frame
+    return Animation(skeleton=sk, times=recording.times.copy(), local=local, report=report)

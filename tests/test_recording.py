@@ -18,7 +18,7 @@ def write(tmp_path, text, name="rec.csv"):
 def test_reads_frame_sensors_missing_cells_and_normalises(tmp_path):
     p = write(tmp_path, "# frame: enu\n# subject: s01\n"
                         "time,hips.w,hips.x,hips.y,hips.z,00B4.x,00B4.y,00B4.z,00B4.w\n"
-                        "0.0,1,0,0,0,0,0,0,2\n"
+                        "0.0,1,0,0,0,0,0,0,1.2\n"
                         "0.01,,,,,0,0,0,1\n"
                         "0.02,nan,0,0,0,0.6,0,0,0.8\n")
     rec = read_recording(p)

@@ -113,9 +113,10 @@ def load_rig(spec, *, require_humanoid: bool = True) -> Skeleton:
         from .humanoid import missing_required
         lack = missing_required(sk.humanoid)
         if lack:
+            shown = ", ".join(sk.names[:8]) + ("..." if len(sk.names) > 8 else "")
             raise RigError(
                 "no recognisable humanoid: bones " + ", ".join(lack) + " not found among "
-                f"{len(sk.names)} joints ({', '.join(sk.names[:8])}{'...' if len(sk.names) > 8 else ''})",
+                f"{len(sk.names)} joints ({shown})",
                 file=path,
                 expected="joint names of a known scheme (Mixamo, VRM, CMU, Unreal, Daz, ...)",
                 fix="rename the joints, or use a VRM/Mixamo-style rig")

@@ -90,7 +90,7 @@ class Skeleton:
 
     # -- kinematics ------------------------------------------------------------------------
     def fk(self, local: np.ndarray) -> np.ndarray:
-        """World rotations ``q_WJ`` ``(..., J, 4)`` from local rotations ``q_PJ`` ``(..., J, 4)``."""
+        """World rotations ``q_WJ`` (..., J, 4) from local rotations ``q_PJ`` (..., J, 4)."""
         local = np.asarray(local, dtype=np.float64)
         world = np.empty_like(local)
         for j, p in enumerate(self.parents):

@@ -42,6 +42,10 @@ def _cmd_retarget(args) -> int:
                     target_frame=args.target_frame, interpolate=args.interpolate)
     anim.save(out)
     r = anim.report
+    if rig.rest_pose_kind() != "T-pose":
+        print(f"warning: the rig's rest pose is {rig.rest_pose_kind()} (arms at "
+              f"{rig.arm_elevation_deg():.0f}°), not a T-pose: arm motion will be offset by "
+              "that angle", file=sys.stderr)
     held = {s: v["held_samples"] for s, v in r["sensors"].items() if v["held_samples"]}
     print(f"{out}: {anim.n_frames} frames, {len(r['sensors'])} sensors on rig "
           f"{rig.name} ({anim.skeleton.frame}); heading from {r['heading_from']}, subject "
@@ -72,8 +76,6 @@ def _cmd_info(args) -> int:
 
         sk = load_rig(args.file, require_humanoid=False)
         info = sk.summary()
-        info["rest_pose"] = "T-pose (assumed)" if sk.source.get("kind") != "builtin" \
-            else "T-pose"
         info["humanoid"] = {b: sk.names[j] for b, j in sk.humanoid.items()}
         info["missing_required"] = missing_required(sk.humanoid)
         for k in ("bind_vs_node_deg", "bind_vs_node_position"):

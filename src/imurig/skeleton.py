@@ -155,6 +155,33 @@ class Skeleton:
         fwd = F.C_FR @ fwd_R
         return fwd / np.linalg.norm(fwd)
 
+    def arm_elevation_deg(self) -> float | None:
+        """Mean elevation of the upper-arm -> hand vectors above horizontal at rest (degrees;
+        0 in a T-pose, about -45 in an A-pose, -90 arms down); None without arms."""
+        up = fr.get(self.frame).up
+        pos = self.rest_positions()
+        el = []
+        for side in ("left", "right"):
+            a, h = self.humanoid.get(side + "UpperArm"), self.humanoid.get(side + "Hand")
+            if a is None or h is None:
+                continue
+            d = pos[h] - pos[a]
+            if np.linalg.norm(d) > 0:
+                el.append(np.rad2deg(np.arcsin(np.clip(np.dot(d, up) / np.linalg.norm(d),
+                                                       -1, 1))))
+        return float(np.mean(el)) if el else None
+
+    def rest_pose_kind(self) -> str:
+        """``"T-pose"``, ``"A-pose"``, ``"arms down"``, ``"arms up"`` or ``"unknown"``."""
+        el = self.arm_elevation_deg()
+        if el is None:
+            return "unknown"
+        if abs(el) <= 10:
+            return "T-pose"
+        if el > 10:
+            return "arms up"
+        return "A-pose" if el > -65 else "arms down"
+
     # -- frames ----------------------------------------------------------------------------
     def in_frame(self, name: str) -> Skeleton:
         """The same rig with every rotation and offset written in another named frame."""
@@ -184,5 +211,8 @@ class Skeleton:
             "frame": F.name,
             "humanoid_bones": len(self.humanoid),
             "facing": axis,
+            "rest_pose": self.rest_pose_kind(),
+            "arm_elevation_deg": None if self.arm_elevation_deg() is None
+            else round(self.arm_elevation_deg(), 1),
             "source": self.source.get("kind", "built-in"),
         }

@@ -1,5 +1,6 @@
 """The command line, end to end, as a user runs it."""
 
+import json
 import re
 import subprocess
 import sys
@@ -51,14 +52,15 @@ def test_retarget_onto_robot_expressive_keeps_meshes_and_skin(tmp_path, recordin
     assert r.returncode == 0, r.stderr
     a, b = pygltflib.GLTF2().load(str(rig)), pygltflib.GLTF2().load(str(out))
     assert len(b.animations) == len(a.animations) + 1
+    ja, jb = json.loads(a.gltf_to_json()), json.loads(b.gltf_to_json())
     for part in ("meshes", "skins", "materials", "nodes"):
-        assert [x.to_dict() for x in getattr(a, part)] == [x.to_dict() for x in getattr(b, part)]
+        assert ja[part] == jb[part]
     blob_a, blob_b = a.binary_blob(), b.binary_blob()
     used = {p.attributes.POSITION for m in a.meshes for p in m.primitives}
     used |= {s.inverseBindMatrices for s in a.skins}
     for i in used:
         acc = a.accessors[i]
-        assert b.accessors[i].to_dict() == acc.to_dict()
+        assert jb["accessors"][i] == ja["accessors"][i]
         va, vb = a.bufferViews[acc.bufferView], b.bufferViews[acc.bufferView]
         assert blob_a[va.byteOffset:va.byteOffset + va.byteLength] == \
             blob_b[vb.byteOffset:vb.byteOffset + vb.byteLength]

@@ -174,6 +174,13 @@ class Skeleton:
     def rest_pose_kind(self) -> str:
         """``"T-pose"``, ``"A-pose"``, ``"arms down"``, ``"arms up"`` or ``"unknown"``."""
         el = self.arm_elevation_deg()
+        h, t = self.humanoid.get("hips"), self.humanoid.get("head")
+        if h is not None and t is not None:
+            pos = self.rest_positions()
+            d = pos[t] - pos[h]
+            if np.linalg.norm(d) > 0 and \
+                    np.dot(d, fr.get(self.frame).up) < 0.8 * np.linalg.norm(d):
+                return "not upright"  # e.g. Bandai BVH: every bone along +x at rest
         if el is None:
             return "unknown"
         if abs(el) <= 10:

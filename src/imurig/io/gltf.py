@@ -1,0 +1,484 @@
+"""glTF 2.0 rigs and animations: .glb, .gltf and .vrm (VRM 0.x and 1.0) files.
+
+* :func:`read_gltf_rig` turns a skin into a :class:`Skeleton` in the ``"gltf"`` frame. The rest
+  pose is the bind pose of the inverse bind matrices (``rest="bind"``: joint world matrix
+  ``inverse(IBM)``, in scene space or, for exporters that bind relative to the skinned mesh
+  node, that node's world matrix times it; see :func:`_bind_space`) or the default node pose
+  (``rest="node"``). The root joint's parent node (an armature, a Z-up fix-up matrix) becomes
+  ``root_parent``, so that a node's world rotation is always ``parent node world ⊗ local``:
+  the skeleton's local rotations are node rotations.
+* :func:`write_glb` adds one animation to the rig's original file (every mesh, skin, material,
+  texture, node and animation kept byte for byte), or builds a new file with a capsule body for
+  rigs that do not come from glTF.
+* :func:`read_gltf_animation` samples an animation of a file back onto a rig.
+
+glTF stores quaternions x, y, z, w; everything here is w-first (:mod:`imurig.quat`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from urllib.parse import unquote
+
+import numpy as np
+import pygltflib as gl
+
+from .. import quat as Q
+from ..animation import Animation
+from ..errors import FormatError, ImuRigError, RigError
+from ..skeleton import Skeleton
+from .gltf_mesh import (
+    EXPORT_FIX,
+    Doc,
+    Packer,
+    accessor,
+    load,
+    new_document,
+    sample_channel,
+    save_document,
+    xyzw,
+)
+
+_SCALE_TOLERANCE = 1e-3  # relative spread of a node's scale factors still taken as uniform
+
+
+# --------------------------------------------------------------------------------------------
+# node graph
+# --------------------------------------------------------------------------------------------
+def _node_parents(doc: Doc) -> np.ndarray:
+    nodes = doc.gltf.nodes
+    parent = np.full(len(nodes), -1, dtype=np.int64)
+    for i, node in enumerate(nodes):
+        for c in node.children or []:
+            if not 0 <= c < len(nodes) or parent[c] >= 0 or c == i:
+                raise FormatError(f"node {i} has an invalid or shared child {c}", file=doc.path,
+                                  expected="the nodes form a tree", fix=EXPORT_FIX)
+            parent[c] = i
+    return parent
+
+
+def _node_order(doc: Doc, parent: np.ndarray) -> list[int]:
+    """All nodes, depth first from the scene-graph roots (parents before children)."""
+    nodes = doc.gltf.nodes
+    order, stack = [], [i for i in range(len(nodes)) if parent[i] < 0][::-1]
+    while stack:
+        i = stack.pop()
+        order.append(i)
+        stack.extend(reversed(nodes[i].children or []))
+    if len(order) != len(nodes):
+        raise FormatError("the node hierarchy has a cycle", file=doc.path, fix=EXPORT_FIX)
+    return order
+
+
+def _trs_matrix(t, q_wxyz, s) -> np.ndarray:
+    M = np.eye(4)
+    M[:3, :3] = Q.to_matrix(Q.normalize(q_wxyz)) * np.asarray(s, float)[None, :]
+    M[:3, 3] = t
+    return M
+
+
+def _local_matrices(doc: Doc) -> np.ndarray:
+    out = np.empty((len(doc.gltf.nodes), 4, 4))
+    for i, node in enumerate(doc.gltf.nodes):
+        if node.matrix is not None and len(node.matrix) == 16:
+            out[i] = np.asarray(node.matrix, float).reshape(4, 4).T  # column-major
+        else:
+            r = node.rotation if node.rotation is not None else (0.0, 0.0, 0.0, 1.0)
+            out[i] = _trs_matrix(node.translation if node.translation is not None else (0, 0, 0),
+                                 np.asarray(r, float)[[3, 0, 1, 2]],
+                                 node.scale if node.scale is not None else (1, 1, 1))
+    return out
+
+
+def _world_matrices(local: np.ndarray, parent: np.ndarray, order: list[int]) -> np.ndarray:
+    world = np.empty_like(local)
+    for i in order:
+        world[i] = local[i] if parent[i] < 0 else world[parent[i]] @ local[i]
+    return world
+
+
+def _rotation(M: np.ndarray, what: str, path: Path) -> np.ndarray:
+    try:
+        return Q.from_matrix_polar(M[..., :3, :3])
+    except ValueError:
+        raise RigError(f"{what} contains a mirroring (negative scale); it has no rotation",
+                       file=path, fix="apply the transforms in your DCC tool (Blender: "
+                       "Ctrl+A > All Transforms) and re-export") from None
+
+
+def _check_uniform_scale(doc: Doc, local: np.ndarray, nodes) -> None:
+    for i in nodes:
+        sv = np.linalg.svd(local[i][:3, :3], compute_uv=False)
+        if sv[-1] <= 0 or sv[0] / sv[-1] > 1.0 + _SCALE_TOLERANCE:
+            name = doc.gltf.nodes[i].name or f"node {i}"
+            raise RigError(
+                f"node {name!r} (index {i}) has a non-uniform scale "
+                f"({', '.join(f'{v:.4g}' for v in sv)}); rotations cannot be retargeted "
+                "through it", file=doc.path, expected="uniform scale on the joints and their "
+                "ancestors", fix="apply the scale in your DCC tool (Blender: select the "
+                "armature, Ctrl+A > Scale) and re-export")
+
+
+def _joint_nodes(doc: Doc, skin: gl.Skin, parent: np.ndarray) -> tuple[set, list[int]]:
+    """The skin's joints plus every node between two of them (so the hierarchy is closed);
+    when the joints have several roots under different nodes, the nodes below their lowest
+    common ancestor too. Returns (members, extra nodes added)."""
+    joints = set(skin.joints)
+    members = set(joints)
+
+    def chain(n):  # ancestors of n, nearest first
+        out, p = [], parent[n]
+        while p >= 0:
+            out.append(int(p))
+            p = parent[p]
+        return out
+
+    for j in joints:
+        up = chain(j)
+        hit = next((k for k, p in enumerate(up) if p in joints), None)
+        if hit is not None:
+            members.update(up[:hit])
+    roots = [m for m in members if not any(p in members for p in chain(m))]
+    if len({int(parent[r]) for r in roots}) > 1:
+        chains = [chain(r) for r in roots]
+        common = set(chains[0]).intersection(*chains[1:])
+        for up in chains:
+            members.update(p for p in up if p not in common)
+    return members, sorted(members - joints)
+
+
+# --------------------------------------------------------------------------------------------
+# rig
+# --------------------------------------------------------------------------------------------
+def read_gltf_rig(path, *, skin: int = 0, rest: str = "bind") -> Skeleton:
+    """The skeleton of skin ``skin`` of a .glb/.gltf/.vrm file, in the ``"gltf"`` frame.
+
+    ``rest="bind"``: rest world rotation/position of each joint from ``inverse(IBM)``
+    (rotation by polar decomposition, scale removed); ``rest="node"``: from the default node
+    transforms. ``source`` records the node of every joint and how far the two poses differ
+    (``bind_vs_node_position`` in world units, ``bind_vs_node_deg``).
+    """
+    return _rig_from_doc(load(path), skin=skin, rest=rest)
+
+
+def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
+    path, g = doc.path, doc.gltf
+    if rest not in ("bind", "node"):
+        raise ImuRigError(f"unknown rest pose {rest!r}", expected="'bind' or 'node'",
+                          fix="use rest='bind' (skinning pose) or rest='node' (node pose)")
+    if not g.skins:
+        raise RigError(f"{path.name} has no skin: it is not a rigged character", file=path,
+                       expected="a mesh skinned to an armature (a glTF skin)",
+                       fix="export the character with its armature and skinning enabled, or "
+                           "use a built-in rig (--rig a)")
+    if not -len(g.skins) <= skin < len(g.skins):
+        raise RigError(f"skin {skin} does not exist", file=path,
+                       expected=f"0..{len(g.skins) - 1}", fix="choose another skin index")
+    skin %= len(g.skins)
+    sk = g.skins[skin]
+    if not sk.joints:
+        raise RigError(f"skin {skin} has no joints", file=path, fix=EXPORT_FIX)
+    parent = _node_parents(doc)
+    order = _node_order(doc, parent)
+    local_M = _local_matrices(doc)
+    node_W = _world_matrices(local_M, parent, order)
+    members, extra = _joint_nodes(doc, sk, parent)
+    nodes = [i for i in order if i in members]
+    joint_of = {n: j for j, n in enumerate(nodes)}
+    parents = np.array([joint_of.get(int(parent[n]), -1) for n in nodes], dtype=np.int64)
+    # uniform scale on the joints and everything above them
+    above = set(members)
+    for n in members:
+        p = parent[n]
+        while p >= 0 and p not in above:
+            above.add(int(p))
+            p = parent[p]
+    _check_uniform_scale(doc, local_M, sorted(above))
+
+    W_bind, space = _bind_matrices(doc, skin, nodes, parents, local_M, node_W)
+    q_node = _rotation(node_W[nodes], "a joint's node transform", path)
+    p_node = node_W[nodes][:, :3, 3]
+    if W_bind is None:
+        rest_used, q_bind, p_bind = "node", q_node, p_node
+    else:
+        q_bind, p_bind = _rotation(W_bind, "a joint's bind matrix", path), W_bind[:, :3, 3]
+        rest_used = rest
+    W = W_bind if rest_used == "bind" else node_W[nodes]
+    q_W, p_W = (q_bind, p_bind) if rest_used == "bind" else (q_node, p_node)
+
+    rp = int(parent[nodes[int(np.nonzero(parents < 0)[0][0])]])
+    if rp >= 0:
+        q_rp, p_rp = _rotation(node_W[rp], "the armature node", path), node_W[rp][:3, 3]
+        s_rp = float(np.cbrt(np.linalg.det(node_W[rp][:3, :3])))
+    else:
+        q_rp, p_rp, s_rp = Q.identity(), np.zeros(3), 1.0
+    q_P = np.where((parents < 0)[:, None], q_rp, q_W[np.maximum(parents, 0)])
+    p_P = np.where((parents < 0)[:, None], p_rp, p_W[np.maximum(parents, 0)])
+    rest_local = Q.mul(Q.conj(q_P), q_W)
+    offsets = Q.rotate(Q.conj(q_P), p_W - p_P)
+
+    names = _unique_names([g.nodes[n].name or f"node{n}" for n in nodes], nodes)
+    end_sites = {}
+    for j, n in enumerate(nodes):
+        tips = [c for c in g.nodes[n].children or [] if c not in members and
+                g.nodes[c].mesh is None and g.nodes[c].camera is None]
+        if tips and not np.any(parents == j):
+            d = (W[j] @ local_M[tips[0]])[:3, 3] - p_W[j]
+            end_sites[j] = Q.rotate(Q.conj(q_W[j]), d)
+
+    source = {
+        "kind": "gltf", "path": str(path), "nodes": [int(n) for n in nodes], "skin": skin,
+        "rest": rest_used, "extra_joints": [int(n) for n in extra],
+        "root_parent_node": rp, "root_parent_scale": s_rp,
+        "bind_space_node": space,
+        "bind_space": ("scene" if space is None
+                       else f"mesh node {g.nodes[space].name or space!r}"),
+        "bind_vs_node_position": float(np.max(np.linalg.norm(p_bind - p_node, axis=-1))),
+        "bind_vs_node_deg": float(np.rad2deg(np.max(Q.angle_between(q_bind, q_node)))),
+    }
+    humanoid, vrm = _humanoid(g, names, parents, joint_of)
+    if vrm:
+        source["vrm"] = vrm
+    return Skeleton(names=names, parents=parents, rest_local=rest_local, offsets=offsets,
+                    frame="gltf", humanoid=humanoid, root_parent=q_rp,
+                    root_parent_position=p_rp, end_sites=end_sites, name=path.stem,
+                    source=source)
+
+
+def _bind_matrices(doc: Doc, skin: int, nodes: list[int], parents: np.ndarray,
+                   local_M: np.ndarray, node_W: np.ndarray):
+    """World matrices of the joints in the bind pose and the bind space node (see
+    :func:`_bind_space`), or ``(None, None)`` for a skin without IBMs (identity IBMs: no pose
+    of its own). Nodes added between joints (no IBM) ride on their parent's bind pose."""
+    sk = doc.gltf.skins[skin]
+    if sk.inverseBindMatrices is None:
+        return None, None
+    ibm = accessor(doc, sk.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
+    if ibm.shape[0] != len(sk.joints):
+        raise FormatError(f"skin {skin}: {ibm.shape[0]} inverse bind matrices for "
+                          f"{len(sk.joints)} joints", file=doc.path, fix=EXPORT_FIX)
+    try:
+        inv_ibm = np.linalg.inv(ibm)
+    except np.linalg.LinAlgError:
+        raise RigError(f"skin {skin} has a singular inverse bind matrix", file=doc.path,
+                       fix=EXPORT_FIX) from None
+    space = _bind_space(doc.gltf, skin, nodes, inv_ibm, node_W)
+    bind = dict(zip(sk.joints, inv_ibm if space is None else node_W[space] @ inv_ibm,
+                    strict=True))
+    W = np.empty((len(nodes), 4, 4))
+    for j, n in enumerate(nodes):
+        if n in bind:
+            W[j] = bind[n]
+        else:
+            W[j] = node_W[n] if parents[j] < 0 else W[parents[j]] @ local_M[n]
+    return W, space
+
+
+def _bind_space(g: gl.GLTF2, skin: int, nodes: list[int], inv_ibm: np.ndarray,
+                node_W: np.ndarray) -> int | None:
+    """The node whose world matrix the bind matrices are relative to: ``None`` for scene
+    space (what the glTF specification says), or the mesh node that uses the skin.
+
+    Exporters differ: Blender writes IBMs in scene space; COLLADA2GLTF, FBX2glTF and UniVRM
+    write them relative to the skinned mesh node (its Z-up fix-up matrix or scale included),
+    so that the mesh is undeformed in the node pose. The bind pose must be reachable by
+    rotating joints, so its scale has to match the node tree's; among the spaces that pass,
+    the one where the topmost skin joint's bind and node transforms agree best wins.
+    """
+    joints = g.skins[skin].joints
+    users = [i for i, n in enumerate(g.nodes) if n.skin == skin and n.mesh is not None]
+    cands = [None] + [u for u in users[:1] if not np.allclose(node_W[u], np.eye(4))]
+    k = next(joints.index(n) for n in nodes if n in joints)
+    N = node_W[joints[k]]
+    size = max(float(np.ptp(node_W[nodes][:, :3, 3], axis=0).max()), 1e-9)
+
+    def score(c):
+        B = inv_ibm[k] if c is None else node_W[c] @ inv_ibm[k]
+        ratio = abs(np.linalg.det(B[:3, :3]) / np.linalg.det(N[:3, :3])) ** (1 / 3)
+        ang = float(Q.angle_between(Q.from_matrix_polar(B[:3, :3]),
+                                    Q.from_matrix_polar(N[:3, :3])))
+        return abs(np.log(ratio)) > 0.01, ang + np.linalg.norm(B[:3, 3] - N[:3, 3]) / size
+
+    return min(cands, key=score)
+
+
+def _unique_names(names: list[str], nodes: list[int]) -> list[str]:
+    seen: dict[str, int] = {}
+    for nm in names:
+        seen[nm] = seen.get(nm, 0) + 1
+    return [nm if seen[nm] == 1 else f"{nm}#{n}" for nm, n in zip(names, nodes, strict=True)]
+
+
+def _humanoid(g: gl.GLTF2, names, parents, joint_of) -> tuple[dict[str, int], str | None]:
+    """Canonical bone -> joint index: from the VRM extension when present, else detected."""
+    from .. import humanoid as H
+
+    ext = g.extensions or {}
+    node_names = [n.name or "" for n in g.nodes]
+    if isinstance(ext.get("VRMC_vrm"), dict) and "humanoid" in ext["VRMC_vrm"]:
+        by_node, vrm = H.from_vrm1(ext["VRMC_vrm"]["humanoid"], node_names), "1.0"
+    elif isinstance(ext.get("VRM"), dict) and "humanoid" in ext["VRM"]:
+        by_node, vrm = H.from_vrm0(ext["VRM"]["humanoid"], node_names), "0.x"
+    else:
+        try:
+            return dict(H.detect(names, parents)), None
+        except RigError:
+            return {}, None  # not a humanoid; the mapper says so when it needs one
+    return {b: joint_of[n] for b, n in by_node.items() if n in joint_of}, vrm
+
+
+# --------------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------------
+def write_glb(anim: Animation, path, *, name: str = "imurig",
+              root_motion: bool | None = None) -> Path:
+    """Write ``anim`` as a glTF binary (.glb or .vrm; .gltf writes JSON with the data embedded).
+
+    A rig read from glTF is written into a copy of its original file with one animation
+    ``name`` added: rotation channels on the joints' nodes, node rotation = ``anim.local``.
+    Any other rig gets a new file with a node per joint, a skin, a capsule body and the
+    animation. ``root_motion``: add a translation channel for the root joint from
+    ``anim.root_translation`` (default: when the root moves, and always for new files).
+    """
+    anim = anim.in_frame("gltf")
+    path = Path(path)
+    sk = anim.skeleton
+    if sk.source.get("kind") == "gltf":
+        g, blob, nodes, scale = _original_document(sk, path)
+        if root_motion is None:
+            root_motion = bool(np.ptp(anim.root_translation, axis=0).max() > 0)
+    else:
+        g, blob, nodes = new_document(sk)
+        scale, root_motion = 1.0, root_motion is None or root_motion
+    _add_animation(g, blob, anim, nodes, name, scale if root_motion else None)
+    save_document(g, blob, path)
+    return path
+
+
+def _original_document(sk: Skeleton, out: Path):
+    src = Path(sk.source["path"])
+    nodes = list(sk.source.get("nodes", []))
+    if len(nodes) != sk.n_joints:
+        raise RigError(f"rig {sk.name!r} has {sk.n_joints} joints but its glTF source lists "
+                       f"{len(nodes)} nodes", file=src,
+                       fix="load the rig again with read_gltf_rig")
+    try:
+        doc = load(src)
+    except FormatError as e:
+        raise ImuRigError(f"cannot reopen the rig's original file: {e.message}", file=src,
+                          fix="keep the character file where it was loaded from, or load "
+                              "the rig again") from None
+    g = doc.gltf
+    blob = bytearray(doc.buffers[0][:g.buffers[0].byteLength] if g.buffers else b"")
+    if not g.buffers:
+        g.buffers.append(gl.Buffer(byteLength=0))
+    # the other buffers and images keep working from the new location
+    for item in list(g.buffers[1:]) + list(g.images):
+        if item.uri and not item.uri.startswith("data:"):
+            item.uri = Path(os.path.relpath(src.parent / unquote(item.uri),
+                                            out.parent)).as_posix()
+    return g, blob, nodes, float(sk.source.get("root_parent_scale", 1.0))
+
+
+def _add_animation(g: gl.GLTF2, blob: bytearray, anim: Animation, nodes: list[int],
+                   name: str, root_scale: float | None) -> None:
+    t = (anim.times - anim.times[0]).astype(np.float32)
+    if t.size == 0 or np.any(np.diff(t) <= 0):
+        raise ImuRigError("cannot write the animation: its times must strictly increase "
+                          "(and there must be at least one frame)",
+                          fix="resample the recording to a constant rate first")
+    pk = Packer(g, blob)
+    inp = pk.add(t, "SCALAR", minmax=True)
+    local = Q.continuous(Q.normalize(anim.local), axis=0)
+    out = gl.Animation(name=name, samplers=[], channels=[])
+    done = set()
+    for j, n in enumerate(nodes):
+        if (n, "rotation") in done:
+            continue
+        done.add((n, "rotation"))
+        q = xyzw(local[:, j]).astype(np.float32)
+        out.samplers.append(gl.AnimationSampler(input=inp, output=pk.add(q, "VEC4"),
+                                                interpolation="LINEAR"))
+        out.channels.append(gl.AnimationChannel(
+            sampler=len(out.samplers) - 1,
+            target=gl.AnimationChannelTarget(node=n, path="rotation")))
+    if root_scale is not None:
+        for j in np.nonzero(anim.skeleton.parents < 0)[0]:
+            v = (anim.root_translation / root_scale).astype(np.float32)
+            out.samplers.append(gl.AnimationSampler(input=inp, output=pk.add(v, "VEC3"),
+                                                    interpolation="LINEAR"))
+            out.channels.append(gl.AnimationChannel(
+                sampler=len(out.samplers) - 1,
+                target=gl.AnimationChannelTarget(node=nodes[j], path="translation")))
+    g.animations.append(out)
+
+
+# --------------------------------------------------------------------------------------------
+# reading animations
+# --------------------------------------------------------------------------------------------
+def read_gltf_animation(path, *, rig: Skeleton | None = None,
+                        animation: int | str = -1) -> Animation:
+    """Animation ``animation`` (index, default the last, or name) of a glTF file on ``rig``
+    (default: the file's own rig), sampled at the union of its key times.
+
+    Rotation channels set joint local rotations, a root translation channel the root
+    translation; joints without a channel keep their ``rest_local``. Joints are matched by node
+    index when ``rig`` was read from this file, else by node name.
+    """
+    doc = load(path)
+    g, path = doc.gltf, doc.path
+    if rig is None:
+        rig = _rig_from_doc(doc, skin=0, rest="bind")
+    if not g.animations:
+        raise ImuRigError(f"{path.name} has no animations", file=path,
+                          fix="export the file with its animation clips")
+    names = [a.name or f"animation {i}" for i, a in enumerate(g.animations)]
+    if isinstance(animation, str):
+        if animation not in names:
+            raise ImuRigError(f"no animation named {animation!r}", file=path,
+                              expected="one of: " + ", ".join(names),
+                              fix="pass one of the names listed or an index")
+        k = names.index(animation)
+    elif -len(names) <= animation < len(names):
+        k = animation % len(names)
+    else:
+        raise ImuRigError(f"animation {animation} does not exist", file=path,
+                          expected=f"an index in 0..{len(names) - 1}", fix="pass another index")
+    a = g.animations[k]
+    frame = rig.frame
+    rig = rig.in_frame("gltf")
+    same = (rig.source.get("kind") == "gltf" and rig.source.get("path")
+            and Path(rig.source["path"]).resolve() == path.resolve())
+    if same:
+        joint_of = {n: j for j, n in enumerate(rig.source["nodes"])}
+    else:
+        joint_of = {i: rig.names.index(n.name) for i, n in enumerate(g.nodes)
+                    if n.name in rig.names}
+    chans = []
+    for ch in a.channels:
+        j = joint_of.get(ch.target.node) if ch.target is not None else None
+        is_root_t = ch.target is not None and ch.target.path == "translation" and \
+            j is not None and rig.parents[j] < 0
+        if j is None or not (ch.target.path == "rotation" or is_root_t):
+            continue
+        s = a.samplers[ch.sampler]
+        chans.append((j, ch.target.path, accessor(doc, s.input)[:, 0],
+                      accessor(doc, s.output), s.interpolation or "LINEAR"))
+    if not chans:
+        raise ImuRigError(f"animation {names[k]!r} moves none of the "
+                          f"rig's {rig.n_joints} joints", file=path,
+                          fix="check that the animation was made for this rig")
+    times = np.unique(np.concatenate([c[2] for c in chans]))
+    local = np.repeat(rig.rest_local[None], times.size, axis=0)
+    root_t = None
+    scale = float(rig.source.get("root_parent_scale", 1.0)) if same else 1.0
+    for j, what, tk, vals, interp in chans:
+        v = sample_channel(tk, vals, times, interp, what == "rotation")
+        if what == "rotation":
+            local[:, j] = v
+        else:
+            root_t = v * scale
+    out = Animation(skeleton=rig, times=times, local=local, root_translation=root_t,
+                    report={"source": str(path), "animation": names[k]})
+    return out.in_frame(frame)

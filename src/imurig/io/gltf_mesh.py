@@ -1,0 +1,428 @@
+"""glTF data for :mod:`imurig.io.gltf`: the GLB/JSON container, reading accessors and
+sampling animation channels, appending bufferViews/accessors and writing GLB, and a new
+document (nodes, skin, capsule body) for rigs that do not come from a glTF file.
+
+Capsule body: one capsule per bone, from each joint to each child joint (and to its end site
+for leaves), in the rig's rest pose (world coordinates, the skeleton's units). Every vertex of
+a capsule is fully weighted to the bone's parent joint, so the body moves rigidly with it.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import struct
+from dataclasses import dataclass
+from pathlib import Path
+from urllib.parse import unquote
+
+import numpy as np
+import pygltflib as gl
+
+from .. import quat as Q
+from ..errors import FormatError
+from ..skeleton import Skeleton
+
+_COMPONENT = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
+_CODE = {np.dtype(v).newbyteorder("<"): k for k, v in _COMPONENT.items()}
+_N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+_JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
+EXPORT_FIX = "re-export the character from your DCC tool as glTF 2.0 binary (.glb)"
+
+
+# --------------------------------------------------------------------------------------------
+# container and accessors
+# --------------------------------------------------------------------------------------------
+@dataclass
+class Doc:
+    """A parsed file: the pygltflib document and the bytes of each buffer."""
+
+    gltf: gl.GLTF2
+    buffers: list[bytes]
+    path: Path
+
+
+def _parse_glb(data: bytes, path: Path) -> tuple[str, bytes | None]:
+    if len(data) < 20:
+        raise FormatError("GLB file is truncated (shorter than its 12-byte header and first "
+                          "chunk header)", file=path, fix=EXPORT_FIX)
+    _, version, length = struct.unpack_from("<4sII", data, 0)
+    if version != 2:
+        raise FormatError(f"GLB container version {version} is not supported",
+                          file=path, expected="glTF 2.0 (GLB version 2)", fix=EXPORT_FIX)
+    if length > len(data):
+        raise FormatError(f"GLB file is truncated: its header says {length} bytes, the file "
+                          f"has {len(data)}", file=path,
+                          fix="download or export the file again (it was cut short)")
+    json_text, blob, at = None, None, 12
+    while at + 8 <= length:
+        n, kind = struct.unpack_from("<II", data, at)
+        if at + 8 + n > length:
+            raise FormatError(f"GLB chunk at byte {at} runs past the end of the file",
+                              file=path, fix="download or export the file again")
+        chunk = data[at + 8:at + 8 + n]
+        if kind == _JSON_CHUNK and json_text is None:
+            try:
+                json_text = chunk.decode("utf-8")
+            except UnicodeDecodeError:
+                raise FormatError("GLB JSON chunk is not UTF-8 text", file=path,
+                                  fix=EXPORT_FIX) from None
+        elif kind == _BIN_CHUNK and blob is None:
+            blob = chunk
+        at += 8 + n + (-n % 4)
+    if json_text is None:
+        raise FormatError("GLB file has no JSON chunk", file=path, fix=EXPORT_FIX)
+    return json_text, blob
+
+
+def _buffer_bytes(buf: gl.Buffer, i: int, blob: bytes | None, path: Path) -> bytes:
+    if buf.uri is None:
+        if i != 0 or blob is None:
+            raise FormatError(f"buffer {i} has no uri and there is no GLB binary chunk for it",
+                              file=path, fix=EXPORT_FIX)
+        data = blob
+    elif buf.uri.startswith("data:"):
+        try:
+            data = base64.b64decode(buf.uri.split(",", 1)[1])
+        except (IndexError, ValueError):
+            raise FormatError(f"buffer {i}: malformed data URI", file=path,
+                              fix=EXPORT_FIX) from None
+    else:
+        ext = path.parent / unquote(buf.uri)
+        try:
+            data = ext.read_bytes()
+        except OSError:
+            raise FormatError(f"buffer {i}: external file {buf.uri!r} not found next to the "
+                              ".gltf", file=path,
+                              fix="keep the .bin file beside the .gltf, or export as .glb"
+                              ) from None
+    if len(data) < (buf.byteLength or 0):
+        raise FormatError(f"buffer {i} is truncated: {len(data)} of {buf.byteLength} bytes",
+                          file=path, fix="download or export the file again")
+    return data
+
+
+def load(path) -> Doc:
+    """Parse a .glb/.vrm (GLB container) or .gltf (JSON) file; FormatError when it is not."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise FormatError(f"cannot read the file: {e.strerror or e}", file=path,
+                          fix="check the path and the file's permissions") from None
+    if data[:4] == b"glTF":
+        json_text, blob = _parse_glb(data, path)
+    else:
+        blob = None
+        try:
+            json_text = data.decode("utf-8-sig")
+        except UnicodeDecodeError:
+            json_text = None
+    raw = None
+    if json_text is not None:
+        try:
+            raw = json.loads(json_text)
+        except json.JSONDecodeError as e:
+            if data[:4] == b"glTF":
+                raise FormatError(f"GLB JSON chunk is not valid JSON ({e.msg})", file=path,
+                                  fix=EXPORT_FIX) from None
+    if not isinstance(raw, dict) or not isinstance(raw.get("asset"), dict):
+        raise FormatError("not a glTF file (neither a GLB container starting with 'glTF' nor "
+                          "glTF JSON with an 'asset' object)", file=path,
+                          expected="a glTF 2.0 .glb, .gltf or .vrm file",
+                          fix=EXPORT_FIX + ", or check that the right file was given")
+    version = str(raw["asset"].get("version", ""))
+    if not version.startswith("2"):
+        raise FormatError(f"glTF version {version or '?'} is not supported", file=path,
+                          expected="glTF 2.0", fix=EXPORT_FIX)
+    try:
+        doc = gl.GLTF2.gltf_from_json(json_text)
+    except Exception as e:  # pygltflib raises whatever its decoder meets
+        raise FormatError(f"glTF JSON does not follow the glTF 2.0 schema ({e})", file=path,
+                          fix=EXPORT_FIX) from None
+    buffers = [_buffer_bytes(b, i, blob, path) for i, b in enumerate(doc.buffers)]
+    return Doc(doc, buffers, path)
+
+
+def accessor(doc: Doc, index: int) -> np.ndarray:
+    """Accessor ``index`` as an array ``(count, components)``; float64 for float and
+    normalised accessors, the stored integer type otherwise. Handles byteOffset, byteStride,
+    matrix column padding and sparse substitution."""
+    g = doc.gltf
+    try:
+        acc = g.accessors[index]
+        dtype = np.dtype(_COMPONENT[acc.componentType])
+        n = _N[acc.type]
+    except (IndexError, KeyError, TypeError):
+        raise FormatError(f"accessor {index} is missing or has an unknown type", file=doc.path,
+                          fix=EXPORT_FIX) from None
+    count, size = acc.count, dtype.itemsize
+    if acc.type.startswith("MAT"):
+        rows = int(acc.type[3])
+        col = rows * size + (-(rows * size) % 4)  # columns start on 4-byte boundaries
+        shape, strides, elem = (count, rows, rows), [0, col, size], col * rows
+    else:
+        shape, strides, elem = (count, n), [0, size], n * size
+    if acc.bufferView is None:
+        out = np.zeros((count, n), dtype)
+    else:
+        bv = g.bufferViews[acc.bufferView]
+        buf = doc.buffers[bv.buffer]
+        start = (bv.byteOffset or 0) + (acc.byteOffset or 0)
+        stride = bv.byteStride or elem
+        end = start + stride * (count - 1) + elem if count else start
+        if end > (bv.byteOffset or 0) + bv.byteLength or end > len(buf):
+            raise FormatError(f"accessor {index} reads past the end of its bufferView",
+                              file=doc.path, fix=EXPORT_FIX)
+        strides[0] = stride
+        out = np.ndarray(shape, dtype, buffer=buf, offset=start, strides=tuple(strides))
+        out = out.reshape(count, n).copy()
+    if acc.sparse is not None and acc.sparse.count:
+        sp = acc.sparse
+        ivw, vvw = g.bufferViews[sp.indices.bufferView], g.bufferViews[sp.values.bufferView]
+        idx = np.frombuffer(doc.buffers[ivw.buffer], np.dtype(_COMPONENT[sp.indices.componentType]),
+                            sp.count, (ivw.byteOffset or 0) + (sp.indices.byteOffset or 0))
+        val = np.frombuffer(doc.buffers[vvw.buffer], dtype, sp.count * n,
+                            (vvw.byteOffset or 0) + (sp.values.byteOffset or 0))
+        out[idx.astype(np.int64)] = val.reshape(-1, n)
+    if dtype.kind == "f":
+        return out.astype(np.float64)
+    if acc.normalized:
+        top = float(np.iinfo(dtype).max)
+        return np.maximum(out / top, -1.0)
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# animation channels
+# --------------------------------------------------------------------------------------------
+def sample_channel(t_key: np.ndarray, values: np.ndarray, t: np.ndarray, interp: str,
+                   rotation: bool) -> np.ndarray:
+    """Channel values at times ``t`` (held before the first / after the last key)."""
+    K = t_key.size
+    if interp == "CUBICSPLINE":
+        v3 = values.reshape(K, 3, -1)
+        v, a_in, b_out = v3[:, 1], v3[:, 0], v3[:, 2]
+    else:
+        v = values.reshape(K, -1)
+    if rotation:
+        v = v[:, [3, 0, 1, 2]]
+    if K == 1:
+        out = np.repeat(v[:1], t.size, axis=0)
+    elif interp == "STEP":
+        out = v[np.clip(np.searchsorted(t_key, t, "right") - 1, 0, K - 1)]
+    else:
+        i = np.clip(np.searchsorted(t_key, t, "right") - 1, 0, K - 2)
+        dt = t_key[i + 1] - t_key[i]
+        u = np.clip((t - t_key[i]) / np.where(dt > 0, dt, 1.0), 0.0, 1.0)
+        if interp == "CUBICSPLINE":
+            if rotation:
+                a_in, b_out = a_in[:, [3, 0, 1, 2]], b_out[:, [3, 0, 1, 2]]
+            u2, u3 = u * u, u * u * u
+            h = np.stack((2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * dt, -2 * u3 + 3 * u2,
+                          (u3 - u2) * dt), axis=-1)[..., None]
+            out = h[:, 0] * v[i] + h[:, 1] * b_out[i] + h[:, 2] * v[i + 1] + h[:, 3] * a_in[i + 1]
+        elif rotation:
+            out = Q.slerp(v[i], v[i + 1], u)
+        else:
+            out = v[i] + u[:, None] * (v[i + 1] - v[i])
+    return Q.normalize(out) if rotation else out
+
+
+# --------------------------------------------------------------------------------------------
+# writing
+# --------------------------------------------------------------------------------------------
+class Packer:
+    """Appends arrays to the binary of buffer 0 as new bufferViews and accessors."""
+
+    def __init__(self, g: gl.GLTF2, blob: bytearray):
+        self.g, self.blob = g, blob
+
+    def add(self, array, type_: str, *, target: int | None = None, minmax: bool = False) -> int:
+        a = np.ascontiguousarray(array)
+        a = a.astype(a.dtype.newbyteorder("<"), copy=False)
+        self.blob.extend(b"\0" * (-len(self.blob) % 4))
+        self.g.bufferViews.append(gl.BufferView(buffer=0, byteOffset=len(self.blob),
+                                                byteLength=a.nbytes, target=target))
+        self.blob.extend(a.tobytes())
+        flat = a.reshape(a.shape[0], -1)
+        acc = gl.Accessor(bufferView=len(self.g.bufferViews) - 1,
+                          componentType=_CODE[a.dtype], count=int(a.shape[0]), type=type_)
+        if minmax:
+            acc.min = [v.item() for v in flat.min(axis=0)]
+            acc.max = [v.item() for v in flat.max(axis=0)]
+        self.g.accessors.append(acc)
+        return len(self.g.accessors) - 1
+
+
+def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
+    g.buffers[0].byteLength = len(blob)
+    if path.suffix.lower() == ".gltf":
+        g.buffers[0].uri = ("data:application/octet-stream;base64,"
+                            + base64.b64encode(bytes(blob)).decode("ascii"))
+        path.write_text(g.gltf_to_json(), encoding="utf-8")
+        return
+    g.buffers[0].uri = None
+    js = g.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
+    js += b" " * (-len(js) % 4)
+    bin_ = bytes(blob) + b"\0" * (-len(blob) % 4)
+    chunks = struct.pack("<II", len(js), _JSON_CHUNK) + js
+    if bin_:
+        chunks += struct.pack("<II", len(bin_), _BIN_CHUNK) + bin_
+    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
+
+
+def xyzw(q: np.ndarray) -> np.ndarray:
+    """glTF order x, y, z, w from w-first quaternions."""
+    return np.asarray(q, float)[..., [1, 2, 3, 0]]
+
+
+def new_document(sk: Skeleton):
+    """A glTF with a node per joint under an armature node, a skin and a capsule body."""
+    J = sk.n_joints
+    g = gl.GLTF2(asset=gl.Asset(version="2.0", generator="imurig"))
+    g.buffers.append(gl.Buffer(byteLength=0))
+    blob = bytearray()
+    pk = Packer(g, blob)
+    roots = [int(j) for j in np.nonzero(sk.parents < 0)[0]]
+    g.nodes.append(gl.Node(name=sk.name, rotation=xyzw(sk.root_parent).tolist(),
+                           translation=sk.root_parent_position.tolist(),
+                           children=[1 + j for j in roots]))
+    for j in range(J):
+        g.nodes.append(gl.Node(name=sk.names[j], rotation=xyzw(sk.rest_local[j]).tolist(),
+                               translation=sk.offsets[j].tolist(),
+                               children=[1 + c for c in sk.children(j)] or None))
+    M = np.zeros((J, 4, 4))
+    M[:, :3, :3] = Q.to_matrix(sk.rest_world())
+    M[:, :3, 3] = sk.rest_positions()
+    M[:, 3, 3] = 1.0
+    ibm = np.linalg.inv(M).transpose(0, 2, 1).reshape(J, 16).astype(np.float32)
+    g.skins.append(gl.Skin(name=sk.name, joints=list(range(1, J + 1)), skeleton=0,
+                           inverseBindMatrices=pk.add(ibm, "MAT4")))
+    pos, nrm, joint, tri = body_mesh(sk)
+    if len(pos):
+        jt = np.zeros((len(pos), 4), np.uint8 if J < 256 else np.uint16)
+        jt[:, 0] = joint
+        wt = np.zeros((len(pos), 4), np.float32)
+        wt[:, 0] = 1.0
+        idx = tri.reshape(-1).astype(np.uint16 if len(pos) < 65535 else np.uint32)
+        attrs = gl.Attributes(
+            POSITION=pk.add(pos, "VEC3", target=gl.ARRAY_BUFFER, minmax=True),
+            NORMAL=pk.add(nrm, "VEC3", target=gl.ARRAY_BUFFER),
+            JOINTS_0=pk.add(jt, "VEC4", target=gl.ARRAY_BUFFER),
+            WEIGHTS_0=pk.add(wt, "VEC4", target=gl.ARRAY_BUFFER))
+        g.materials.append(gl.Material(
+            name="body", pbrMetallicRoughness=gl.PbrMetallicRoughness(
+                baseColorFactor=[0.72, 0.74, 0.78, 1.0], metallicFactor=0.0,
+                roughnessFactor=0.6)))
+        g.meshes.append(gl.Mesh(name=f"{sk.name}_body", primitives=[gl.Primitive(
+            attributes=attrs, indices=pk.add(idx, "SCALAR", target=gl.ELEMENT_ARRAY_BUFFER),
+            material=0, mode=gl.TRIANGLES)]))
+        g.nodes.append(gl.Node(name=f"{sk.name}_body", mesh=0, skin=0))
+    g.scenes.append(gl.Scene(name=sk.name, nodes=[0] + ([J + 1] if len(pos) else [])))
+    g.scene = 0
+    return g, blob, [1 + j for j in range(J)]
+
+
+# --------------------------------------------------------------------------------------------
+# capsule body
+# --------------------------------------------------------------------------------------------
+SEGMENTS = 10  # vertices around each ring
+HEMI_RINGS = 3  # rings per hemisphere (the poles are single vertices)
+RADIUS_PER_LENGTH = 0.12
+RADIUS_MIN, RADIUS_MAX = 0.02, 0.08  # in units of (rig height / 1.7 m)
+TORSO_WIDTH = 1.6
+_TORSO = {"hips", "spine", "chest", "upperChest"}
+_TORSO_CHILD = {"spine", "chest", "upperChest", "neck"}
+
+
+def _unit_capsule(segments: int = SEGMENTS, hemi: int = HEMI_RINGS):
+    """Template of a capsule along +z: unit-sphere directions ``(V, 3)``, top flags ``(V,)``
+    (1 for vertices of the top hemisphere, shifted by the bone length) and triangles ``(T, 3)``.
+
+    Vertex ``v = r · dir + L · top · ẑ``; the normal is ``dir``.
+    """
+    bottom = np.pi - 0.5 * np.pi * np.arange(1, hemi + 1) / hemi  # towards the equator
+    top = 0.5 * np.pi * np.arange(hemi, 0, -1) / hemi  # equator to near the top pole
+    theta = np.concatenate((bottom, top))
+    is_top = np.concatenate((np.zeros(hemi), np.ones(hemi)))
+    phi = 2.0 * np.pi * np.arange(segments) / segments
+    st, ct = np.sin(theta)[:, None], np.cos(theta)[:, None]
+    rings = np.stack((st * np.cos(phi), st * np.sin(phi), ct * np.ones_like(phi)),
+                     axis=-1).reshape(-1, 3)
+    dirs = np.concatenate(([[0.0, 0.0, -1.0]], rings, [[0.0, 0.0, 1.0]]))
+    flags = np.concatenate(([0.0], np.repeat(is_top, segments), [1.0]))
+    n_rings = theta.size
+    s = np.arange(segments)
+    s1 = (s + 1) % segments
+    first, last = 1, 1 + (n_rings - 1) * segments
+    pole_top = 1 + n_rings * segments
+    # counter-clockwise seen from outside
+    tris = [np.stack((np.zeros(segments, int), first + s1, first + s), axis=-1)]
+    r = np.arange(n_rings - 1)[:, None]
+    a = 1 + r * segments + s  # ring r
+    b = a + segments  # ring r + 1 (higher)
+    a1 = 1 + r * segments + s1
+    b1 = a1 + segments
+    tris.append(np.stack((a, a1, b1), axis=-1).reshape(-1, 3))
+    tris.append(np.stack((a, b1, b), axis=-1).reshape(-1, 3))
+    tris.append(np.stack((np.full(segments, pole_top), last + s, last + s1), axis=-1))
+    return dirs, flags, np.concatenate(tris)
+
+
+def _bones(skeleton: Skeleton):
+    """Bone list: parent joint, start and end positions (world, rest pose)."""
+    pos = skeleton.rest_positions()
+    world = skeleton.rest_world()
+    parents = skeleton.parents
+    kids = np.nonzero(parents >= 0)[0]
+    joint = list(parents[kids])
+    start = list(pos[parents[kids]])
+    end = list(pos[kids])
+    for j, tip in skeleton.end_sites.items():
+        joint.append(j)
+        start.append(pos[j])
+        end.append(pos[j] + Q.rotate(world[j], np.asarray(tip, float)))
+    return np.asarray(joint, dtype=np.int64), np.reshape(start, (-1, 3)), np.reshape(end, (-1, 3))
+
+
+def body_mesh(skeleton: Skeleton):
+    """Capsule body of ``skeleton`` in its rest pose.
+
+    Returns ``positions`` (V, 3) float32, ``normals`` (V, 3) float32, ``joints`` (V,) int
+    (the joint each vertex is bound to) and ``indices`` (T, 3) int, counter-clockwise.
+    """
+    joint, start, end = _bones(skeleton)
+    d = end - start
+    L = np.linalg.norm(d, axis=-1)
+    keep = L > 1e-9
+    joint, start, d, L = joint[keep], start[keep], d[keep], L[keep]
+    if joint.size == 0:
+        return (np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32),
+                np.zeros(0, np.int64), np.zeros((0, 3), np.int64))
+    pos = skeleton.rest_positions()
+    extent = float(np.max(np.ptp(pos, axis=0))) if len(pos) > 1 else 1.0
+    unit = extent / 1.7 if extent > 1e-9 else 1.0
+    r = np.clip(RADIUS_PER_LENGTH * L, RADIUS_MIN * unit, RADIUS_MAX * unit)
+    bone_of = skeleton.bone_of_joint()
+    kid_bone = {}
+    for c in range(skeleton.n_joints):
+        if skeleton.parents[c] >= 0:
+            kid_bone.setdefault(int(skeleton.parents[c]), []).append(bone_of.get(c))
+    torso = np.array([bone_of.get(int(j)) in _TORSO and
+                      any(b in _TORSO_CHILD for b in kid_bone.get(int(j), []))
+                      for j in joint])
+    r = np.where(torso, r * TORSO_WIDTH, r)
+
+    dirs, flags, tris = _unit_capsule()
+    q = Q.between_vectors(np.array([0.0, 0.0, 1.0]), d)  # (B, 4): +z onto the bone
+    local = r[:, None, None] * dirs[None] + (L[:, None] * flags[None])[..., None] \
+        * np.array([0.0, 0.0, 1.0])
+    positions = start[:, None, :] + Q.rotate(q[:, None, :], local)
+    normals = Q.rotate(q[:, None, :], np.broadcast_to(dirs, local.shape))
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    V = dirs.shape[0]
+    indices = tris[None] + (np.arange(joint.size) * V)[:, None, None]
+    return (positions.reshape(-1, 3).astype(np.float32),
+            normals.reshape(-1, 3).astype(np.float32),
+            np.repeat(joint, V), indices.reshape(-1, 3))

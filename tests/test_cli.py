@@ -85,6 +85,14 @@ def test_csv_output_in_unity_frame(tmp_path, recording):
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1, atol=1e-6)
 
 
+def test_bvh_channel_order_option(tmp_path, recording):
+    out = tmp_path / "a.bvh"
+    r = imurig("retarget", recording, "--rig", "a", "--heading", "40", "--bvh-order", "yxz",
+               "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert "CHANNELS 3 Yrotation Xrotation Zrotation" in out.read_text()
+
+
 def error_of(r):
     assert r.returncode == 2, (r.returncode, r.stdout, r.stderr)
     assert "Traceback" not in r.stderr

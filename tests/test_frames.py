@@ -7,19 +7,8 @@ from scipy.spatial.transform import Rotation
 from imurig import frames as fr
 from imurig.errors import ImuRigError
 
-# Rows: the frame's x, y, z axes in the reference frame (x forward/north, y left/west, z up),
-# written independently of frames.py from each convention's definition.
-BY_HAND = {
-    "xsens-nwu": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
-    "enu": [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
-    "ned": [[1, 0, 0], [0, -1, 0], [0, 0, -1]],
-    "unity": [[0, -1, 0], [0, 0, 1], [1, 0, 0]],
-    "unreal": [[1, 0, 0], [0, -1, 0], [0, 0, 1]],
-    "blender": [[0, 1, 0], [-1, 0, 0], [0, 0, 1]],
-    "gltf": [[0, 1, 0], [0, 0, 1], [1, 0, 0]],
-    "bvh": [[0, 1, 0], [0, 0, 1], [1, 0, 0]],
-    "opensim": [[1, 0, 0], [0, 0, 1], [0, -1, 0]],
-}
+from .conftest import AXES_BY_HAND as BY_HAND
+
 HANDED = {"unity": "left", "unreal": "left"}
 
 

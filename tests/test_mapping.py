@@ -12,17 +12,8 @@ from imurig.recording import Recording
 from imurig.rigs import builtin_rig
 from imurig.skeleton import Skeleton
 
-# frame axes in the reference frame (x forward/north, y left/west, z up), by hand
-AXES = {
-    "xsens-nwu": [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
-    "enu": [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
-    "ned": [[1, 0, 0], [0, -1, 0], [0, 0, -1]],
-    "unity": [[0, -1, 0], [0, 0, 1], [1, 0, 0]],
-    "unreal": [[1, 0, 0], [0, -1, 0], [0, 0, 1]],
-    "blender": [[0, 1, 0], [-1, 0, 0], [0, 0, 1]],
-    "gltf": [[0, 1, 0], [0, 0, 1], [1, 0, 0]],
-    "opensim": [[1, 0, 0], [0, 0, 1], [0, -1, 0]],
-}
+from .conftest import AXES_BY_HAND as AXES
+
 EARTH = ["xsens-nwu", "enu", "ned"]
 TARGET = ["unity", "unreal", "blender", "gltf", "opensim"]
 # a small humanoid in the reference frame: name, parent, position (x fwd, y left, z up)

@@ -40,7 +40,7 @@ def _cmd_retarget(args) -> int:
     rig = load_rig(args.rig)
     anim = retarget(rec, rig, tpose=args.tpose, heading=args.heading,
                     target_frame=args.target_frame, interpolate=args.interpolate)
-    anim.save(out)
+    anim.save(out, **({"order": args.bvh_order.upper()} if out.suffix.lower() == ".bvh" else {}))
     r = anim.report
     if rig.rest_pose_kind() != "T-pose":
         print(f"warning: the rig's rest pose is {rig.rest_pose_kind()} (arms at "
@@ -125,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--target-frame", help="frame of the output rotations (default: the rig's)")
     r.add_argument("--interpolate", action="store_true",
                    help="spread motion over joints between two sensors (spine)")
+    r.add_argument("--bvh-order", default="ZXY", choices=["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"],
+                   type=str.upper, help="BVH rotation channel order (default ZXY: Zrotation "
+                                        "Xrotation Yrotation)")
     r.add_argument("-o", "--output", required=True, help="output .bvh, .glb or .csv")
     r.set_defaults(func=_cmd_retarget)
 

@@ -6,8 +6,10 @@ Frames: ``G`` the recording's earth frame, ``S`` a sensor, ``W`` the rig's world
 2. ``Δ_W = H ⊗ (C_WG Δ_G C_WGᵀ) ⊗ H*``: basis change G -> W (:mod:`imurig.frames`) and the
    heading yaw ``H`` about W's up that turns the subject's facing at ``t0`` onto the
    character's own forward (:meth:`Skeleton.facing`).
-3. ``q_WJ(t) = Δ_W(t) ⊗ q_WJ(rest)`` for joints with a sensor; the others follow their
-   parent rigidly (or are interpolated between two sensored joints along a chain).
+3. ``q_WJ(t) = Δ_W(t) ⊗ q_WJ(T)`` for joints with a sensor, ``q_WJ(T)`` the rig's canonical
+   T-pose (:meth:`Skeleton.tpose_world`: its rest pose unless that is not a T-pose); the
+   others keep their T-pose rotation relative to their parent (or are interpolated between
+   two sensored joints along a chain).
 4. ``q_PJ(t) = q_WP(t)* ⊗ q_WJ(t)``.
 
 The rig's rest pose must be a T-pose facing its forward; the subject stands in one at ``t0``.
@@ -266,7 +268,8 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     delta_W = fr.convert_quat_by(delta_G, fr.matrix(sk.frame, recording.frame))
     delta_W = Q.mul(Q.mul(H, delta_W), Q.conj(H))
 
-    rest_world = sk.rest_world()
+    ref_world = sk.tpose_world()  # the rig's canonical T-pose (its rest pose, if it is one)
+    ref_local = sk.local_from_world(ref_world)
     N, J = recording.n_frames, sk.n_joints
     sensored = np.zeros(J, bool)
     sensored[joints] = True
@@ -277,10 +280,10 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     world = np.empty((N, J, 4))
     for j, p in enumerate(sk.parents):
         if j in delta_of:
-            world[:, j] = Q.mul(delta_of[j], rest_world[j])
+            world[:, j] = Q.mul(delta_of[j], ref_world[j])
         else:
             parent = sk.root_parent if p < 0 else world[:, p]
-            world[:, j] = Q.mul(parent, sk.rest_local[j])
+            world[:, j] = Q.mul(parent, ref_local[j])
     local = Q.continuous(sk.local_from_world(world), axis=0)
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}

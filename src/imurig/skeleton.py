@@ -29,7 +29,9 @@ class Skeleton:
     children, ``rest_local`` (J, 4) ``q_PJ``, ``offsets`` (J, 3), ``frame`` the world frame
     name, ``humanoid`` canonical bone -> joint index, ``root_parent`` (4,) ``q_W,root-parent``,
     ``root_parent_position`` (3,), ``end_sites`` joint index -> (3,) tip offset (for BVH),
-    ``source`` what the writers need to reproduce the original file (``kind``, ``path``...).
+    ``source`` what the writers need to reproduce the original file (``kind``, ``path``...),
+    ``tpose_correction`` (J, 4) or None: world-frame rotations ``c_j`` that bring the rest pose
+    to the canonical T-pose, ``q_WJ(T) = c_j ⊗ q_WJ(rest)`` (None: the rest pose is one).
     """
 
     names: list[str]
@@ -43,6 +45,7 @@ class Skeleton:
     end_sites: dict[int, np.ndarray] = field(default_factory=dict)
     name: str = "rig"
     source: dict = field(default_factory=dict)
+    tpose_correction: np.ndarray | None = None
 
     def __post_init__(self):
         self.names = list(self.names)
@@ -125,6 +128,17 @@ class Skeleton:
         """Rest world rotations ``q_WJ(rest)`` (J, 4)."""
         return self.fk(self.rest_local)
 
+    def tpose_world(self) -> np.ndarray:
+        """World rotations ``q_WJ(T)`` (J, 4) of the canonical T-pose the mapper refers to."""
+        rest = self.rest_world()
+        if self.tpose_correction is None:
+            return rest
+        return Q.mul(self.tpose_correction, rest)
+
+    def tpose_local(self) -> np.ndarray:
+        """Local rotations (J, 4) of the canonical T-pose."""
+        return self.local_from_world(self.tpose_world())
+
     def rest_positions(self) -> np.ndarray:
         """Rest world positions (J, 3)."""
         return self.positions(self.rest_local)
@@ -203,6 +217,8 @@ class Skeleton:
             root_parent_position=C @ self.root_parent_position,
             end_sites={j: C @ v for j, v in self.end_sites.items()},
             frame=fr.get(name).name,
+            tpose_correction=None if self.tpose_correction is None
+            else fr.convert_quat_by(self.tpose_correction, C),
         )
 
     def summary(self) -> dict:

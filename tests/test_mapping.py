@@ -191,3 +191,18 @@ def test_vertical_heading_axis_is_refused():
     up_S = Rotation.from_quat(rec.q_GS[0, 0], scalar_first=True).inv().apply([0, 0, 1])
     with pytest.raises(MappingError, match="from horizontal"):
         retarget(rec, builtin_rig("a"), heading="pelvis:{},{},{}".format(*up_S))
+
+
+def test_tpose_from_a_separate_calibration_recording():
+    D, rec, _ = scenario("ned", 75.0, 21)
+    calib = Recording(rec.times[:1], rec.sensors, rec.q_GS[:1], frame="ned", bones=rec.bones)
+    trial = Recording(rec.times[1:], rec.sensors, rec.q_GS[1:], frame="ned", bones=rec.bones)
+    anim = retarget(trial, builtin_rig("b"), heading=75.0, tpose=calib)
+    assert max_error_deg(anim, D[1:], "gltf") < 1e-6
+    # the calibration may be written in another earth frame
+    C = np.array(AXES["enu"]) @ np.array(AXES["ned"]).T
+    calib_enu = Recording(calib.times, calib.sensors, q(Rotation.from_matrix(
+        C @ Rotation.from_quat(calib.q_GS[0], scalar_first=True).as_matrix() @ C.T))[None],
+        frame="enu", bones=rec.bones)
+    anim = retarget(trial, builtin_rig("a"), heading=75.0, tpose=(calib_enu, 0.0))
+    assert max_error_deg(anim, D[1:], "gltf") < 1e-6

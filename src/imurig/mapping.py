@@ -112,6 +112,20 @@ def _tpose_index(times: np.ndarray, tpose) -> np.ndarray:
     return sel
 
 
+def _reference(q, held, times, tpose, names, source):
+    """T-pose orientations ``q_GS(t0)`` (S, 4): one sample, or the mean of a window's valid
+    samples; returns them with the window's frame indices."""
+    win = _tpose_index(times, tpose)
+    if np.any(held[win].all(axis=0)):
+        bad = np.array(names)[held[win].all(axis=0)]
+        raise MappingError("no valid sample in the T-pose window for " + ", ".join(bad),
+                           file=source, fix="choose another --tpose time")
+    if win.size == 1:
+        return q[win[0]], win
+    return np.stack([Q.mean(q[win][~held[win][:, k], k], axis=0)
+                     for k in range(q.shape[1])]), win
+
+
 def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
                 G: str, W: str, forward_W: np.ndarray) -> tuple[np.ndarray, dict]:
     """Yaw ``H`` (4,) about W's up that turns the subject's facing onto ``forward_W``.
@@ -211,7 +225,8 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
 
     ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
     id -> canonical bone overriding ``recording.bones``; ``tpose`` None (first sample), a time
-    in seconds or a window ``(t0, t1)`` / ``"t0:t1"`` averaged with :func:`quat.mean`;
+    in seconds or a window ``(t0, t1)`` / ``"t0:t1"`` averaged with :func:`quat.mean`, or a
+    separate calibration :class:`Recording` (its first sample) or ``(Recording, time|window)``;
     ``heading`` a :class:`Heading` spec, default ``"pelvis:+x"`` (the pelvis sensor's +x points
     forward at the T-pose); ``target_frame`` the frame of the output (default the rig's own);
     ``interpolate`` spreads the motion over unsensored joints between two sensored ones.
@@ -251,15 +266,24 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         raise MappingError("sensor(s) " + ", ".join(np.array(names)[never]) + " have no "
                            "valid sample", file=recording.source,
                            fix="remove them from the map or fix the recording")
-    win = _tpose_index(recording.times, tpose)
-    if np.any(held[win].all(axis=0)):
-        bad = np.array(names)[held[win].all(axis=0)]
-        raise MappingError("no valid sample in the T-pose window for " + ", ".join(bad),
-                           file=recording.source, fix="choose another --tpose time")
-    if win.size == 1:
-        q0 = q[win[0]]
-    else:  # mean of the valid samples of each sensor in the window
-        q0 = np.stack([Q.mean(q[win][~held[win][:, k], k], axis=0) for k in range(len(cols))])
+    calib = recording
+    if isinstance(tpose, Recording):
+        calib, tpose = tpose, None
+    elif isinstance(tpose, tuple) and tpose and isinstance(tpose[0], Recording):
+        calib, tpose = tpose[0], tpose[1]
+    if calib is recording:
+        q0, win = _reference(q, held, recording.times, tpose, names, recording.source)
+    else:
+        missing = [s for s in names if s not in calib.sensors]
+        if missing:
+            raise MappingError("the T-pose recording has no sensor " + ", ".join(missing),
+                               file=calib.source, fix="calibrate with a recording of the "
+                                                      "same sensors")
+        cq = calib.q_GS[:, [calib.sensors.index(s) for s in names]]
+        cq = fr.convert_quat(cq, calib.frame, recording.frame)
+        cq, cheld = _fill_missing(cq)
+        q0, win = _reference(cq, cheld, calib.times, tpose, names, calib.source)
+        report["tpose_recording"] = calib.source
 
     H, hrep = heading_yaw(q0, bone_list, Heading.parse(heading), recording.frame, sk.frame,
                           sk.facing())

@@ -25,6 +25,8 @@ def register(sub) -> None:
     r.add_argument("--rig", required=True, help="rig file (.glb .gltf .vrm .bvh) or built-in a/b")
     r.add_argument("--map", help="TOML map: frame = \"...\" and [sensors] \"<id>\" = \"<bone>\"")
     r.add_argument("--tpose", help="T-pose time in s or window T0:T1 (default: first sample)")
+    r.add_argument("--calibration", metavar="FILE",
+                   help="take the T-pose from this recording (--tpose then applies to it)")
     r.add_argument("--heading", default="pelvis:+x",
                    help="pelvis:+x style sensor axis pointing forward, or degrees (default "
                         "pelvis:+x)")
@@ -55,10 +57,14 @@ def run(args) -> int:
     from ..rigs import load_rig
 
     out = Path(args.output)
-    check_output(out, [args.recording, args.rig, args.map])
+    check_output(out, [args.recording, args.rig, args.map, args.calibration])
     rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map)
     rig = load_rig(args.rig)
-    anim = retarget(rec, rig, tpose=args.tpose, heading=args.heading,
+    tpose = args.tpose
+    if args.calibration:
+        calib = read_recording(args.calibration, frame=args.frame, sensor_map=args.map)
+        tpose = (calib, args.tpose)
+    anim = retarget(rec, rig, tpose=tpose, heading=args.heading,
                     target_frame=args.target_frame, interpolate=args.interpolate)
     anim.save(out, **({"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}))
     r = anim.report

@@ -218,6 +218,72 @@ def _subtree_has(sk: Skeleton, j: int, mask: np.ndarray) -> bool:
     return False
 
 
+@dataclass(frozen=True)
+class Mapper:
+    """The mapping of one calibrated session: sensor orientations ``q_GS`` (..., S, 4) in
+    earth frame G -> the rig's local rotations ``q_PJ`` (..., J, 4), steps 1-4 of the module
+    docstring with everything that does not depend on time precomputed.
+
+    Every joint's world rotation is ``Δ_src(j) ⊗ q_WJ(T)``: its own sensor's ``Δ_W``, that of
+    the nearest driven ancestor (a rigid follower), a slerp between two sensors (interpolated
+    chains) or identity; so one call is a few array operations over all joints and frames,
+    with no Python loop, for the offline path and the live one alike.
+    """
+
+    skeleton: Skeleton
+    q0_conj: np.ndarray   # (S, 4) q_GS(t0)*
+    C_WG: np.ndarray      # (3, 3) basis change G -> W
+    H: np.ndarray         # (4,) heading yaw in W
+    src_a: np.ndarray     # (J,) index into [identity] + sensors
+    src_b: np.ndarray     # (J,) second source for interpolated joints (== src_a otherwise)
+    weight: np.ndarray    # (J,) slerp weight from src_a to src_b
+    ref_world: np.ndarray  # (J, 4) q_WJ(T)
+
+    @classmethod
+    def build(cls, sk: Skeleton, joints, q0_GS: np.ndarray, G: str, H: np.ndarray, *,
+              interpolate: bool = False) -> Mapper:
+        """``joints`` (S,) the joint each sensor drives; ``q0_GS`` (S, 4) its T-pose sample."""
+        J = sk.n_joints
+        sensored = np.zeros(J, bool)
+        sensored[list(joints)] = True
+        sensor_of = {j: k + 1 for k, j in enumerate(joints)}  # 0 is the identity
+        chain = {}
+        if interpolate:
+            chain = {j: (sensor_of[a], sensor_of[d], w) for j, a, d, w in _chains(sk, sensored)}
+        src_a, src_b, weight = np.zeros(J, int), np.zeros(J, int), np.zeros(J)
+        for j, p in enumerate(sk.parents):  # once per rig, not per frame
+            if j in sensor_of:
+                src_a[j] = src_b[j] = sensor_of[j]
+            elif j in chain:
+                src_a[j], src_b[j], weight[j] = chain[j]
+            elif p >= 0:
+                src_a[j], src_b[j], weight[j] = src_a[p], src_b[p], weight[p]
+        return cls(skeleton=sk, q0_conj=Q.conj(np.asarray(q0_GS, float)),
+                   C_WG=fr.matrix(sk.frame, G), H=np.asarray(H, float), src_a=src_a,
+                   src_b=src_b, weight=weight, ref_world=sk.tpose_world())
+
+    def delta_W(self, q_GS: np.ndarray) -> np.ndarray:
+        """``Δ_W`` (..., S, 4): each sensor's rotation since the T-pose, in the rig's world."""
+        delta_G = Q.mul(q_GS, self.q0_conj)
+        delta_W = fr.convert_quat_by(delta_G, self.C_WG)
+        return Q.mul(Q.mul(self.H, delta_W), Q.conj(self.H))
+
+    def world(self, q_GS: np.ndarray) -> np.ndarray:
+        """World rotations ``q_WJ`` (..., J, 4) of every joint."""
+        d = self.delta_W(q_GS)
+        ext = np.concatenate((np.broadcast_to(Q.IDENTITY, d.shape[:-2] + (1, 4)), d), axis=-2)
+        delta = ext[..., self.src_a, :]
+        mixed = self.src_a != self.src_b
+        if np.any(mixed):
+            delta[..., mixed, :] = Q.slerp(delta[..., mixed, :], ext[..., self.src_b[mixed], :],
+                                           self.weight[mixed])
+        return Q.mul(delta, self.ref_world)
+
+    def local(self, q_GS: np.ndarray) -> np.ndarray:
+        """Local rotations ``q_PJ`` (..., J, 4), what a rig file stores."""
+        return self.skeleton.local_from_world(self.world(q_GS))
+
+
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
              tpose=None, heading=DEFAULT_HEADING, target_frame: str | None = None,
              interpolate: bool = False) -> Animation:
@@ -292,23 +358,8 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     delta_W = fr.convert_quat_by(delta_G, fr.matrix(sk.frame, recording.frame))
     delta_W = Q.mul(Q.mul(H, delta_W), Q.conj(H))
 
-    ref_world = sk.tpose_world()  # the rig's canonical T-pose (its rest pose, if it is one)
-    ref_local = sk.local_from_world(ref_world)
-    N, J = recording.n_frames, sk.n_joints
-    sensored = np.zeros(J, bool)
-    sensored[joints] = True
-    delta_of = {j: delta_W[:, k] for k, j in enumerate(joints)}
-    if interpolate:
-        for j, a, d, w in _chains(sk, sensored):
-            delta_of[j] = Q.slerp(delta_of.get(a, Q.identity()), delta_of[d], w)
-    world = np.empty((N, J, 4))
-    for j, p in enumerate(sk.parents):
-        if j in delta_of:
-            world[:, j] = Q.mul(delta_of[j], ref_world[j])
-        else:
-            parent = sk.root_parent if p < 0 else world[:, p]
-            world[:, j] = Q.mul(parent, ref_local[j])
-    local = Q.continuous(sk.local_from_world(world), axis=0)
+    mapper = Mapper.build(sk, joints, q0, recording.frame, H, interpolate=interpolate)
+    local = Q.continuous(mapper.local(q), axis=0)
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
     report["tpose_frames"] = [int(win[0]), int(win[-1])]

@@ -218,6 +218,35 @@ def _subtree_has(sk: Skeleton, j: int, mask: np.ndarray) -> bool:
     return False
 
 
+def assign_sensors(sensors: list[str], bones: dict[str, str], sk: Skeleton, source=None):
+    """Which sensors drive which joints: returns (sensor columns, joint indices, sensor ids,
+    bone names, report). Sensors without a bone or whose bone the rig lacks are reported."""
+    used = [(i, s, bones[s]) for i, s in enumerate(sensors) if s in bones]
+    if not used:
+        raise MappingError(
+            "no sensor is assigned to a bone", file=source,
+            expected="sensor columns named after bones (hips, rightUpperArm, ...) or a map",
+            fix="name the columns after bones, or pass --map MAP.toml with a [sensors] table")
+    report: dict = {"unmapped_sensors": [s for s in sensors if s not in bones]}
+    cols, joints, names, bone_list = [], [], [], []
+    for i, s, b in used:
+        if b not in sk.humanoid:
+            report.setdefault("bones_not_in_rig", []).append(b)
+            continue
+        if sk.humanoid[b] in joints:
+            raise MappingError(f"two sensors drive the bone {b!r}", file=source,
+                               fix="assign each bone one sensor")
+        cols.append(i)
+        joints.append(sk.humanoid[b])
+        names.append(s)
+        bone_list.append(b)
+    if not cols:
+        raise MappingError("none of the sensors' bones exists in the rig", file=source,
+                           expected="bones among " + ", ".join(sorted(sk.humanoid)),
+                           fix="check the rig's humanoid map with `imurig info RIG`")
+    return cols, joints, names, bone_list, report
+
+
 @dataclass(frozen=True)
 class Mapper:
     """The mapping of one calibrated session: sensor orientations ``q_GS`` (..., S, 4) in
@@ -226,18 +255,25 @@ class Mapper:
 
     Every joint's world rotation is ``Δ_src(j) ⊗ q_WJ(T)``: its own sensor's ``Δ_W``, that of
     the nearest driven ancestor (a rigid follower), a slerp between two sensors (interpolated
-    chains) or identity; so one call is a few array operations over all joints and frames,
-    with no Python loop, for the offline path and the live one alike.
+    chains) or identity. Steps 1-3 are linear in ``q_GS``, so for a single source they fold
+    into one 4x4 matrix per joint, ``A_j = R(q_WJ(T)) L(H) R(H*) K_WG R(q_GS(t0)*)``
+    (``L``/``R`` the quaternion product matrices, ``K_WG`` the basis change): one call is a
+    few array operations over all joints and frames, with no Python loop, for the offline
+    path and the live one alike.
     """
 
     skeleton: Skeleton
-    q0_conj: np.ndarray   # (S, 4) q_GS(t0)*
-    C_WG: np.ndarray      # (3, 3) basis change G -> W
-    H: np.ndarray         # (4,) heading yaw in W
-    src_a: np.ndarray     # (J,) index into [identity] + sensors
-    src_b: np.ndarray     # (J,) second source for interpolated joints (== src_a otherwise)
-    weight: np.ndarray    # (J,) slerp weight from src_a to src_b
+    A: np.ndarray          # (J, 4, 4) q_GS(src) -> q_WJ for single-source joints
+    D: np.ndarray          # (S, 4, 4) q_GS -> Δ_W per sensor (for interpolated joints)
+    src_a: np.ndarray      # (J,) index into [identity] + sensors
+    src_b: np.ndarray      # (J,) second source for interpolated joints (== src_a otherwise)
+    weight: np.ndarray     # (J,) slerp weight from src_a to src_b
     ref_world: np.ndarray  # (J, 4) q_WJ(T)
+    ref_local: np.ndarray  # (J, 4) T-pose local rotations
+    varying: np.ndarray    # (J,) bool: local rotation changes over time
+    need: np.ndarray       # joints whose world rotation the local ones need
+    B_all: np.ndarray      # GEMM blocks for all joints
+    B_need: np.ndarray     # GEMM blocks for `need`
 
     @classmethod
     def build(cls, sk: Skeleton, joints, q0_GS: np.ndarray, G: str, H: np.ndarray, *,
@@ -258,30 +294,75 @@ class Mapper:
                 src_a[j], src_b[j], weight[j] = chain[j]
             elif p >= 0:
                 src_a[j], src_b[j], weight[j] = src_a[p], src_b[p], weight[p]
-        return cls(skeleton=sk, q0_conj=Q.conj(np.asarray(q0_GS, float)),
-                   C_WG=fr.matrix(sk.frame, G), H=np.asarray(H, float), src_a=src_a,
-                   src_b=src_b, weight=weight, ref_world=sk.tpose_world())
+        C = fr.matrix(sk.frame, G)
+        K = np.eye(4)
+        K[1:, 1:] = np.linalg.det(C) * C
+        H = np.asarray(H, float)
+        D = Q.left_matrix(H) @ Q.right_matrix(Q.conj(H)) @ K \
+            @ Q.right_matrix(Q.conj(np.asarray(q0_GS, float)))            # (S, 4, 4)
+        D = np.concatenate((np.eye(4)[None], D))                          # identity source
+        ref = sk.tpose_world()
+        A = Q.right_matrix(ref) @ D[src_a]                                # (J, 4, 4)
+        # a joint driven like its parent keeps its T-pose local rotation: only the others
+        # (and their parents) need computing, so the work grows with sensors, not joints
+        par = sk.parents
+        varying = np.array([(src_a[j], src_b[j], weight[j]) != (src_a[p], src_b[p], weight[p])
+                            if p >= 0 else src_a[j] > 0 or src_b[j] > 0 for j, p in enumerate(par)])
+        need = np.unique(np.concatenate((np.nonzero(varying)[0],
+                                         par[varying][par[varying] >= 0]))).astype(int)
+        return cls(skeleton=sk, A=A, D=D, src_a=src_a, src_b=src_b, weight=weight,
+                   ref_world=ref, ref_local=sk.local_from_world(ref), varying=varying,
+                   need=need, B_all=_gemm_blocks(A, src_a, len(D)),
+                   B_need=_gemm_blocks(A[need], src_a[need], len(D)))
+
+    def _ext(self, q_GS: np.ndarray) -> np.ndarray:
+        q = np.asarray(q_GS, float)
+        one = np.broadcast_to(Q.IDENTITY, q.shape[:-2] + (1, 4))
+        return np.concatenate((one, q), axis=-2)
 
     def delta_W(self, q_GS: np.ndarray) -> np.ndarray:
         """``Δ_W`` (..., S, 4): each sensor's rotation since the T-pose, in the rig's world."""
-        delta_G = Q.mul(q_GS, self.q0_conj)
-        delta_W = fr.convert_quat_by(delta_G, self.C_WG)
-        return Q.mul(Q.mul(self.H, delta_W), Q.conj(self.H))
+        return np.einsum("sij,...sj->...si", self.D[1:], q_GS)
+
+    def _world(self, ext: np.ndarray, joints: np.ndarray, B: np.ndarray) -> np.ndarray:
+        flat = ext.reshape(ext.shape[:-2] + (-1,))
+        world = (flat @ B).reshape(ext.shape[:-2] + (len(joints), 4))
+        mixed = self.src_a[joints] != self.src_b[joints]
+        if np.any(mixed):
+            js = joints[mixed]
+            d = np.einsum("sij,...sj->...si", self.D, ext)
+            delta = Q.slerp(d[..., self.src_a[js], :], d[..., self.src_b[js], :],
+                            self.weight[js])
+            world[..., mixed, :] = Q.mul(delta, self.ref_world[js])
+        return world
 
     def world(self, q_GS: np.ndarray) -> np.ndarray:
         """World rotations ``q_WJ`` (..., J, 4) of every joint."""
-        d = self.delta_W(q_GS)
-        ext = np.concatenate((np.broadcast_to(Q.IDENTITY, d.shape[:-2] + (1, 4)), d), axis=-2)
-        delta = ext[..., self.src_a, :]
-        mixed = self.src_a != self.src_b
-        if np.any(mixed):
-            delta[..., mixed, :] = Q.slerp(delta[..., mixed, :], ext[..., self.src_b[mixed], :],
-                                           self.weight[mixed])
-        return Q.mul(delta, self.ref_world)
+        return self._world(self._ext(q_GS), np.arange(self.skeleton.n_joints), self.B_all)
 
     def local(self, q_GS: np.ndarray) -> np.ndarray:
         """Local rotations ``q_PJ`` (..., J, 4), what a rig file stores."""
-        return self.skeleton.local_from_world(self.world(q_GS))
+        ext = self._ext(q_GS)
+        world = self._world(ext, self.need, self.B_need)
+        pos = np.full(self.skeleton.n_joints, -1)
+        pos[self.need] = np.arange(len(self.need))
+        var = np.nonzero(self.varying)[0]
+        par = self.skeleton.parents[var]
+        parent = np.broadcast_to(self.skeleton.root_parent,
+                                 world.shape[:-2] + (len(var), 4)).copy()
+        has = par >= 0
+        parent[..., has, :] = world[..., pos[par[has]], :]
+        local = np.broadcast_to(self.ref_local, ext.shape[:-2] + self.ref_local.shape).copy()
+        local[..., var, :] = Q.mul(Q.conj(parent), world[..., pos[var], :])
+        return local
+
+
+def _gemm_blocks(A: np.ndarray, src: np.ndarray, n_src: int) -> np.ndarray:
+    """Block matrix ``B`` ((n_src*4), (J*4)) with ``flat(q_ext) @ B = flat(A_j q_src(j))``."""
+    J = len(src)
+    B = np.zeros((n_src, 4, J, 4))
+    B[src, :, np.arange(J), :] = np.swapaxes(A, -1, -2)
+    return B.reshape(n_src * 4, J * 4)
 
 
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
@@ -302,30 +383,8 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     bones = dict(recording.bones)
     if sensor_map:
         bones.update(resolve_bones(recording.sensors, sensor_map))
-    used = [(i, s, bones[s]) for i, s in enumerate(recording.sensors) if s in bones]
-    if not used:
-        raise MappingError(
-            "no sensor is assigned to a bone", file=recording.source,
-            expected="sensor columns named after bones (hips, rightUpperArm, ...) or a map",
-            fix="name the columns after bones, or pass --map MAP.toml with a [sensors] table")
-    report: dict = {"unmapped_sensors": [s for s in recording.sensors if s not in bones]}
-    cols, joints, names, bone_list = [], [], [], []
-    for i, s, b in used:
-        if b not in sk.humanoid:
-            report.setdefault("bones_not_in_rig", []).append(b)
-            continue
-        if sk.humanoid[b] in joints:
-            raise MappingError(f"two sensors drive the bone {b!r}", file=recording.source,
-                               fix="assign each bone one sensor")
-        cols.append(i)
-        joints.append(sk.humanoid[b])
-        names.append(s)
-        bone_list.append(b)
-    if not cols:
-        raise MappingError("none of the sensors' bones exists in the rig",
-                           file=recording.source,
-                           expected="bones among " + ", ".join(sorted(sk.humanoid)),
-                           fix="check the rig's humanoid map with `imurig info RIG`")
+    cols, joints, names, bone_list, report = assign_sensors(recording.sensors, bones, sk,
+                                                            recording.source)
     q, held = _fill_missing(recording.q_GS[:, cols])
     never = ~np.any(~held, axis=0)
     if np.any(never):
@@ -354,12 +413,10 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     H, hrep = heading_yaw(q0, bone_list, Heading.parse(heading), recording.frame, sk.frame,
                           sk.facing())
     report.update(hrep)
-    delta_G = Q.mul(q, Q.conj(q0)[None])  # (N, S, 4)
-    delta_W = fr.convert_quat_by(delta_G, fr.matrix(sk.frame, recording.frame))
-    delta_W = Q.mul(Q.mul(H, delta_W), Q.conj(H))
 
     mapper = Mapper.build(sk, joints, q0, recording.frame, H, interpolate=interpolate)
-    local = Q.continuous(mapper.local(q), axis=0)
+    local = mapper.local(q)
+    local[:, mapper.varying] = Q.continuous(local[:, mapper.varying], axis=0)
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
     report["tpose_frames"] = [int(win[0]), int(win[-1])]

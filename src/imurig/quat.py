@@ -54,6 +54,20 @@ def mul(a, b) -> np.ndarray:
     )
 
 
+def left_matrix(a) -> np.ndarray:
+    """``L(a)`` (..., 4, 4) with ``a ⊗ b = L(a) @ b``."""
+    w, x, y, z = np.moveaxis(asquat(a), -1, 0)
+    m = np.stack((w, -x, -y, -z, x, w, -z, y, y, z, w, -x, z, -y, x, w), axis=-1)
+    return m.reshape(m.shape[:-1] + (4, 4))
+
+
+def right_matrix(b) -> np.ndarray:
+    """``R(b)`` (..., 4, 4) with ``a ⊗ b = R(b) @ a``."""
+    w, x, y, z = np.moveaxis(asquat(b), -1, 0)
+    m = np.stack((w, -x, -y, -z, x, w, z, -y, y, -z, w, x, z, y, -x, w), axis=-1)
+    return m.reshape(m.shape[:-1] + (4, 4))
+
+
 def conj(q) -> np.ndarray:
     """Conjugate ``q*``; for unit quaternions the inverse: ``conj(q_AB) = q_BA``."""
     q = asquat(q)

@@ -1,0 +1,99 @@
+"""``imurig live``: sensors stream in, the character moves (VMC, browser), samples recorded."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+
+EXAMPLE = """example:
+  imurig live --source udp://127.0.0.1:9000 --map suit.toml --vmc 127.0.0.1:39539
+  imurig live --source replay:walk.csv --rig character.glb --record session.csv
+  imurig live --source osc://127.0.0.1:9001 --sensors hips,rightUpperArm --tpose still:2
+
+Packets: JSON {"t": s, "sensors": {"<id>": [w,x,y,z]}} over UDP, or OSC
+/imurig/sensor s f f f f [f] (id, w, x, y, z, time); /imurig/tpose captures the T-pose.
+Type t + Enter in the terminal to capture the T-pose too (see docs/live.md)."""
+
+
+def register(sub) -> None:
+    p = sub.add_parser("live", help="stream sensors to VMC (Unity, VSeeFace) and the browser",
+                       epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--source", required=True,
+                   help="udp://HOST:PORT | osc://HOST:PORT | serial:///dev/ttyUSB0 | "
+                        "replay:FILE[?speed=N]")
+    p.add_argument("--rig", help="character for the viewer and the recorded frames")
+    p.add_argument("--map", help="sensor map (TOML): ids -> bones, earth frame")
+    p.add_argument("--sensors", help="comma-separated bone names used as sensor ids (no map)")
+    p.add_argument("--frame", help="earth frame of the incoming quaternions")
+    p.add_argument("--heading", default="pelvis:+x", help="as in imurig retarget")
+    p.add_argument("--tpose", default="still:2",
+                   help="first (the first complete sample), still:N (after N s standing "
+                        "still, default still:2) or manual (/imurig/tpose, or t + Enter)")
+    p.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", metavar="HOST:PORT",
+                   help="send VMC (default 127.0.0.1:39539)")
+    p.add_argument("--view", nargs="?", const=0, type=int, metavar="PORT",
+                   help="stream frames to the browser viewer over a WebSocket")
+    p.add_argument("--record", metavar="OUT", help="append every sample (and mapped frame)")
+    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--host", action="store_true",
+                   help="allow listening on a non-loopback address given in --source")
+    p.set_defaults(func=run)
+
+
+def _bones(args, source):
+    from ..errors import ImuRigError
+    from ..humanoid import BONES
+    from ..recording import read_sensor_map, resolve_bones
+
+    rec = getattr(source, "recording", None)
+    frame = args.frame
+    if args.map:
+        m, map_frame = read_sensor_map(args.map)
+        bones = resolve_bones(list(m), m, args.map)
+        frame = frame or map_frame
+    elif args.sensors:
+        ids = [s.strip() for s in args.sensors.split(",") if s.strip()]
+        bones = resolve_bones(ids)
+        bad = [s for s in ids if s not in bones]
+        if bad:
+            raise ImuRigError("not bone names: " + ", ".join(bad),
+                              expected=", ".join(BONES), fix="use --map for other sensor ids")
+    elif rec is not None:
+        bones = dict(rec.bones)
+    else:
+        raise ImuRigError("a network source needs to know its sensors",
+                          fix="pass --map suit.toml or --sensors hips,rightUpperArm,...")
+    if rec is not None:
+        frame = frame or rec.frame
+    return bones, frame or "xsens-nwu"
+
+
+def run(args) -> int:
+    from ..live.session import Session
+    from ..live.sinks import VMC_PORT, parse_hostport
+    from ..live.sources import open_source
+    from ..rigs import load_rig
+
+    source = open_source(args.source, host_allowed=args.host, sensor_map=args.map)
+    bones, frame = _bones(args, source)
+    mode = args.tpose
+    still = float(mode.split(":", 1)[1]) if mode.startswith("still:") else None
+    session = Session(source, bones, frame, rig=load_rig(args.rig) if args.rig else None,
+                      heading=args.heading,
+                      vmc=parse_hostport(args.vmc, VMC_PORT) if args.vmc else None,
+                      view_port=args.view, record=args.record, still_seconds=still,
+                      tpose_first=mode == "first")
+    where = getattr(source, "address", None)
+    print(f"imurig live: {args.source}" + (f" listening on {where[0]}:{where[1]}" if where else "")
+          + (f"; VMC to {session.vmc.address[0]}:{session.vmc.address[1]}" if session.vmc else "")
+          + (f"; viewer stream {session.ws.url}" if session.ws else "")
+          + (f"; recording to {args.record}" if args.record else ""), file=sys.stderr)
+    if sys.stdin is not None and sys.stdin.isatty():
+        def keys():
+            for line in sys.stdin:
+                if line.strip().lower() == "t":
+                    session.request_tpose()
+        threading.Thread(target=keys, daemon=True).start()
+    session.run(duration=args.duration)
+    return 0

@@ -1,0 +1,1 @@
+"""Live capture: sources, the online mapper, sinks (VMC, WebSocket), the recorder."""

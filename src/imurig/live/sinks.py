@@ -1,0 +1,147 @@
+"""Live sinks: VMC (OSC over UDP) to Unity/VSeeFace, WebSocket frames to the browser viewer.
+
+VMC receivers apply rotations to a *normalised* humanoid whose T-pose has identity rotation in
+every bone (Unity's Humanoid muscle space, UniVRM's normalised bones). So the VMC sink is fed
+by a mapper onto :func:`normalised_humanoid`: imurig's built-in rig ``a`` (every joint frame
+world-aligned at rest) written in Unity's left-handed frame, whose local rotations are exactly
+"world rotation relative to the T-pose, made local down the HumanBodyBones hierarchy".
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import socket
+import struct
+import threading
+
+import numpy as np
+
+from ..errors import ImuRigError
+from ..rigs import builtin_rig
+from ..skeleton import Skeleton
+
+VMC_PORT = 39539
+
+
+def normalised_humanoid() -> Skeleton:
+    """The humanoid VMC receivers drive: identity T-pose rotations, Unity frame, meters."""
+    return builtin_rig("a").in_frame("unity")
+
+
+def unity_bone_name(canonical: str) -> str:
+    """``leftUpperArm`` -> ``LeftUpperArm`` (Unity HumanBodyBones)."""
+    return canonical[0].upper() + canonical[1:]
+
+
+def parse_hostport(spec: str, default_port: int) -> tuple[str, int]:
+    host, _, port = spec.rpartition(":") if ":" in spec else (spec, "", "")
+    try:
+        return (host or "127.0.0.1"), int(port) if port else default_port
+    except ValueError:
+        raise ImuRigError(f"cannot read {spec!r} as HOST:PORT",
+                          fix="write e.g. 127.0.0.1:39539") from None
+
+
+def _pad(b: bytes) -> bytes:
+    """OSC strings: NUL-terminated, padded to a multiple of 4 bytes."""
+    return b + b"\0" * (4 - len(b) % 4)
+
+
+def _msg(address: str, tags: str, *strings: str, floats: int = 0) -> bytes:
+    """An OSC message head: address, type tags (the given ones plus ``floats`` × ``f``) and
+    the string arguments; the caller appends the packed numbers."""
+    out = _pad(address.encode()) + _pad(("," + tags + "f" * floats).encode())
+    return out + b"".join(_pad(x.encode()) for x in strings)
+
+
+class VmcSink:
+    """Sends one OSC bundle per frame: ``/VMC/Ext/Root/Pos``, ``/VMC/Ext/Bone/Pos`` per bone
+    (name, local position, local rotation x y z w in Unity's frame), ``/VMC/Ext/OK``,
+    ``/VMC/Ext/T``. Every numeric argument of the pose messages is a float (``f``)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = VMC_PORT,
+                 skeleton: Skeleton | None = None):
+        self.skeleton = skeleton or normalised_humanoid()
+        if self.skeleton.frame != "unity":
+            raise ValueError("VMC needs the skeleton in the unity frame")
+        bone_of = self.skeleton.bone_of_joint()
+        self.joints = [j for j in range(self.skeleton.n_joints) if j in bone_of]
+        self.names = [unity_bone_name(bone_of[j]) for j in self.joints]
+        self.positions = self.skeleton.offsets[self.joints].astype(float)
+        self._bone_heads = [_msg("/VMC/Ext/Bone/Pos", "s", n, floats=7) for n in self.names]
+        self.address = (host, port)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sent = 0
+
+    def bundle(self, t: float, local: np.ndarray) -> bytes:
+        """The datagram for local rotations ``q_PJ`` (J, 4) w-first of :attr:`skeleton`."""
+        root = self.skeleton.root_parent_position
+        parts = [_msg("/VMC/Ext/Root/Pos", "s", "root", floats=7)
+                 + struct.pack(">7f", root[0], root[1], root[2], 0.0, 0.0, 0.0, 1.0)]
+        q = local[self.joints]
+        vals = np.concatenate((self.positions, q[:, 1:], q[:, :1]), axis=1).astype(">f4")
+        parts += [p + v.tobytes() for p, v in zip(self._bone_heads, vals, strict=True)]
+        parts.append(_msg("/VMC/Ext/OK", "i") + struct.pack(">i", 1))  # "loaded" is an int
+        parts.append(_msg("/VMC/Ext/T", "f") + struct.pack(">f", t))
+        return b"#bundle\0" + struct.pack(">Q", 1) + b"".join(
+            struct.pack(">i", len(m)) + m for m in parts)
+
+    def send(self, t: float, local: np.ndarray) -> None:
+        self.sock.sendto(self.bundle(t, local), self.address)
+        self.sent += 1
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+class WebSocketSink:
+    """Broadcasts ``{"t": s, "bones": {joint name: [x, y, z, w]}}`` (local rotations of the
+    session's rig, glTF order) to every connected browser; a slow client is skipped."""
+
+    def __init__(self, names: list[str], host: str = "127.0.0.1", port: int = 0):
+        import websockets.asyncio.server as ws_server
+
+        self.names = names
+        self.clients: set = set()
+        self.loop = asyncio.new_event_loop()
+        ready = threading.Event()
+
+        async def handler(conn):
+            self.clients.add(conn)
+            try:
+                await conn.wait_closed()
+            finally:
+                self.clients.discard(conn)
+
+        async def main():
+            self.server = await ws_server.serve(handler, host, port)
+            self.port = self.server.sockets[0].getsockname()[1]
+            ready.set()
+            await self.server.wait_closed()
+
+        self.thread = threading.Thread(target=self.loop.run_until_complete, args=(main(),),
+                                       daemon=True)
+        self.thread.start()
+        ready.wait(5)
+        self.url = f"ws://{host}:{self.port}"
+
+    def send(self, t: float, local: np.ndarray) -> None:
+        if not self.clients:
+            return
+        xyzw = np.round(local[:, [1, 2, 3, 0]], 6).tolist()
+        text = json.dumps({"t": t, "bones": dict(zip(self.names, xyzw, strict=True))})
+
+        async def push():
+            for c in list(self.clients):
+                try:
+                    await asyncio.wait_for(c.send(text), 0.05)
+                except Exception:  # a closed or slow viewer must not stop the session
+                    self.clients.discard(c)
+
+        asyncio.run_coroutine_threadsafe(push(), self.loop)
+
+    def close(self) -> None:
+        if hasattr(self, "server"):
+            self.loop.call_soon_threadsafe(self.server.close)
+        self.thread.join(timeout=2)

@@ -33,6 +33,7 @@ _AXIS = re.compile(r"^\s*(?P<bone>[A-Za-z]+)\s*:\s*(?P<vec>[+-]?[xyz]|"
                    r"[-+0-9.eE]+\s*,\s*[-+0-9.eE]+\s*,\s*[-+0-9.eE]+)\s*$")
 _UNIT = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
 DEFAULT_HEADING = "pelvis:+x"
+CHUNK = 1 << 15  # frames mapped per array operation in retarget
 
 
 @dataclass(frozen=True)
@@ -415,8 +416,16 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     report.update(hrep)
 
     mapper = Mapper.build(sk, joints, q0, recording.frame, H, interpolate=interpolate)
-    local = mapper.local(q)
-    local[:, mapper.varying] = Q.continuous(local[:, mapper.varying], axis=0)
+    local = np.empty((recording.n_frames, sk.n_joints, 4))
+    var = np.nonzero(mapper.varying)[0]
+    prev = None
+    for a in range(0, recording.n_frames, CHUNK):  # chunks bound the temporaries' memory
+        part = mapper.local(q[a:a + CHUNK])
+        if prev is not None:  # carry the sign across the chunk boundary
+            part[:, var] *= np.where(np.sum(part[:1, var] * prev, -1) < 0, -1.0, 1.0)[..., None]
+        part[:, var] = Q.continuous(part[:, var], axis=0)
+        prev = part[-1:, var]
+        local[a:a + CHUNK] = part
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
     report["tpose_frames"] = [int(win[0]), int(win[-1])]

@@ -1,0 +1,801 @@
+// imurig viewer: one or two animated characters (glTF/VRM mesh or BVH skeleton), the sensors
+// of a recording as boxes in their measured orientation, per-bone errors. Plain ES module, no
+// build step; three.js comes from the server under /three/ through the page's import map.
+//
+// Read-only API for tests and `imurig render`: window.imurigViewer (see the end of the file).
+// Quaternions are three.js order [x, y, z, w], world = the glTF frame (y up).
+import * as THREE from 'three';
+import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
+import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
+import { BVHLoader } from 'three/addons/loaders/BVHLoader.js';
+
+const api = { ready: false, error: null };
+window.imurigViewer = api;
+const $ = (id) => document.getElementById(id);
+const query = new URLSearchParams(location.search);
+const UP = new THREE.Vector3(0, 1, 0);
+const BACKGROUND = 0xdfe2e6;
+const MODEL_COLORS = [0x2f64c9, 0xd2383c];
+const GHOST_TINT = new THREE.Color(0x3f7fe0); // the second character in the overlay layout
+const ERROR_RED_DEG = 20; // error markers: green at 0°, red at >= this many degrees (max error)
+
+let resolveReady;
+api.whenReady = new Promise((r) => { resolveReady = r; });
+
+function status(text, isError = false) {
+  const s = $('status');
+  s.textContent = text;
+  s.classList.toggle('error', isError);
+}
+
+// ---------------------------------------------------------------------------------- renderer
+const canvas = $('view');
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: true });
+renderer.setPixelRatio(window.devicePixelRatio || 1);
+renderer.outputColorSpace = THREE.SRGBColorSpace;
+renderer.toneMapping = THREE.NeutralToneMapping;
+renderer.shadowMap.enabled = true;
+renderer.shadowMap.type = THREE.PCFShadowMap;
+renderer.autoClear = false;
+
+const scene = new THREE.Scene();
+scene.background = new THREE.Color(BACKGROUND);
+const overlay = new THREE.Scene(); // sensors and error markers, drawn over the characters
+// lights only: an environment map (PMREM) takes seconds to build in a software renderer
+scene.add(new THREE.HemisphereLight(0xffffff, 0x8f8a82, 1.7));
+const fill = new THREE.DirectionalLight(0xdfe8ff, 0.7);
+const rim = new THREE.DirectionalLight(0xffffff, 1.1);
+scene.add(fill, fill.target, rim, rim.target);
+const sun = new THREE.DirectionalLight(0xffffff, 2.4);
+sun.castShadow = true;
+sun.shadow.mapSize.set(2048, 2048);
+sun.shadow.bias = -0.0004;
+sun.shadow.normalBias = 0.02;
+scene.add(sun, sun.target);
+overlay.add(new THREE.HemisphereLight(0xffffff, 0x80808a, 2.2));
+const overlaySun = new THREE.DirectionalLight(0xffffff, 1.6);
+overlay.add(overlaySun);
+
+const camera = new THREE.PerspectiveCamera(30, 1, 0.01, 1000);
+const controls = new OrbitControls(camera, canvas);
+controls.addEventListener('change', () => { needsRender = true; });
+
+const grid = new THREE.Group();
+scene.add(grid);
+const shadowFloor = new THREE.Mesh(new THREE.PlaneGeometry(1, 1),
+  new THREE.ShadowMaterial({ opacity: 0.2 }));
+shadowFloor.rotation.x = -Math.PI / 2;
+shadowFloor.receiveShadow = true;
+scene.add(shadowFloor);
+
+// ------------------------------------------------------------------------------------ state
+let cfg = null;
+const models = [];
+let times = [0];       // frame times of the first model: the master timeline
+let current = 0;       // current time in seconds
+let frameIndex = 0;
+let playing = false;
+let speed = 1;
+let needsRender = true;
+let height = 1.7;      // the characters' size, for helpers and the camera
+let floorY = 0;
+let cameraPreset = { name: 'front', azimuth: null, elevation: null, phase: 0 };
+const show = { grid: true, skeleton: false, axes: false, sensors: true, ui: true };
+
+// ---------------------------------------------------------------------------------- loading
+function longestTrackTimes(clip) {
+  let best = [0];
+  for (const track of clip.tracks) if (track.times.length > best.length) best = track.times;
+  return Array.from(best);
+}
+
+async function fetchOk(m, as) {
+  const r = await fetch(m.url);
+  if (!r.ok) throw new Error(`cannot load ${m.name}: HTTP ${r.status}`);
+  return r[as]();
+}
+
+async function loadModel(m, index) {
+  const group = new THREE.Group();
+  const model = { cfg: m, index, group, root: null, mixer: null, action: null, duration: 0,
+    times: [0], joints: new Map(), nodes: new Map(), bones: [], meshes: [], helpers: {},
+    sensors: [], markers: [] };
+  let clip = null;
+  if (m.kind === 'gltf') {
+    const gltf = await new GLTFLoader().parseAsync(await fetchOk(m, 'arrayBuffer'), '');
+    model.root = gltf.scene;
+    model.root.traverse((o) => {
+      const a = gltf.parser.associations.get(o);
+      if (a && a.nodes !== undefined && !model.nodes.has(a.nodes)) model.nodes.set(a.nodes, o);
+      if (o.isMesh) {
+        // without an environment map fully metallic surfaces render black: cap metalness
+        for (const mat of [].concat(o.material)) {
+          if (mat.metalness !== undefined) mat.metalness = Math.min(mat.metalness, 0.35);
+        }
+        o.castShadow = true;
+        o.receiveShadow = true;
+        o.frustumCulled = false;
+        model.meshes.push(o);
+      }
+    });
+    clip = m.animation === null ? null : gltf.animations[m.animation];
+  } else {
+    const text = await fetchOk(m, 'text');
+    const result = new BVHLoader().parse(text);
+    model.root = new THREE.Group();
+    model.root.add(result.skeleton.bones[0]);
+    clip = result.clip;
+    replacePositions(text, result.skeleton.bones, clip);
+    for (const b of result.skeleton.bones) {
+      if (b.name !== 'ENDSITE' && !model.nodes.has(b.name)) model.nodes.set(b.name, b);
+    }
+  }
+  for (const j of m.joints) {
+    const o = m.kind === 'gltf' && j.node !== null ? model.nodes.get(j.node)
+      : model.nodes.get(j.name);
+    if (o) model.joints.set(j.name, o);
+  }
+  model.root.traverse((o) => { if (o.isBone) model.bones.push(o); });
+  group.add(model.root);
+  scene.add(group);
+  model.mixer = new THREE.AnimationMixer(model.root);
+  if (clip) {
+    model.action = model.mixer.clipAction(clip);
+    model.action.play();
+    model.duration = clip.duration;
+    model.times = longestTrackTimes(clip);
+  }
+  models.push(model);
+  return model;
+}
+
+function positionChannels(text) {
+  // joint name -> axes (0, 1, 2) that have a position channel, from the BVH HIERARCHY
+  const out = new Map();
+  let joint = null;
+  for (const line of text.split(/\r?\n/)) {
+    const t = line.trim().split(/\s+/);
+    if (t[0] === 'MOTION') break;
+    if (t[0] === 'ROOT' || t[0] === 'JOINT') joint = t.slice(1).join(' ');
+    else if (t[0] === 'End') joint = null;
+    else if (t[0] === 'CHANNELS' && joint !== null) {
+      const axes = t.slice(2).filter((c) => /position$/i.test(c))
+        .map((c) => 'xyz'.indexOf(c[0].toLowerCase()));
+      if (axes.length) out.set(joint, axes);
+    }
+  }
+  return out;
+}
+
+function replacePositions(text, bones, clip) {
+  // imurig (like Blender) reads a BVH position channel as the joint's position in its parent,
+  // replacing its OFFSET; three.js' BVHLoader adds the two. Take the OFFSET back out.
+  const channels = positionChannels(text);
+  for (const track of clip.tracks) {
+    const name = track.name.slice(0, track.name.lastIndexOf('.'));
+    const axes = channels.get(name);
+    const bone = bones.find((b) => b.name === name);
+    if (!track.name.endsWith('.position') || !axes || !bone) continue;
+    const off = bone.position.toArray();
+    for (let i = 0; i < track.values.length; i += 3) {
+      for (const a of axes) track.values[i + a] -= off[a];
+    }
+  }
+}
+
+function boneSticks(model, unit) {
+  // BVH has no mesh: a cylinder from every bone to each child, and a ball at every joint
+  const mat = new THREE.MeshStandardMaterial({ color: 0x8ea3bf, roughness: 0.55 });
+  const jointMat = new THREE.MeshStandardMaterial({ color: 0x44536a, roughness: 0.5 });
+  const r = unit * 0.018;
+  const ball = new THREE.SphereGeometry(r * 1.5, 16, 12);
+  for (const b of model.bones) {
+    const s = new THREE.Vector3();
+    b.getWorldScale(s);
+    if (b.name !== 'ENDSITE') {
+      const m = new THREE.Mesh(ball, jointMat);
+      m.scale.setScalar(1 / s.x);
+      m.castShadow = true;
+      b.add(m);
+    }
+    for (const c of b.children) {
+      if (!c.isBone || c.position.length() === 0) continue;
+      const len = c.position.length();
+      const geo = new THREE.CylinderGeometry(r / s.x, r / s.x, len, 12);
+      const stick = new THREE.Mesh(geo, mat);
+      stick.position.copy(c.position).multiplyScalar(0.5);
+      stick.quaternion.setFromUnitVectors(UP, c.position.clone().normalize());
+      stick.castShadow = true;
+      b.add(stick);
+      model.meshes.push(stick);
+    }
+  }
+}
+
+// ------------------------------------------------------------------------------------ time
+function frameOf(t) {
+  // nearest frame of the master timeline
+  let lo = 0, hi = times.length - 1;
+  while (hi - lo > 1) {
+    const mid = (lo + hi) >> 1;
+    if (times[mid] <= t) lo = mid; else hi = mid;
+  }
+  return (t - times[lo] <= times[hi] - t) ? lo : hi;
+}
+
+function sampleOf(t) {
+  const st = cfg.sensorTimes;
+  let lo = 0, hi = st.length - 1;
+  while (hi - lo > 1) {
+    const mid = (lo + hi) >> 1;
+    if (st[mid] <= t) lo = mid; else hi = mid;
+  }
+  return (t - st[lo] <= st[hi] - t) ? lo : hi;
+}
+
+function applyTime(t) {
+  current = t;
+  for (const model of models) {
+    if (model.action) {
+      model.action.time = Math.min(Math.max(t, 0), model.duration);
+      model.mixer.update(0);
+    }
+  }
+  scene.updateMatrixWorld(true);
+  updateOverlay();
+  needsRender = true;
+}
+
+function setFrame(i) {
+  frameIndex = Math.max(0, Math.min(times.length - 1, Math.round(i)));
+  applyTime(times[frameIndex]);
+  updateClock();
+  render();
+  return frameIndex;
+}
+
+// ------------------------------------------------------------------------ sensors, markers
+const _a = new THREE.Vector3();
+const _b = new THREE.Vector3();
+
+function sensorBoxGeometry(unit) {
+  // box ~ an IMU (long along +x, thin along z), faces coloured +x red, +y green, +z blue
+  const geo = new THREE.BoxGeometry(unit * 0.085, unit * 0.056, unit * 0.026);
+  const faces = [0xd2383c, 0x6e1c1e, 0x3a9a3f, 0x1d4e20, 0x2f64c9, 0x183366];
+  const mats = faces.map((c) => new THREE.MeshStandardMaterial({ color: c, roughness: 0.45 }));
+  return { geo, mats };
+}
+
+function buildSensors(model, unit) {
+  const { geo, mats } = sensorBoxGeometry(unit);
+  const edges = new THREE.EdgesGeometry(geo);
+  const edgeMat = new THREE.LineBasicMaterial({ color: 0x111111 });
+  for (const s of model.cfg.sensors) {
+    const joint = model.joints.get(s.joint);
+    if (!joint) continue;
+    const box = new THREE.Mesh(geo, mats);
+    box.add(new THREE.LineSegments(edges, edgeMat));
+    box.name = 'sensor:' + s.id;
+    overlay.add(box);
+    model.sensors.push({ cfg: s, box, joint, tip: s.tip ? model.joints.get(s.tip) : null });
+  }
+}
+
+function errorColor(deg) {
+  const u = Math.min(Math.max(deg / ERROR_RED_DEG, 0), 1);
+  return new THREE.Color().setHSL((1 - u) * 0.33, 0.8, 0.45);
+}
+
+function buildErrors(unit) {
+  const e = cfg.errors;
+  if (!e) return;
+  const model = models[e.model];
+  const ball = new THREE.SphereGeometry(unit * 0.016, 20, 14);
+  const rows = Object.entries(e.bones).sort((p, q) => q[1].max - p[1].max);
+  for (const [bone, err] of rows) {
+    const name = model.cfg.humanoid[bone] || bone;
+    const joint = model.joints.get(name);
+    if (!joint) continue;
+    const m = new THREE.Mesh(ball, new THREE.MeshStandardMaterial({ color: errorColor(err.max),
+      roughness: 0.4 }));
+    overlay.add(m);
+    model.markers.push({ bone, mesh: m, joint });
+  }
+  const box = $('errors');
+  const table = document.createElement('table');
+  const head = table.insertRow();
+  for (const h of ['bone', 'rms °', 'p95 °', 'max °']) {
+    const th = document.createElement('th');
+    th.textContent = h;
+    head.appendChild(th);
+  }
+  for (const [bone, err] of rows) {
+    const tr = table.insertRow();
+    const td = tr.insertCell();
+    const sw = document.createElement('span');
+    sw.className = 'swatch';
+    sw.style.background = '#' + errorColor(err.max).getHexString();
+    td.append(sw, bone);
+    for (const k of ['rms', 'p95', 'max']) tr.insertCell().textContent = err[k].toFixed(2);
+  }
+  const caption = document.createElement('div');
+  caption.textContent = `error of ${model.cfg.name} (${e.source})`;
+  box.append(caption, table);
+  box.hidden = !show.ui;
+}
+
+function updateOverlay() {
+  const k = cfg.sensorTimes ? sampleOf(current) : 0;
+  for (const model of models) {
+    for (const s of model.sensors) {
+      const q = s.cfg.q[Math.min(k, s.cfg.q.length - 1)];
+      s.joint.getWorldPosition(_a);
+      if (s.tip) _a.lerp(s.tip.getWorldPosition(_b), 0.5);
+      s.box.position.copy(_a);
+      if (q) s.box.quaternion.set(q[0], q[1], q[2], q[3]);
+      s.box.visible = show.sensors && q !== null;
+      s.box.updateMatrixWorld(true);
+    }
+    for (const mk of model.markers) {
+      mk.joint.getWorldPosition(mk.mesh.position);
+      mk.mesh.updateMatrixWorld(true);
+    }
+  }
+}
+
+// ------------------------------------------------------------------------------ helpers
+function buildHelpers(model, unit) {
+  const sk = new THREE.SkeletonHelper(model.root);
+  sk.material.color.set(MODEL_COLORS[model.index % 2]);
+  sk.visible = show.skeleton;
+  scene.add(sk);
+  model.helpers.skeleton = sk;
+  model.helpers.axes = [];
+  for (const o of model.joints.values()) {
+    const s = new THREE.Vector3();
+    o.getWorldScale(s);
+    const ax = new THREE.AxesHelper(unit * 0.07 / (s.x || 1));
+    ax.material.depthTest = false;
+    ax.renderOrder = 5;
+    ax.visible = show.axes;
+    o.add(ax);
+    model.helpers.axes.push(ax);
+  }
+}
+
+function makeGhost(model, ghost) {
+  // overlay layout: the second character drawn translucent over the first
+  for (const mesh of model.meshes) {
+    if (!mesh.userData.solid) {
+      mesh.userData.solid = mesh.material;
+      const mats = Array.isArray(mesh.material) ? mesh.material : [mesh.material];
+      const ghosts = mats.map((mat) => {
+        const g = mat.clone();
+        if (g.color) g.color.lerp(GHOST_TINT, 0.8);
+        if (g.map) g.map = null;
+        g.transparent = true;
+        g.opacity = 0.5;
+        g.depthWrite = false;
+        return g;
+      });
+      mesh.userData.ghost = Array.isArray(mesh.material) ? ghosts : ghosts[0];
+    }
+    mesh.material = ghost ? mesh.userData.ghost : mesh.userData.solid;
+    mesh.renderOrder = ghost ? 2 : 0;
+    mesh.castShadow = !ghost;
+  }
+}
+
+// ------------------------------------------------------------------------- layout, camera
+function facing() {
+  const f = models.length ? models[0].cfg.facing : [0, 0, 1];
+  const v = new THREE.Vector3(f[0], 0, f[2]);
+  return v.lengthSq() > 1e-9 ? v.normalize() : new THREE.Vector3(0, 0, 1);
+}
+
+function pointsOf(objects, frames) {
+  // world points that bound the characters over some frames: the corners of every mesh's
+  // box (skinned meshes in their animated pose) and every bone
+  const pts = [];
+  const keep = current;
+  const b = new THREE.Box3();
+  for (const f of frames) {
+    applyTime(times[f]);
+    for (const model of objects) {
+      for (const mesh of model.meshes) {
+        if (mesh.isSkinnedMesh) mesh.boundingBox = null;
+        b.makeEmpty().expandByObject(mesh);
+        if (b.isEmpty()) continue;
+        for (let i = 0; i < 8; i++) {
+          pts.push(new THREE.Vector3(i & 1 ? b.max.x : b.min.x, i & 2 ? b.max.y : b.min.y,
+            i & 4 ? b.max.z : b.min.z));
+        }
+      }
+      for (const bone of model.bones) pts.push(bone.getWorldPosition(new THREE.Vector3()));
+    }
+  }
+  applyTime(keep);
+  return pts;
+}
+
+function boxOf(objects, frames) {
+  return new THREE.Box3().setFromPoints(pointsOf(objects, frames));
+}
+
+function sampleFrames(from = 0, to = times.length - 1, n = 16) {
+  const out = new Set([from, to]);
+  for (let i = 1; i < n; i++) out.add(Math.round(from + (to - from) * i / n));
+  return [...out];
+}
+
+function setLayout(layout) {
+  cfg.layout = layout;
+  for (const m of models) m.group.position.set(0, 0, 0);
+  scene.updateMatrixWorld(true);
+  if (layout === 'side' && models.length > 1) {
+    // side by side across the view from the front, the first on the left
+    const left = new THREE.Vector3().crossVectors(UP, facing());
+    const rest = models.map((m) => boxOf([m], [0]));
+    const width = Math.max(...rest.map((b) => Math.max(b.max.x - b.min.x, b.max.z - b.min.z)));
+    models.forEach((m, i) => {
+      const c = rest[i].getCenter(new THREE.Vector3());
+      const slot = (i - (models.length - 1) / 2) * width * 1.05;
+      m.group.position.copy(left).multiplyScalar(slot);
+      m.group.position.x -= c.x;
+      m.group.position.z -= c.z;
+    });
+  }
+  models.forEach((m, i) => { if (i > 0) makeGhost(m, layout === 'overlay'); });
+  scene.updateMatrixWorld(true);
+  updateOverlay();
+  $('layout').textContent = layout === 'side' ? 'overlay' : 'side by side';
+  needsRender = true;
+}
+
+function cameraDirection(azimuthDeg, elevationDeg) {
+  const f = facing();
+  const right = new THREE.Vector3().crossVectors(f, UP);
+  const az = THREE.MathUtils.degToRad(azimuthDeg);
+  const el = THREE.MathUtils.degToRad(elevationDeg);
+  const h = f.clone().multiplyScalar(Math.cos(az)).addScaledVector(right, Math.sin(az));
+  return h.multiplyScalar(Math.cos(el)).addScaledVector(UP, Math.sin(el)).normalize();
+}
+
+// [azimuth from the character's front towards its right, elevation] in degrees
+const PRESETS = { front: [0, 10], side: [90, 10], orbit: [35, 14] };
+
+function fitCamera(points, dirs, margin = 1.08) {
+  // target and distance at which every point is inside the view, from each direction
+  const box = new THREE.Box3().setFromPoints(points);
+  const center = box.getCenter(new THREE.Vector3());
+  const ty = Math.tan(THREE.MathUtils.degToRad(camera.fov) / 2) / margin;
+  const tx = ty * camera.aspect;
+  let dist = 0;
+  for (const d of dirs) {
+    const right = new THREE.Vector3().crossVectors(UP, d).normalize();
+    const up = new THREE.Vector3().crossVectors(d, right);
+    const rel = points.map((p) => p.clone().sub(center));
+    let shift = [0, 0], D = 0;
+    for (let iter = 0; iter < 4; iter++) {
+      D = 0;
+      for (const p of rel) {
+        const z = p.dot(d);
+        D = Math.max(D, z + Math.abs(p.dot(right) - shift[0]) / tx,
+          z + Math.abs(p.dot(up) - shift[1]) / ty);
+      }
+      if (dirs.length > 1) break; // an orbit turns about the box centre
+      let lo = [Infinity, Infinity], hi = [-Infinity, -Infinity];
+      for (const p of rel) {
+        const k = D / (D - p.dot(d));
+        const s = [p.dot(right) * k, p.dot(up) * k];
+        lo = [Math.min(lo[0], s[0]), Math.min(lo[1], s[1])];
+        hi = [Math.max(hi[0], s[0]), Math.max(hi[1], s[1])];
+      }
+      shift = [(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2];
+    }
+    dist = Math.max(dist, D);
+    if (dirs.length === 1) center.addScaledVector(right, shift[0]).addScaledVector(up, shift[1]);
+  }
+  return { center, dist, box };
+}
+
+let fitted = null; // {box, dist, center} of the last framing
+
+function setCamera(name = 'front', opts = {}) {
+  const preset = PRESETS[name] || PRESETS.front;
+  const az0 = opts.azimuth ?? preset[0];
+  const el = opts.elevation ?? preset[1];
+  const phase = opts.phase ?? 0;
+  cameraPreset = { name, azimuth: az0, elevation: el, phase };
+  const frames = opts.frames ? sampleFrames(opts.frames[0], opts.frames[1])
+    : sampleFrames();
+  const points = opts.keepBox && fitted ? fitted.points : pointsOf(models, frames);
+  // an orbit keeps one distance all the way round
+  const dirs = name === 'orbit' && !opts.still
+    ? [0, 45, 90, 135, 180, 225, 270, 315].map((a) => cameraDirection(a, el))
+    : [cameraDirection(az0, el)];
+  // with the panels showing, leave them some room
+  const margin = opts.margin ?? (show.ui ? 1.3 : 1.12);
+  const { center, dist, box } = fitCamera(points, dirs, margin);
+  fitted = { points, box, dist, center };
+  const az = name === 'orbit' ? az0 + 360 * phase : az0;
+  camera.position.copy(center).addScaledVector(cameraDirection(az, el), dist);
+  camera.near = Math.max(dist / 100, 1e-3);
+  camera.far = dist * 100;
+  // the floor fades into the background beyond the characters
+  const reach = box.getSize(new THREE.Vector3()).length();
+  scene.fog = new THREE.Fog(BACKGROUND, dist + reach * 0.6, dist + reach * 2.2);
+  camera.updateProjectionMatrix();
+  controls.target.copy(center);
+  controls.update();
+  placeGround(box);
+  needsRender = true;
+  render();
+  return { center: center.toArray(), distance: dist };
+}
+
+function placeGround(box) {
+  const size = box.getSize(new THREE.Vector3());
+  const span = Math.max(size.x, size.z, height) * 3;
+  grid.clear();
+  const cell = Math.pow(10, Math.round(Math.log10(height / 4)));
+  const n = Math.max(4, Math.round(span / cell / 2) * 2);
+  const g = new THREE.GridHelper(n * cell, n, 0x8f969f, 0xc3c7cc);
+  g.material.transparent = true;
+  g.material.opacity = 0.9;
+  const c = box.getCenter(new THREE.Vector3());
+  g.position.set(Math.round(c.x / cell) * cell, floorY, Math.round(c.z / cell) * cell);
+  grid.add(g);
+  grid.visible = show.grid;
+  shadowFloor.scale.set(span * 2, span * 2, 1);
+  shadowFloor.position.set(c.x, floorY - height * 0.0005, c.z);
+  // key light from the front-right, above; shadow camera around the characters
+  const key = cameraDirection(-35, 55);
+  sun.position.copy(c).addScaledVector(key, span);
+  sun.target.position.copy(c);
+  const sc = sun.shadow.camera;
+  const r = Math.max(size.x, size.y, size.z) * 0.9;
+  sc.left = -r; sc.right = r; sc.top = r; sc.bottom = -r;
+  sc.near = span * 0.2; sc.far = span * 2;
+  sc.updateProjectionMatrix();
+  fill.position.copy(c).addScaledVector(cameraDirection(60, 20), span);
+  fill.target.position.copy(c);
+  rim.position.copy(c).addScaledVector(cameraDirection(160, 35), span);
+  rim.target.position.copy(c);
+  overlaySun.position.copy(cameraDirection(-20, 40));
+}
+
+// ---------------------------------------------------------------------------------- render
+function resize() {
+  const w = window.innerWidth, h = window.innerHeight;
+  renderer.setSize(w, h, false);
+  camera.aspect = w / Math.max(h, 1);
+  camera.updateProjectionMatrix();
+  needsRender = true;
+}
+
+function render() {
+  renderer.clear();
+  renderer.render(scene, camera);
+  renderer.clearDepth();
+  renderer.render(overlay, camera);
+  needsRender = false;
+}
+
+let last = performance.now();
+function loop(now) {
+  const dt = Math.min((now - last) / 1000, 0.1);
+  last = now;
+  if (playing && times.length > 1) {
+    const end = times[times.length - 1];
+    let t = current + dt * speed;
+    if (t > end) t = times[0];
+    applyTime(t);
+    frameIndex = frameOf(t);
+    updateClock();
+  }
+  if (needsRender) render();
+  requestAnimationFrame(loop);
+}
+
+// ---------------------------------------------------------------------------------- the HUD
+function updateClock() {
+  $('clock').textContent = `t = ${current.toFixed(2)} s · frame ${frameIndex} / ` +
+    `${times.length - 1}`;
+  $('scrub').value = String(frameIndex);
+}
+
+function setPlaying(on) {
+  playing = on && times.length > 1;
+  $('play').textContent = playing ? '❚❚' : '▶';
+}
+
+function setOption(name, value) {
+  show[name] = Boolean(value);
+  for (const m of models) {
+    if (name === 'skeleton') m.helpers.skeleton.visible = show.skeleton;
+    if (name === 'axes') for (const ax of m.helpers.axes) ax.visible = show.axes;
+  }
+  if (name === 'grid') grid.visible = show.grid;
+  if (name === 'sensors') updateOverlay();
+  if (name === 'ui') {
+    $('hud').hidden = !show.ui;
+    $('errors').hidden = !show.ui || !cfg.errors;
+  }
+  const box = document.querySelector(`[data-show="${name}"]`);
+  if (box) box.checked = show[name];
+  needsRender = true;
+  render();
+}
+
+function wireHud() {
+  $('title').textContent = cfg.title + (cfg.recording ? ` · sensors from ${cfg.recording}` : '');
+  const scrub = $('scrub');
+  scrub.max = String(times.length - 1);
+  scrub.addEventListener('input', () => { setPlaying(false); setFrame(Number(scrub.value)); });
+  $('play').addEventListener('click', () => setPlaying(!playing));
+  $('speed').addEventListener('change', (e) => { speed = Number(e.target.value); });
+  for (const box of document.querySelectorAll('[data-show]')) {
+    box.checked = show[box.dataset.show];
+    box.addEventListener('change', () => setOption(box.dataset.show, box.checked));
+  }
+  for (const b of document.querySelectorAll('[data-camera]')) {
+    b.addEventListener('click', () => setCamera(b.dataset.camera));
+  }
+  $('layout').addEventListener('click',
+    () => setLayout(cfg.layout === 'side' ? 'overlay' : 'side'));
+  const hasSensors = models.some((m) => m.sensors.length);
+  for (const el of document.querySelectorAll('[data-needs="sensors"]')) el.hidden = !hasSensors;
+  for (const el of document.querySelectorAll('[data-needs="two"]')) {
+    el.hidden = models.length < 2;
+  }
+  window.addEventListener('keydown', (e) => {
+    if (e.target.tagName === 'INPUT' && e.target.type === 'range') return;
+    if (e.key === ' ') { setPlaying(!playing); e.preventDefault(); }
+    if (e.key === 'h') setOption('ui', !show.ui);
+    if (e.key === 'ArrowRight') { setPlaying(false); setFrame(frameIndex + 1); }
+    if (e.key === 'ArrowLeft') { setPlaying(false); setFrame(frameIndex - 1); }
+  });
+  $('hud').hidden = !show.ui;
+}
+
+// ------------------------------------------------------------------------------- start up
+async function start() {
+  cfg = await (await fetch('/config.json')).json();
+  Object.assign(show, cfg.show);
+  for (const key of Object.keys(show)) {
+    if (query.has(key)) show[key] = query.get(key) !== '0';
+  }
+  document.title = 'imurig · ' + cfg.title;
+  status('loading ' + cfg.models.map((m) => m.name).join(', ') + ' …');
+  for (let i = 0; i < cfg.models.length; i++) await loadModel(cfg.models[i], i);
+  times = models[0].times.length > 1 ? models[0].times
+    : (models.find((m) => m.times.length > 1) || models[0]).times;
+  applyTime(times[0]);
+  // a common size: heights at the first frame; a model in other units is scaled to the first
+  const heights = models.map((m) => {
+    const b = boxOf([m], [0]);
+    return Math.max(b.max.y - b.min.y, 1e-6);
+  });
+  models.forEach((m, i) => {
+    const ratio = heights[0] / heights[i];
+    if (i > 0 && (ratio > 2 || ratio < 0.5)) {
+      m.group.scale.setScalar(ratio);
+      $('note').textContent = `${m.cfg.name} scaled ×${ratio.toPrecision(3)} to match`;
+    }
+  });
+  scene.updateMatrixWorld(true);
+  height = heights[0];
+  for (const m of models) {
+    if (m.cfg.kind === 'bvh') boneSticks(m, height);
+    buildHelpers(m, height);
+    buildSensors(m, height);
+  }
+  buildErrors(height);
+  setLayout(cfg.layout || 'side');
+  // the floor: under the lowest point of the whole clip (it does not follow a jump)
+  floorY = boxOf(models, sampleFrames(0, times.length - 1, 32)).min.y;
+  wireHud();
+  resize();
+  window.addEventListener('resize', () => { resize(); render(); });
+  const q = Number(query.get('frame') || 0);
+  setFrame(q);
+  setCamera(query.get('camera') || 'front');
+  status('');
+  api.ready = true;
+  resolveReady(true);
+  requestAnimationFrame(loop);
+}
+
+// ------------------------------------------------------------------------------------ API
+function nodeOf(model, name) {
+  const m = models[model];
+  return m.joints.get(m.cfg.humanoid[name] || name) || null;
+}
+
+function worldQuaternions(model, map) {
+  const out = {};
+  const q = new THREE.Quaternion();
+  for (const [key, o] of map) { o.getWorldQuaternion(q); out[key] = q.toArray(); }
+  return out;
+}
+
+function toBase64(bytes) {
+  let s = '';
+  for (let i = 0; i < bytes.length; i += 0x8000) {
+    s += String.fromCharCode.apply(null, bytes.subarray(i, i + 0x8000));
+  }
+  return btoa(s);
+}
+
+Object.defineProperties(api, {
+  frameCount: { get: () => times.length },
+  frame: { get: () => frameIndex },
+  time: { get: () => current },
+  times: { get: () => times.slice() },
+  models: {
+    get: () => models.map((m) => ({ name: m.cfg.name, kind: m.cfg.kind, joints: m.joints.size,
+      sensors: m.sensors.length, markers: m.markers.length, duration: m.duration })),
+  },
+  camera: {
+    get: () => ({ ...cameraPreset, position: camera.position.toArray(),
+      box: fitted ? [fitted.box.min.toArray(), fitted.box.max.toArray()] : null }),
+  },
+});
+
+Object.assign(api, {
+  setFrame,
+  setTime(t) { applyTime(t); frameIndex = frameOf(t); updateClock(); render(); return current; },
+  play() { setPlaying(true); },
+  pause() { setPlaying(false); },
+  setCamera,
+  setLayout(layout) { setLayout(layout); render(); return cfg.layout; },
+  setOption,
+  setVisible(model, visible) {
+    models[model].group.visible = Boolean(visible);
+    for (const s of models[model].sensors) s.box.visible = visible && show.sensors;
+    for (const mk of models[model].markers) mk.mesh.visible = Boolean(visible);
+    render();
+  },
+  // {jointName: [x, y, z, w]} world rotations of the joints imurig knows (its names)
+  boneWorldQuaternions(model = 0) { return worldQuaternions(model, models[model].joints); },
+  // {sensorId: [x, y, z, w]} world rotations of the sensor boxes
+  sensorWorldQuaternions(model = 0) {
+    return worldQuaternions(model, models[model].sensors.map((s) => [s.cfg.id, s.box]));
+  },
+  bonePosition(model, name) {
+    const o = nodeOf(model, name);
+    return o ? o.getWorldPosition(new THREE.Vector3()).toArray() : null;
+  },
+  // canvas pixel (x right, y down) of a joint (imurig or humanoid name) of a model
+  project(model, name) {
+    const o = nodeOf(model, name);
+    if (!o) return null;
+    const p = o.getWorldPosition(new THREE.Vector3()).project(camera);
+    return [(p.x + 1) / 2 * canvas.clientWidth, (1 - p.y) / 2 * canvas.clientHeight];
+  },
+  // the canvas as RGBA rows, top row first, base64
+  readPixels() {
+    render();
+    const gl = renderer.getContext();
+    const w = gl.drawingBufferWidth, h = gl.drawingBufferHeight;
+    const px = new Uint8Array(w * h * 4);
+    gl.readPixels(0, 0, w, h, gl.RGBA, gl.UNSIGNED_BYTE, px);
+    const flipped = new Uint8Array(px.length);
+    for (let y = 0; y < h; y++) {
+      flipped.set(px.subarray((h - 1 - y) * w * 4, (h - y) * w * 4), y * w * 4);
+    }
+    return { width: w, height: h, data: toBase64(flipped) };
+  },
+  // resolves after the page has drawn a frame (for screenshots)
+  nextFrame() {
+    return new Promise((r) => requestAnimationFrame(() => { render(); requestAnimationFrame(r); }));
+  },
+});
+
+start().catch((e) => {
+  api.error = String((e && e.message) || e);
+  status('imurig viewer: ' + api.error, true);
+  console.error('imurig viewer:', e);
+  resolveReady(false);
+});

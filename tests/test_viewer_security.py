@@ -1,0 +1,202 @@
+"""The viewer's server sends only its page, three.js and the files it was given: path traversal
+(plain, encoded, absolute, through symlinks, directories) gets 404 and opens no other file."""
+
+from __future__ import annotations
+
+import http.client
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from imurig.errors import ImuRigError
+from imurig.viewer import server as S
+
+SECRET = b"TOP-SECRET-CONTENT"
+
+
+@pytest.fixture()
+def tree(tmp_path):
+    """A fake node_modules/three, files to allow, and secrets beside and outside them."""
+    three = tmp_path / "nm" / "three"
+    (three / "build").mkdir(parents=True)
+    (three / "examples" / "jsm" / "loaders").mkdir(parents=True)
+    (three / "src").mkdir()
+    (three / "build" / "three.module.js").write_text("export const REVISION = 'x';\n")
+    (three / "examples" / "jsm" / "loaders" / "GLTFLoader.js").write_text("export {};\n")
+    (three / "src" / "Three.js").write_bytes(SECRET)            # in three, not a served folder
+    (three / "package.json").write_bytes(SECRET)                # not .js
+    (three / "build" / ".hidden.js").write_bytes(SECRET)        # hidden name
+    (tmp_path / "secret.js").write_bytes(SECRET)                # outside everything
+    (tmp_path / "secret.txt").write_bytes(SECRET)
+    os.symlink(tmp_path / "secret.js", three / "build" / "evil.js")   # symlink escaping
+    os.symlink(three / "build" / "three.module.js", three / "build" / "alias.js")  # inside
+    os.symlink(tmp_path, three / "examples" / "jsm" / "up")        # directory symlink out
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / "char.glb").write_bytes(b"glTF-allowed")
+    (data / "neighbour.glb").write_bytes(SECRET)                # same folder, not named
+    site = S.Site(three)
+    url = site.add_file(data / "char.glb")
+    site.set_config({"models": []})
+    return tmp_path, site, url
+
+
+def traversal_paths(root: Path, url: str) -> list[str]:
+    token = url.rsplit("/", 1)[1]
+    a = str(root / "secret.txt")
+    return [
+        "/../secret.txt",
+        "/three/../../secret.txt",
+        "/three/build/../../../secret.js",
+        "/three/build/%2e%2e/%2e%2e/%2e%2e/secret.js",
+        "/three/build/%2E%2E/%2E%2E/%2E%2E/secret.js",
+        "/three/build/..%2f..%2f..%2fsecret.js",
+        "/three/build/%252e%252e/%252e%252e/%252e%252e/secret.js",
+        "/three/build/..\\..\\..\\secret.js",
+        "/three/build/three.module.js%00.png",
+        "/three/build/evil.js",
+        "/three/examples/jsm/up/secret.js",
+        "/three/build/.hidden.js",
+        "/three/src/Three.js",
+        "/three/package.json",
+        "/three/build/",
+        "/three/build",
+        "/three/",
+        "/three",
+        "/three//build/three.module.js",
+        "/f/",
+        "/f",
+        f"/f/{token}/../neighbour.glb",
+        f"/f/{token}/",
+        f"/f/{token}%2f..%2fneighbour.glb",
+        "/f/../data/neighbour.glb",
+        "/f/neighbour.glb",
+        "/data/neighbour.glb",
+        "//" + a.lstrip("/"),
+        a,
+        "/" + str(root / "data" / "char.glb").lstrip("/"),
+        "/%2F" + a.lstrip("/"),
+        "/viewer.js/../../secret.txt",
+        "/index.html/",
+        "/" + "a" * 5000,
+        "/%ff%fe",
+        "*",
+        "http://127.0.0.1/../secret.txt",
+    ]
+
+
+def test_resolve_refuses_everything_outside(tree):
+    root, site, url = tree
+    for p in traversal_paths(root, url):
+        assert site.resolve(p) is None, p
+
+
+def test_resolve_allows_exactly_the_page_the_files_and_three(tree):
+    root, site, url = tree
+    assert Path(site.resolve(url).path).read_bytes() == b"glTF-allowed"
+    assert site.resolve(url + "?v=1").path == site.resolve(url).path
+    mod = site.resolve("/three/build/three.module.js")
+    assert mod.path.endswith("three.module.js") and mod.content_type.startswith("text/javascript")
+    # a symlink that stays inside three's folder is fine (it resolves to an allowed file)
+    assert site.resolve("/three/build/alias.js").path == mod.path
+    assert site.resolve("/three/examples/jsm/loaders/GLTFLoader.js") is not None
+    for page in ("/", "/index.html", "/viewer.js", "/viewer.css"):
+        assert Path(site.resolve(page).path).is_file(), page
+    assert site.resolve("/config.json").data == b'{"models":[]}'
+    # tokens are unguessable and different per file
+    other = site.add_file(root / "data" / "char.glb")
+    assert other != url and len(url.rsplit("/", 1)[1]) >= 20
+
+
+def _request(port, path, host=None, method="GET"):
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=10)
+    c.putrequest(method, path, skip_host=True, skip_accept_encoding=True)
+    c.putheader("Host", host or f"127.0.0.1:{port}")
+    c.endheaders()
+    r = c.getresponse()
+    body = r.read()
+    c.close()
+    return r.status, body, r
+
+
+def test_http_traversal_gets_404_and_no_other_file_is_opened(tree, monkeypatch):
+    root, site, url = tree
+    opened = []
+    real_open = open
+
+    def spy(path, *args, **kwargs):
+        opened.append(os.path.realpath(path))
+        return real_open(path, *args, **kwargs)
+
+    monkeypatch.setattr(S, "open", spy, raising=False)
+    with S.ViewerServer(site) as srv:
+        for p in traversal_paths(root, url):
+            status, body, _ = _request(srv.port, p)
+            assert status == 404, (p, status)
+            assert SECRET not in body and b"neighbour" not in body, p
+        status, body, r = _request(srv.port, url)
+        assert status == 200 and body == b"glTF-allowed"
+        assert r.getheader("Content-Type") == "model/gltf-binary"
+        assert r.getheader("X-Content-Type-Options") == "nosniff"
+        status, body, r = _request(srv.port, "/")
+        assert status == 200 and b"importmap" in body
+        csp = r.getheader("Content-Security-Policy")
+        assert "default-src 'none'" in csp and "'unsafe-inline'" not in csp
+        assert _request(srv.port, "/three/build/three.module.js")[0] == 200
+        assert _request(srv.port, "/three/build/three.module.js", method="HEAD")[0] == 200
+    three = os.path.realpath(root / "nm" / "three")
+    allowed = site.allowed_paths()
+    for p in opened:
+        inside_three = any(os.path.commonpath([p, os.path.join(three, *d)]) ==
+                           os.path.join(three, *d) for d in S.THREE_DIRS)
+        assert p in allowed or inside_three, p
+    assert not any("secret" in p or "neighbour" in p or ".hidden" in p for p in opened)
+    assert any(p.endswith("char.glb") for p in opened)
+
+
+def test_other_hosts_and_methods_are_refused(tree):
+    _, site, url = tree
+    with S.ViewerServer(site) as srv:
+        assert srv.httpd.server_address[0] == "127.0.0.1"
+        # DNS rebinding: a page elsewhere naming this port under its own host name
+        assert _request(srv.port, url, host=f"evil.example:{srv.port}")[0] == 403
+        assert _request(srv.port, url, host="127.0.0.1:1")[0] == 403
+        assert _request(srv.port, url, host=f"localhost:{srv.port}")[0] == 200
+        for m in ("POST", "PUT", "DELETE", "OPTIONS"):
+            assert _request(srv.port, url, method=m)[0] == 405
+
+
+def test_directories_are_never_listed(tree):
+    root, site, _ = tree
+    with S.ViewerServer(site) as srv:
+        for p in ("/three/build/", "/three/examples/jsm/", "/f/", "/three/examples/jsm/up/"):
+            status, body, _ = _request(srv.port, p)
+            assert status == 404 and b"three.module.js" not in body and b"secret" not in body
+
+
+def test_a_missing_file_or_directory_cannot_be_allowed(tree):
+    root, site, _ = tree
+    with pytest.raises(ImuRigError):
+        site.add_file(root / "data")
+    with pytest.raises(ImuRigError):
+        site.add_file(root / "nothing.glb")
+
+
+def test_missing_three_says_how_to_install(tmp_path, monkeypatch):
+    monkeypatch.setenv(S.NODE_MODULES_ENV, str(tmp_path))
+    with pytest.raises(ImuRigError) as e:
+        S.find_three()
+    assert "npm install" in str(e.value) and str(tmp_path) in str(e.value)
+
+
+def test_view_without_three_exits_2_with_the_install_command(tmp_path):
+    env = dict(os.environ, **{S.NODE_MODULES_ENV: str(tmp_path / "none")})
+    bvh = tmp_path / "x.bvh"
+    bvh.write_text("HIERARCHY\n")
+    r = subprocess.run([sys.executable, "-m", "imurig", "view", str(bvh), "--no-browser"],
+                       capture_output=True, text=True, env=env, timeout=60)
+    assert r.returncode == 2
+    assert "npm install" in r.stderr and "Traceback" not in r.stderr

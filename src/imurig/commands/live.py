@@ -69,7 +69,33 @@ def _bones(args, source):
     return bones, frame or "xsens-nwu"
 
 
+def start_viewer(session, rig_spec: str | None, tmp: str):
+    """Serve the viewer page for the session's rig, driven by its WebSocket stream."""
+    from pathlib import Path
+
+    import numpy as np
+
+    from ..animation import Animation
+    from ..viewer.scene import SceneOptions, build_scene
+    from ..viewer.server import Site, ViewerServer, find_three
+
+    site = Site(find_three())
+    rig = session.rig_mapper.rig
+    if rig_spec and Path(rig_spec).suffix.lower() in (".glb", ".gltf", ".vrm", ".bvh"):
+        path = Path(rig_spec)
+    else:  # a built-in rig: its body as a GLB with a still clip
+        still = Animation(rig, np.array([0.0, 1.0]), np.stack([rig.rest_local] * 2))
+        path = still.save(Path(tmp) / f"{rig.name}.glb")
+    config = build_scene(site, [str(path)], SceneOptions())
+    config["live"] = {"ws": session.ws.url}
+    site.connect.append(session.ws.url)
+    site.set_config(config)
+    return ViewerServer(site).start()
+
+
 def run(args) -> int:
+    import tempfile
+
     from ..live.session import Session
     from ..live.sinks import VMC_PORT, parse_hostport
     from ..live.sources import open_source
@@ -79,15 +105,24 @@ def run(args) -> int:
     bones, frame = _bones(args, source)
     mode = args.tpose
     still = float(mode.split(":", 1)[1]) if mode.startswith("still:") else None
-    session = Session(source, bones, frame, rig=load_rig(args.rig) if args.rig else None,
+    rig = load_rig(args.rig) if args.rig else None
+    if rig is None and args.view is not None:
+        from ..rigs import builtin_rig
+
+        rig = builtin_rig("a")
+    session = Session(source, bones, frame, rig=rig,
                       heading=args.heading,
                       vmc=parse_hostport(args.vmc, VMC_PORT) if args.vmc else None,
                       view_port=args.view, record=args.record, still_seconds=still,
                       tpose_first=mode == "first")
+    viewer = None
+    tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
+    if session.ws is not None:
+        viewer = start_viewer(session, args.rig, tmp.name)
     where = getattr(source, "address", None)
     print(f"imurig live: {args.source}" + (f" listening on {where[0]}:{where[1]}" if where else "")
           + (f"; VMC to {session.vmc.address[0]}:{session.vmc.address[1]}" if session.vmc else "")
-          + (f"; viewer stream {session.ws.url}" if session.ws else "")
+          + (f"; viewer {viewer.url}" if viewer else "")
           + (f"; recording to {args.record}" if args.record else ""), file=sys.stderr)
     if sys.stdin is not None and sys.stdin.isatty():
         def keys():
@@ -95,5 +130,10 @@ def run(args) -> int:
                 if line.strip().lower() == "t":
                     session.request_tpose()
         threading.Thread(target=keys, daemon=True).start()
-    session.run(duration=args.duration)
+    try:
+        session.run(duration=args.duration)
+    finally:
+        if viewer is not None:
+            viewer.close()
+        tmp.cleanup()
     return 0

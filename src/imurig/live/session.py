@@ -99,9 +99,13 @@ class Session:
         """One line: sensors seen, rate per sensor, drops, latency."""
         m = self.mappers[0]
         now = time.monotonic()
-        dt = max(now - self.t0, 1e-9)
+        prev_t, prev_c = getattr(self, "_rate_ref", (self.t0, np.zeros_like(m.counts)))
+        dt = max(now - prev_t, 1e-9)
+        rate = (m.counts - prev_c) / dt
+        if dt >= 0.5:  # rates over the last half second or more
+            self._rate_ref = (now, m.counts.copy())
         seen = int(np.sum(m.counts > 0))
-        rates = " ".join(f"{s}:{c / dt:.0f}" for s, c in zip(m.sensors, m.counts, strict=True))
+        rates = " ".join(f"{s}:{r:.0f}" for s, r in zip(m.sensors, rate, strict=True))
         lat = np.array(self.latency) * 1e3 if self.latency else np.array([np.nan])
         silent = m.silent(now)
         state = "calibrated" if m.mapper is not None else "waiting for T-pose"
@@ -119,7 +123,8 @@ class Session:
         try:
             while True:
                 if not self.step():
-                    if self.source.finished and not self.source.queue:
+                    # a finished replay ends the session, unless asked to keep serving
+                    if self.source.finished and not self.source.queue and duration is None:
                         break
                     time.sleep(0.0005)
                 now = time.monotonic()

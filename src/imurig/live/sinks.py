@@ -104,10 +104,13 @@ class WebSocketSink:
 
         self.names = names
         self.clients: set = set()
+        self.last: str | None = None  # sent to a viewer as soon as it connects
         self.loop = asyncio.new_event_loop()
         ready = threading.Event()
 
         async def handler(conn):
+            if self.last is not None:
+                await conn.send(self.last)
             self.clients.add(conn)
             try:
                 await conn.wait_closed()
@@ -127,10 +130,11 @@ class WebSocketSink:
         self.url = f"ws://{host}:{self.port}"
 
     def send(self, t: float, local: np.ndarray) -> None:
-        if not self.clients:
-            return
         xyzw = np.round(local[:, [1, 2, 3, 0]], 6).tolist()
         text = json.dumps({"t": t, "bones": dict(zip(self.names, xyzw, strict=True))})
+        self.last = text
+        if not self.clients:
+            return
 
         async def push():
             for c in list(self.clients):

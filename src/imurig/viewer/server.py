@@ -103,6 +103,7 @@ class Site:
         self.page_dir = os.path.realpath(page_dir)
         self._files: dict[str, Resource] = {}
         self._config = b"{}"
+        self.connect: list[str] = []  # extra connect-src origins (the live WebSocket)
 
     # -- what is allowed ---------------------------------------------------------------------
     def add_file(self, path: str | os.PathLike) -> str:
@@ -175,7 +176,8 @@ class Site:
             "'sha256-" + base64.b64encode(hashlib.sha256(m.encode()).digest()).decode() + "'"
             for m in _IMPORTMAP.findall(html))
         return ("default-src 'none'; script-src 'self' " + hashes + "; style-src 'self'; "
-                "img-src 'self' blob: data:; connect-src 'self' blob: data:; "
+                "img-src 'self' blob: data:; connect-src 'self' blob: data: "
+                + " ".join(self.connect) + "; "
                 "worker-src 'self' blob:; base-uri 'none'; form-action 'none'; "
                 "frame-ancestors 'none'")
 

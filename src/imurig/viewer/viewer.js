@@ -701,10 +701,36 @@ async function start() {
   const q = Number(query.get('frame') || 0);
   setFrame(q);
   setCamera(query.get('camera') || 'front');
-  status('');
+  if (cfg.live) startLive(cfg.live.ws);
+  status(cfg.live ? 'live: waiting for frames' : '');
   api.ready = true;
   resolveReady(true);
   requestAnimationFrame(loop);
+}
+
+// ------------------------------------------------------------------------------ live mode
+// `imurig live --view` streams {t, bones: {joint: [x, y, z, w]}} local rotations of the first
+// model's joints; the stream drives the pose instead of the clip.
+function startLive(url) {
+  setPlaying(false);
+  const m = models[0];
+  if (m.action) m.action.stop();
+  api.live = { frames: 0, t: null };
+  const ws = new WebSocket(url);
+  ws.onmessage = (ev) => {
+    const msg = JSON.parse(ev.data);
+    for (const [name, q] of Object.entries(msg.bones)) {
+      const o = m.joints.get(name);
+      if (o) o.quaternion.set(q[0], q[1], q[2], q[3]);
+    }
+    api.live.frames += 1;
+    api.live.t = msg.t;
+    if (api.live.frames === 1) status('');
+    scene.updateMatrixWorld(true);
+    updateOverlay();
+    needsRender = true;
+  };
+  ws.onclose = () => status('live stream ended');
 }
 
 // ------------------------------------------------------------------------------------ API

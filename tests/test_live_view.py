@@ -1,0 +1,51 @@
+"""`imurig live --view`: the browser viewer follows the live stream."""
+
+import re
+import signal
+import subprocess
+import sys
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from imurig.io.csv import write_recording_csv
+from imurig.mapping import retarget
+from imurig.rigs import builtin_rig
+from imurig.synth import arm_circles, virtual_recording
+
+from .test_viewer import need_browser, probe
+
+HEADING = 20.0
+
+
+def test_live_view_shows_the_streamed_pose(tmp_path):
+    need_browser()
+    t, truth = arm_circles(rate=60.0, hold=0.2)
+    n = 150
+    rec = virtual_recording(t[:n], {b: q[:n] for b, q in truth.items()}, frame="enu",
+                            heading_deg=HEADING, seed=4)
+    src = write_recording_csv(rec, tmp_path / "rec.csv")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imurig", "live", "--source", f"replay:{src}", "--view",
+         "--tpose", "first", "--heading", str(HEADING), "--duration", "120"],
+        stderr=subprocess.PIPE, text=True)
+    try:
+        url = re.search(r"viewer (http://\S+)", proc.stderr.readline()).group(1)
+        out = probe(url, [
+            {"eval": "new Promise((r) => { const w = () => (window.imurigViewer.live && "
+                     "window.imurigViewer.live.t >= %r) ? r(1) : setTimeout(w, 100); w(); })"
+                     % float(rec.times[-1] - 1e-6)},
+            {"eval": "window.imurigViewer.live"},
+            {"eval": "window.imurigViewer.boneWorldQuaternions(0)"},
+        ], tmp_path)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+    live, world = out["results"][1], out["results"][2]
+    assert live["frames"] >= 1 and abs(live["t"] - rec.times[-1]) < 1e-6
+    rig = builtin_rig("a")
+    off = retarget(rec, rig, heading=HEADING).world()[-1]
+    err = [(Rotation.from_quat(world[name]).inv() *
+            Rotation.from_quat(off[j], scalar_first=True)).magnitude()
+           for j, name in enumerate(rig.names)]
+    assert np.rad2deg(max(err)) < 0.5

@@ -33,8 +33,8 @@ def test_live_view_shows_the_streamed_pose(tmp_path):
         url = re.search(r"viewer (http://\S+)", proc.stderr.readline()).group(1)
         out = probe(url, [
             {"eval": "new Promise((r) => { const w = () => (window.imurigViewer.live && "
-                     "window.imurigViewer.live.t >= %r) ? r(1) : setTimeout(w, 100); w(); })"
-                     % float(rec.times[-1] - 1e-6)},
+                     f"window.imurigViewer.live.t >= {float(rec.times[-1] - 1e-6)!r}) ? r(1) "
+                     ": setTimeout(w, 100); w(); })"},
             {"eval": "window.imurigViewer.live"},
             {"eval": "window.imurigViewer.boneWorldQuaternions(0)"},
         ], tmp_path)

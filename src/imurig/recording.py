@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from . import frames as fr
-from .errors import FormatError, MappingError
+from .errors import FormatError, ImuRigError, MappingError
 
 
 @dataclass
@@ -23,7 +23,10 @@ class Recording:
 
     ``times`` (N,) seconds, increasing; ``sensors`` S ids; ``q_GS`` (N, S, 4) unit quaternions
     or NaN rows for missing samples; ``frame`` the earth frame G; ``bones`` sensor id ->
-    canonical bone; ``source`` the file read; ``meta`` anything the reader noticed.
+    canonical bone; ``source`` the file read; ``meta`` what the reader noticed: ``format``,
+    ``rate_source``, ``frame_source``, per sensor ``trimmed`` (samples/seconds cut at the start
+    and end), ``masked`` and ``renormalised`` (counts by reason), and ``warnings`` (the
+    messages also emitted as :class:`imurig.validate.ImuRigWarning`).
     """
 
     times: np.ndarray
@@ -62,29 +65,64 @@ class Recording:
         return (self.n_frames - 1) / self.duration if self.duration > 0 else 0.0
 
     def summary(self) -> dict:
-        """Plain-data description for ``imurig info``."""
+        """Plain-data description for ``imurig info``: what was read and what the reader
+        noticed (rate and frame sources, samples trimmed, masked or renormalised, warnings)."""
         v = self.valid
-        return {
-            "source": self.source,
-            "frame": self.frame,
-            "frames": self.n_frames,
-            "rate_hz": round(self.rate, 3),
-            "duration_s": round(self.duration, 3),
-            "sensors": {s: {"bone": self.bones.get(s), "missing": int((~v[:, i]).sum())}
-                        for i, s in enumerate(self.sensors)},
-        }
+        m = self.meta
+        sensors = {}
+        for i, s in enumerate(self.sensors):
+            d = {"bone": self.bones.get(s), "missing": int((~v[:, i]).sum())}
+            for key in ("masked", "renormalised"):
+                if m.get(key, {}).get(s):
+                    d[key] = m[key][s]
+            if m.get("trimmed", {}).get(s):
+                d["trimmed"] = m["trimmed"][s]
+            sensors[s] = d
+        out = {"source": self.source}
+        if m.get("format"):
+            out["format"] = m["format"]
+        out["frame"] = self.frame
+        if m.get("frame_source"):
+            out["frame_source"] = m["frame_source"]
+        out.update(frames=self.n_frames, rate_hz=round(self.rate, 3))
+        if m.get("rate_source"):
+            out["rate_source"] = m["rate_source"]
+        out["duration_s"] = round(self.duration, 3)
+        for key in ("aligned_on", "packets_lost", "magnetic_check"):
+            if m.get(key):
+                out[key] = m[key]
+        out["sensors"] = sensors
+        if m.get("warnings"):
+            out["warnings"] = list(m["warnings"])
+        return out
 
 
 def read_sensor_map(path) -> tuple[dict[str, str], str | None]:
-    """Read a TOML map file: optional ``frame = "..."`` and a ``[sensors]`` table
-    ``"<id>" = "<bone>"``. Returns (id -> bone, frame or None). Bone names are checked by
+    """Read a sensor map: TOML (optional ``frame = "..."`` and a ``[sensors]`` table
+    ``"<id>" = "<bone>"``) or OpenSense's ``myIMUMappings.xml`` (``.xml``: device id ->
+    ``<body>_imu``, bodies turned into bones by :data:`imurig.io.opensense.BODY_TO_BONE`).
+    Returns (id -> bone, frame or None). TOML bone names are checked by
     :func:`resolve_bones`, which knows the line of each entry."""
+    ids, frame, _ = _read_map(path)
+    return ids, frame
+
+
+def _read_map(path) -> tuple[dict[str, str], str | None, str | None]:
+    """(id -> bone, frame, trial prefix) of a TOML or XML map file."""
     path = Path(path)
+    if path.suffix.lower() == ".xml":
+        from .io.opensense import sensor_map_from_xml
+
+        ids, prefix = sensor_map_from_xml(path)
+        return ids, None, prefix
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:
         raise FormatError("map file not found", file=path,
                           fix="check the path given to --map") from None
+    except (UnicodeDecodeError, OSError) as e:
+        raise FormatError(f"cannot read the map file: {e}", file=path,
+                          fix="give a UTF-8 TOML or an OpenSense XML map") from None
     except tomllib.TOMLDecodeError as e:
         raise FormatError(f"not valid TOML: {e}", file=path,
                           expected='frame = "xsens-nwu" and a [sensors] table of '
@@ -96,8 +134,12 @@ def read_sensor_map(path) -> tuple[dict[str, str], str | None]:
                           fix="write one line per sensor: \"<id>\" = \"<bone>\"")
     frame = data.get("frame")
     if frame is not None:
-        fr.get(frame)
-    return {str(k): v for k, v in sensors.items()}, frame
+        try:
+            fr.get(frame)
+        except ImuRigError as e:
+            raise FormatError(e.message, file=path, line=_line_of(path, "frame"),
+                              expected=e.expected, fix=e.fix) from None
+    return {str(k): v for k, v in sensors.items()}, frame, None
 
 
 def _line_of(path, key: str) -> int | None:
@@ -134,31 +176,82 @@ def resolve_bones(sensors, sensor_map: dict[str, str] | None = None,
     return out
 
 
-def read_recording(path, *, frame: str | None = None, sensor_map=None) -> Recording:
-    """Read a recording file (format from its extension and content).
+RECORDING_EXTENSIONS = (".csv", ".tsv", ".txt", ".sto")
 
-    ``frame`` overrides the file's earth frame; ``sensor_map`` is a TOML path or a dict
-    id -> bone. Native CSV: see :func:`imurig.io.csv.read_recording_csv`.
+
+def _sniff(path: Path) -> str:
+    """The first few kilobytes of a file as text, for choosing its reader."""
+    try:
+        with open(path, "rb") as f:
+            raw = f.read(8192)
+    except OSError as e:
+        raise FormatError(f"cannot read the file: {e.strerror}", file=path,
+                          fix="check the path and its permissions") from None
+    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
+        return raw[:len(raw) // 2 * 2].decode("utf-16", errors="ignore")
+    return raw.decode("utf-8", errors="replace").lstrip("\ufeff")
+
+
+def _read_any(path, *, rate, quat_order, trial_prefix, frame) -> Recording:
+    """Choose the reader from what ``path`` is (file, folder, glob, list) and holds."""
+    from .io import xsens
+
+    if isinstance(path, (list, tuple)):
+        return xsens.read_xsens(list(path), rate=rate, trial_prefix=trial_prefix)
+    p = Path(path)
+    if p.is_dir() or (not p.exists() and any(ch in str(path) for ch in "*?[")):
+        return xsens.read_xsens(path, rate=rate, trial_prefix=trial_prefix)
+    if not p.exists():
+        raise FormatError("recording not found", file=p, fix="check the path")
+    ext = p.suffix.lower()
+    if ext not in RECORDING_EXTENSIONS:
+        raise FormatError(f"unknown recording format {ext!r}", file=p,
+                          expected="a CSV/TSV table, Xsens MT Manager .txt exports (file, "
+                                   "folder or glob), an OpenSense .sto or an APDM .csv "
+                                   "(see docs/formats.md)",
+                          fix="convert the file to one of these")
+    if ext == ".sto":
+        from .io.opensense import read_sto
+        return read_sto(p, frame=frame)
+    head = _sniff(p)
+    from .io.apdm import looks_like_apdm, read_apdm
+    if looks_like_apdm(head.split("\n", 1)[0]):
+        return read_apdm(p)
+    if xsens.looks_like_xsens(head):
+        return xsens.read_xsens(p, rate=rate)
+    from .io.table import read_table
+    return read_table(p, rate=rate, quat_order=quat_order, frame=frame)
+
+
+def read_recording(path, *, frame: str | None = None, sensor_map=None,
+                   rate: float | None = None, quat_order: str | None = None) -> Recording:
+    """Read a recording; the reader follows from what ``path`` is and holds.
+
+    ``path``: a file (CSV/TSV table or imurig CSV, :mod:`imurig.io.table`; Xsens MT Manager
+    ``.txt``, :mod:`imurig.io.xsens`; OpenSense ``.sto``, :mod:`imurig.io.opensense`; APDM
+    ``.csv``, :mod:`imurig.io.apdm`), a folder or glob of Xsens exports, or a list of files.
+    ``frame`` overrides the file's earth frame; ``sensor_map`` a TOML or OpenSense XML path
+    (its trial prefix selects a folder's files) or a dict id -> bone; ``rate`` (Hz) for files
+    that do not say; ``quat_order`` (``"wxyz"``/``"xyzw"``) for tables with numbered
+    quaternion columns. Returns ``q_GS`` (N, S, 4) w-first; ``meta`` holds what the reader
+    noticed (:meth:`Recording.summary`), warnings also go out as
+    :class:`imurig.validate.ImuRigWarning`.
     """
-    path = Path(path)
-    if not path.exists():
-        raise FormatError("recording not found", file=path, fix="check the path")
-    map_frame = None
-    map_file = None
+    map_frame = map_file = prefix = None
     if isinstance(sensor_map, (str, Path)):
         map_file = sensor_map
-        sensor_map, map_frame = read_sensor_map(sensor_map)
-    ext = path.suffix.lower()
-    if ext in (".csv", ".tsv", ".txt"):
-        from .io.csv import read_recording_csv
-        rec = read_recording_csv(path)
-    else:
-        raise FormatError(f"unknown recording format {ext!r}", file=path,
-                          expected="a .csv recording (see docs/formats.md)",
-                          fix="convert the file to the native CSV layout")
+        sensor_map, map_frame, prefix = _read_map(sensor_map)
+    rec = _read_any(path, rate=rate, quat_order=quat_order, trial_prefix=prefix,
+                    frame=frame or map_frame)
+    if rate is not None and not rec.meta.get("rate_given"):
+        from .validate import warn
+        warn(rec.meta, f"--rate {rate:g} ignored: {rec.source} has its own time stamps")
     if frame or map_frame:
         rec.frame = fr.get(frame or map_frame).name
-    rec.bones = resolve_bones(rec.sensors, sensor_map, map_file)
+        rec.meta["frame_source"] = "given (--frame)" if frame else f"map file {map_file}"
+    mapped = resolve_bones(rec.sensors, sensor_map, map_file)
+    taken = set(mapped.values())
+    rec.bones = {**{s: b for s, b in rec.bones.items() if b not in taken}, **mapped}
     if sensor_map:
         missing = [s for s in sensor_map if s not in rec.sensors]
         if missing:

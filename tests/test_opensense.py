@@ -1,0 +1,233 @@
+"""OpenSense: .sto orientation tables, the IMU mapping XML, calibration facing +X and -X."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from imurig import quat as Q
+from imurig.errors import FormatError, MappingError
+from imurig.io.opensense import (
+    BODY_TO_BONE,
+    read_imu_mappings,
+    read_sto,
+    sensor_map_from_xml,
+    write_sto,
+)
+from imurig.mapping import retarget
+from imurig.recording import Recording, read_recording, read_sensor_map
+from imurig.rigs import builtin_rig
+from imurig.validate import ImuRigWarning
+
+from .conftest import shared
+
+STO = ("data", "opensense_tests_sto")
+WALK = ("data", "opensense_walking_xsens8")
+LABELS = ["torso_imu", "pelvis_imu", "tibia_r_imu", "femur_r_imu", "tibia_l_imu",
+          "femur_l_imu", "calcn_r_imu", "calcn_l_imu"]
+
+
+@pytest.mark.parametrize("name,rows", [
+    ("MT_012005D6_009-quaternions_RHJCSwinger.sto", 1401),
+    ("MT_012005D6_009-quaternions_calibration_trial_Facing_X.sto", 2001),
+    ("MT_012005D6_009-quaternions_calibration_trial_Facing_negX.sto", 401),
+    ("imuOrientations.sto", 2), ("myComplexTasksTrial_orientations.sto", 6)])
+def test_every_table_loads(name, rows):
+    rec = read_recording(shared(*STO, name))
+    assert rec.n_frames == rows and rec.valid.all() and rec.meta["format"] == "opensense-sto"
+    assert rec.rate == pytest.approx(100.0) and rec.frame == "xsens-nwu"
+    assert all(rec.bones[s] == BODY_TO_BONE[s.removesuffix("_imu")] for s in rec.sensors)
+
+
+def test_walking_table_labels_bones_and_is_z_up():
+    rec = read_sto(shared(*WALK, "walking_orientations.sto"))
+    assert rec.sensors == LABELS and "DataRate=100.000000 agrees" in rec.meta["rate_source"]
+    assert rec.bones == {"torso_imu": "chest", "pelvis_imu": "hips",
+                         "tibia_r_imu": "rightLowerLeg", "femur_r_imu": "rightUpperLeg",
+                         "tibia_l_imu": "leftLowerLeg", "femur_l_imu": "leftUpperLeg",
+                         "calcn_r_imu": "rightFoot", "calcn_l_imu": "leftFoot"}
+    # standing at t=0: the thigh and shank sensors' x axes (along the segment) are vertical
+    # in the table's frame along z, so the table is the unrotated, z-up Xsens frame
+    for lab in ("tibia_r_imu", "femur_r_imu", "tibia_l_imu", "femur_l_imu"):
+        x_G = Rotation.from_quat(rec.q_GS[0, rec.sensors.index(lab)], scalar_first=True).apply(
+            [1, 0, 0])
+        assert abs(x_G[2]) > 0.95 and abs(x_G[1]) < 0.3
+
+
+def test_write_and_read_back(tmp_path):
+    q = Rotation.random(40, random_state=3).as_quat(scalar_first=True).reshape(10, 4, 4)
+    q[3, 1] = np.nan
+    rec = Recording(np.arange(10) / 60, ["a", "b", "c", "d"], q, frame="enu",
+                    bones={"a": "hips", "b": "rightUpperLeg", "c": "leftFoot"})
+    p = write_sto(rec, tmp_path / "o.sto")
+    text = p.read_text()
+    assert "DataType=Quaternion" in text and "imurig_frame=enu" in text
+    assert text.splitlines()[6].split("\t") == ["time", "pelvis_imu", "femur_r_imu",
+                                                "calcn_l_imu", "d"]
+    back = read_sto(p)
+    assert back.frame == "enu" and back.bones == {"pelvis_imu": "hips",
+                                                  "femur_r_imu": "rightUpperLeg",
+                                                  "calcn_l_imu": "leftFoot"}
+    np.testing.assert_allclose(back.q_GS, q, atol=1e-15)
+    np.testing.assert_allclose(back.times, rec.times, atol=1e-9)
+    assert read_sto(p, frame="opensim").frame == "opensim"
+
+
+def sto(tmp_path, body, head="DataRate=100\nDataType=Quaternion\nendheader\n"):
+    p = tmp_path / "t.sto"
+    p.write_text(head + body)
+    return p
+
+
+def test_empty_cells_are_missing_and_errors_name_lines(tmp_path):
+    rec = read_sto(sto(tmp_path, "time\ta_imu\tb_imu\n0\t1,0,0,0\t\n0.01\t\t0,1,0,0\n"))
+    assert rec.valid.tolist() == [[True, False], [False, True]]
+    with pytest.raises(FormatError, match="no orientations"):
+        read_sto(sto(tmp_path, "time\ta\n0\t1,2,3\n", "DataType=Vec3\nendheader\n"))
+    with pytest.raises(FormatError, match="endheader"):
+        read_sto(sto(tmp_path, "", "DataRate=100\n"))
+    with pytest.raises(FormatError, match="appears twice") as e:
+        read_sto(sto(tmp_path, "time\ta\ta\n0\t1,0,0,0\t1,0,0,0\n"))
+    assert e.value.line == 4
+    with pytest.raises(FormatError, match="does not increase") as e:
+        read_sto(sto(tmp_path, "time\ta\n0\t1,0,0,0\n0.01\t1,0,0,0\n0.01\t1,0,0,0\n"))
+    assert e.value.line == 7
+    with pytest.raises(FormatError) as e:
+        read_sto(sto(tmp_path, "time\ta\n0\t1,0,0,0\n0.01\t1,0,0\n"))
+    assert e.value.line == 6
+    with pytest.warns(ImuRigWarning, match="DataRate=100 but"):
+        read_sto(sto(tmp_path, "time\ta\n0\t1,0,0,0\n0.5\t1,0,0,0\n"))
+
+
+def test_mapping_xml():
+    ids, prefix = read_imu_mappings(shared(*WALK, "myIMUMappings.xml"))
+    assert prefix == "MT_012005D6_009-001" and ids["00B42279"] == "pelvis_imu"
+    bones, frame = read_sensor_map(shared(*WALK, "myIMUMappings.xml"))
+    assert frame is None and bones["00B42268"] == "chest" and len(bones) == 8
+    assert sensor_map_from_xml(shared(*WALK, "myIMUMappings.xml"))[0] == bones
+
+
+def test_mapping_xml_errors(tmp_path):
+    p = tmp_path / "m.xml"
+    p.write_text("<OpenSimDocument>\n<XsensDataReaderSettings>\n<ExperimentalSensors>\n"
+                 '<ExperimentalSensor name="_0001">\n<name_in_model>scapula_r_imu'
+                 "</name_in_model>\n</ExperimentalSensor>\n</ExperimentalSensors>\n"
+                 "</XsensDataReaderSettings>\n</OpenSimDocument>\n")
+    with pytest.raises(MappingError, match="scapula_r_imu") as e:
+        read_sensor_map(p)
+    assert e.value.line == 5
+    p.write_text("<OpenSimDocument>\n<XsensDataReaderSettings>\n</Xsens>")
+    with pytest.raises(FormatError, match="not valid XML") as e:
+        read_sensor_map(p)
+    assert e.value.line == 3
+
+
+def test_folder_with_xml_map_uses_its_trial_prefix(tmp_path):
+    src = shared(*WALK, "IMUData")
+    for f in sorted(src.iterdir())[:3]:
+        (tmp_path / f.name).write_bytes(f.read_bytes())
+        (tmp_path / f.name.replace("009-001", "010-001")).write_bytes(f.read_bytes())
+    rec = read_recording(tmp_path, sensor_map=shared(*WALK, "myIMUMappings.xml"))
+    assert len(rec.sensors) == 3 and all(s in rec.bones for s in rec.sensors)
+    assert len(rec.meta["map_ids_not_in_recording"]) == 5
+
+
+def joint_rms(a, b, names):
+    """RMS over time (degrees) of the angle between two animations' local rotations; the root
+    is compared relative to its first frame (its heading is the calibration's, by design)."""
+    sk = a.skeleton
+    out = {}
+    for n in names:
+        j = sk.index(n)
+        qa, qb = a.local[:, j], b.local[:, j]
+        if sk.parents[j] < 0:
+            qa, qb = Q.mul(Q.conj(qa[:1]), qa), Q.mul(Q.conj(qb[:1]), qb)
+        out[n] = float(np.sqrt(np.mean(np.degrees(Q.angle_between(qa, qb)) ** 2)))
+    return out
+
+
+SENSORED = ["hips", "chest", "leftUpperLeg", "leftLowerLeg", "leftFoot", "rightUpperLeg",
+            "rightLowerLeg", "rightFoot"]
+
+
+@pytest.fixture(scope="module")
+def swinger():
+    names = ("RHJCSwinger", "calibration_trial_Facing_X", "calibration_trial_Facing_negX")
+    return [read_sto(shared(*STO, f"MT_012005D6_009-quaternions_{n}.sto")) for n in names]
+
+
+def test_calibration_heading_does_not_change_joint_rotations(swinger):
+    """The subject facing the opposite way at calibration (the +X standing trial turned 180°
+    about up, a consistent magnetic heading) gives the same joint rotations to 1e-9°; only
+    the root's heading, which refers to the calibration's facing, turns by 180°."""
+    trial, cal_x, _ = swinger
+    turn = Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.pi)
+    cal_back = Recording(cal_x.times, cal_x.sensors, Q.mul(turn, cal_x.q_GS), frame=cal_x.frame,
+                         bones=cal_x.bones)
+    rig = builtin_rig("b")
+    a = retarget(trial, rig, tpose=cal_x, heading="pelvis:+z")
+    b = retarget(trial, rig, tpose=cal_back, heading="pelvis:+z")
+    assert (b.report["facing_azimuth_deg"] - a.report["facing_azimuth_deg"]) % 360 == \
+        pytest.approx(180.0)
+    assert max(joint_rms(a, b, SENSORED).values()) < 1e-9
+    root = a.skeleton.index("hips")
+    yaw = np.degrees(Q.angle_between(a.local[:, root], b.local[:, root]))
+    np.testing.assert_allclose(yaw, 180.0, atol=1e-6)
+
+
+def test_calibration_facing_x_and_negx(swinger):
+    """The real standing trials facing +X and -X, each the T-pose of the hip-circumduction
+    trial (heading pelvis:+z, the imuPlacer XMLs' base_heading_axis).
+
+    Measured per joint (RMS over the trial, degrees; root relative to its first frame; the
+    same on rigs a and b): hips 0.8, chest 18.8, leftUpperLeg 11.6, leftLowerLeg 11.7,
+    leftFoot 11.5, rightUpperLeg 6.7, rightLowerLeg 16.7, rightFoot 23.3: above the 5° aimed
+    at. The two standing trials themselves differ that way: their sensors' tilts agree within
+    6.5° (torso; the others within 3°), but their headings differ per sensor by -9.9° to
+    +13.6° (a turn of the subject would turn all by one angle), as per-session heading
+    references or a disturbed field do; no single-pose calibration can tell that from the
+    pose. Removing those per-sensor heading offsets (measured on the standing trials alone)
+    leaves every leg joint within 1.9° and the pelvis at 0.8°; the chest keeps 9.2° from the
+    different trunk lean.
+    """
+    trial, cal_x, cal_nx = swinger
+    rig = builtin_rig("a")
+    a = retarget(trial, rig, tpose=cal_x, heading="pelvis:+z")
+    b = retarget(trial, rig, tpose=cal_nx, heading="pelvis:+z")
+    raw = joint_rms(a, b, SENSORED)
+    # per sensor: heading (about up) and tilt between the two standing poses
+    d = Q.mul(cal_x.q_GS[0], Q.conj(cal_nx.q_GS[0]))
+    twist = Q.normalize(np.stack([d[:, 0], 0 * d[:, 0], 0 * d[:, 0], d[:, 3]], -1))
+    tilt = np.degrees(Q.angle(Q.mul(Q.conj(twist), d)))
+    heading = np.degrees(2 * np.arctan2(twist[:, 3], twist[:, 0]))
+    assert tilt.max() < 10 and np.ptp(heading) > 20  # the poses differ in heading, per sensor
+    fixed = Recording(cal_nx.times, cal_nx.sensors, Q.mul(twist[None], cal_nx.q_GS),
+                      frame=cal_nx.frame, bones=cal_nx.bones)
+    c = retarget(trial, rig, tpose=fixed, heading="pelvis:+z")
+    corrected = joint_rms(a, c, SENSORED)
+    for n in SENSORED:
+        if n != "chest":
+            assert corrected[n] < 5.0, (n, corrected[n], raw[n])
+    assert corrected["chest"] < raw["chest"]
+    # the raw differences are the per-sensor heading offsets, not noise of the mapper
+    assert all(corrected[n] < raw[n] for n in SENSORED if n != "hips")
+
+
+def test_a_table_rotated_by_opensense_reads_in_the_opensim_frame(tmp_path):
+    """IMUPlacer's sensor_to_opensim_rotations (-π/2, 0, 0: space-fixed XYZ Euler) turns the
+    Xsens earth frame into OpenSim's y-up one: q_OS = R ⊗ q_GS. Read with frame opensim, the
+    rotated table maps onto a rig exactly as the original does."""
+    rec = read_sto(shared(*WALK, "walking_orientations.sto"))
+    R = Rotation.from_euler("xyz", [-np.pi / 2, 0, 0])
+    from imurig import frames as fr
+
+    np.testing.assert_allclose(fr.matrix("opensim", "xsens-nwu"), R.as_matrix(), atol=1e-12)
+    rot = Recording(rec.times, rec.sensors, (R * Rotation.from_quat(
+        rec.q_GS.reshape(-1, 4), scalar_first=True)).as_quat(scalar_first=True).reshape(
+        rec.q_GS.shape), frame="opensim", bones=rec.bones)
+    p = write_sto(rot, tmp_path / "rotated.sto", labels="sensors")
+    p.write_text(p.read_text().replace("imurig_frame=opensim\n", ""))  # as OpenSense writes
+    back = read_sto(p, frame="opensim")
+    rig = builtin_rig("b")
+    a = retarget(rec, rig, heading="pelvis:+z")
+    b = retarget(back, rig, heading="pelvis:+z")
+    assert np.degrees(Q.angle_between(a.local, b.local)).max() < 1e-6

@@ -143,16 +143,23 @@ class Skeleton:
         """Rest world positions (J, 3)."""
         return self.positions(self.rest_local)
 
-    # -- facing ----------------------------------------------------------------------------
+    # -- facing and pose kind -------------------------------------------------------------
     def facing(self) -> np.ndarray:
-        """The character's forward in its world frame, found from its rest geometry.
+        """The character's forward (3,) in its world frame, from the geometry of the pose the
+        mapper refers to (:meth:`tpose_world`; the rest pose when there is no correction);
+        see :meth:`facing_of`."""
+        pose = self.rest_local if self.tpose_correction is None else self.tpose_local()
+        return self.facing_of(self.positions(pose))
 
-        ``left`` is the right-to-left vector between the upper legs (or the upper arms),
-        ``forward = left × up`` in the right-handed reference frame, projected horizontal.
-        Falls back to the frame's conventional forward when the rig has no sides.
+    def facing_of(self, positions: np.ndarray) -> np.ndarray:
+        """Forward (3,) of a pose with joint positions ``positions`` (J, 3) in W.
+
+        ``left`` is the right-to-left vector between the upper legs (or the upper arms, or
+        the shoulders), ``forward = left × up`` in the right-handed reference frame, projected
+        horizontal. Falls back to the frame's conventional forward when the rig has no sides.
         """
         F = fr.get(self.frame)
-        pos = self.rest_positions()
+        pos = np.asarray(positions, float)
         left = None
         for lb, rb in (("leftUpperLeg", "rightUpperLeg"), ("leftUpperArm", "rightUpperArm"),
                        ("leftShoulder", "rightShoulder")):
@@ -169,11 +176,12 @@ class Skeleton:
         fwd = F.C_FR @ fwd_R
         return fwd / np.linalg.norm(fwd)
 
-    def arm_elevation_deg(self) -> float | None:
-        """Mean elevation of the upper-arm -> hand vectors above horizontal at rest (degrees;
-        0 in a T-pose, about -45 in an A-pose, -90 arms down); None without arms."""
+    def arm_elevation_deg(self, local: np.ndarray | None = None) -> float | None:
+        """Mean elevation of the upper-arm -> hand vectors above horizontal (degrees; 0 in a
+        T-pose, about -45 in an A-pose, -90 arms down) in the pose ``local`` (J, 4) (default
+        the rest pose); None without arms."""
         up = fr.get(self.frame).up
-        pos = self.rest_positions()
+        pos = self.positions(self.rest_local if local is None else local)
         el = []
         for side in ("left", "right"):
             a, h = self.humanoid.get(side + "UpperArm"), self.humanoid.get(side + "Hand")
@@ -185,23 +193,31 @@ class Skeleton:
                                                        -1, 1))))
         return float(np.mean(el)) if el else None
 
-    def rest_pose_kind(self) -> str:
-        """``"T-pose"``, ``"A-pose"``, ``"arms down"``, ``"arms up"`` or ``"unknown"``."""
-        el = self.arm_elevation_deg()
+    def pose_kind(self, local: np.ndarray | None = None) -> tuple[str, float | None]:
+        """Kind of the pose ``local`` (J, 4) (default the rest pose) and its arm elevation:
+        ``"T-pose"``, ``"A-pose"``, ``"arms down"``, ``"arms up"``, ``"not upright"`` (the
+        hips -> head vector more than 37° from up, e.g. a Bandai BVH at zero rotation) or
+        ``"unknown"``."""
+        local = self.rest_local if local is None else local
+        el = self.arm_elevation_deg(local)
         h, t = self.humanoid.get("hips"), self.humanoid.get("head")
         if h is not None and t is not None:
-            pos = self.rest_positions()
+            pos = self.positions(local)
             d = pos[t] - pos[h]
             if np.linalg.norm(d) > 0 and \
                     np.dot(d, fr.get(self.frame).up) < 0.8 * np.linalg.norm(d):
-                return "not upright"  # e.g. Bandai BVH: every bone along +x at rest
+                return "not upright", el
         if el is None:
-            return "unknown"
+            return "unknown", el
         if abs(el) <= 10:
-            return "T-pose"
+            return "T-pose", el
         if el > 10:
-            return "arms up"
-        return "A-pose" if el > -65 else "arms down"
+            return "arms up", el
+        return ("A-pose" if el > -65 else "arms down"), el
+
+    def rest_pose_kind(self) -> str:
+        """:meth:`pose_kind` of the rest pose."""
+        return self.pose_kind()[0]
 
     # -- frames ----------------------------------------------------------------------------
     def in_frame(self, name: str) -> Skeleton:

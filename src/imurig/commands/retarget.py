@@ -12,7 +12,8 @@ EXAMPLE = """example:
   imurig retarget walk.csv --rig character.glb --map sensors.toml --tpose 0:1 -o walk.glb
   imurig retarget walk.csv --rig a --heading 90 --target-frame unity -o walk.csv
 
-The output format follows the extension of -o (.bvh, .glb, .csv). --heading is either the
+The output format follows the extension of -o (.bvh, .glb, .csv; .fbx through Blender when
+`blender` is on PATH). --heading is either the
 pelvis sensor's axis that points forward at the T-pose (pelvis:+x, pelvis:-z, the default
 pelvis:+x) or the subject's compass azimuth in degrees (0 = the earth frame's north)."""
 BVH_ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
@@ -21,9 +22,22 @@ BVH_ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
 def register(sub) -> None:
     r = sub.add_parser("retarget", help="map a recording onto a rig and write BVH/GLB/CSV",
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
-    r.add_argument("recording", help="recording file (native CSV)")
+    r.add_argument("recording", help="recording: CSV/TSV table, Xsens MT Manager .txt (file, "
+                                     "folder or glob), OpenSense .sto, APDM .csv")
     r.add_argument("--rig", required=True, help="rig file (.glb .gltf .vrm .bvh) or built-in a/b")
-    r.add_argument("--map", help="TOML map: frame = \"...\" and [sensors] \"<id>\" = \"<bone>\"")
+    r.add_argument("--humanoid-map", metavar="FILE.toml",
+                   help='rig bone names when they are not detected: [bones] leftUpperArm = '
+                        '"Arm_L" (`imurig info RIG --write-humanoid-map F` writes a template)')
+    r.add_argument("--rest", default="auto", choices=["auto", "bind", "node", "zero", "frame0"],
+                   help="rig pose normalised into the T-pose (default auto: glTF bind pose, "
+                        "BVH zero pose or frame 0 when that lies down)")
+    r.add_argument("--map", help="TOML map: frame = \"...\" and [sensors] \"<id>\" = \"<bone>\"; "
+                                 "or OpenSense's myIMUMappings.xml")
+    r.add_argument("--rate", type=float, metavar="HZ",
+                   help="sample rate for files that do not state one (Xsens exports without "
+                        "'Update Rate', tables without a time column)")
+    r.add_argument("--quat-order", choices=["wxyz", "xyzw"],
+                   help="order of numbered quaternion columns (q0..q3) in a table")
     r.add_argument("--tpose", help="T-pose time in s or window T0:T1 (default: first sample)")
     r.add_argument("--calibration", metavar="FILE",
                    help="take the T-pose from this recording (--tpose then applies to it)")
@@ -36,11 +50,11 @@ def register(sub) -> None:
                    help="spread motion over joints between two sensors (spine)")
     r.add_argument("--bvh-order", default="ZXY", choices=BVH_ORDERS, type=str.upper,
                    help="BVH rotation channel order (default ZXY: Zrotation Xrotation Yrotation)")
-    r.add_argument("-o", "--output", required=True, help="output .bvh, .glb or .csv")
+    r.add_argument("-o", "--output", required=True, help="output .bvh, .glb, .csv or .fbx")
     r.set_defaults(func=run)
 
 
-def check_output(out: Path, inputs, allowed=(".bvh", ".glb", ".csv")) -> None:
+def check_output(out: Path, inputs, allowed=(".bvh", ".glb", ".csv", ".fbx")) -> None:
     """Refuse to overwrite an input and refuse unknown output extensions."""
     if out.resolve() in {Path(p).resolve() for p in inputs if p and Path(p).exists()}:
         raise ImuRigError(f"refusing to overwrite the input file {out}", file=out,
@@ -51,27 +65,48 @@ def check_output(out: Path, inputs, allowed=(".bvh", ".glb", ".csv")) -> None:
                           fix="give -o a file name ending in " + " or ".join(allowed))
 
 
+def print_warnings(notes) -> None:
+    """What the readers repaired or assumed, one line each on stderr."""
+    for n in notes:
+        print(f"warning: {n}", file=sys.stderr)
+
+
 def run(args) -> int:
     from ..mapping import retarget
     from ..recording import read_recording
     from ..rigs import load_rig
+    from ..validate import captured
 
     out = Path(args.output)
-    check_output(out, [args.recording, args.rig, args.map, args.calibration])
-    rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map)
-    rig = load_rig(args.rig)
+    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map])
+    with captured() as notes:
+        rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
+                             rate=args.rate, quat_order=args.quat_order)
+    print_warnings(notes)
+    rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
     tpose = args.tpose
     if args.calibration:
-        calib = read_recording(args.calibration, frame=args.frame, sensor_map=args.map)
+        with captured() as notes:
+            calib = read_recording(args.calibration, frame=args.frame, sensor_map=args.map,
+                                   rate=args.rate, quat_order=args.quat_order)
+        print_warnings(notes)
         tpose = (calib, args.tpose)
     anim = retarget(rec, rig, tpose=tpose, heading=args.heading,
                     target_frame=args.target_frame, interpolate=args.interpolate)
-    anim.save(out, **({"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}))
+    if out.suffix.lower() == ".fbx":
+        from ..io.fbx import write_fbx
+
+        write_fbx(anim, out)
+    else:
+        anim.save(out, **({"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}))
     r = anim.report
-    if rig.rest_pose_kind() != "T-pose":
-        print(f"warning: the rig's rest pose is {rig.rest_pose_kind()} (arms at "
-              f"{rig.arm_elevation_deg():.0f}°), not a T-pose: arm motion will be offset by "
-              "that angle", file=sys.stderr)
+    tp = rig.source.get("tpose", {})
+    if tp.get("reference_kind", "T-pose") != "T-pose":
+        el = tp.get("reference_arm_elevation_deg")
+        print(f"note: the rig's {tp['reference']} is {tp['reference_kind']}"
+              + (f" (arms at {el:.0f}°)" if el is not None else "")
+              + "; the motion refers to its normalised T-pose (`imurig info RIG` shows the "
+                "correction per bone)", file=sys.stderr)
     held = {s: v["held_samples"] for s, v in r["sensors"].items() if v["held_samples"]}
     print(f"{out}: {anim.n_frames} frames, {len(r['sensors'])} sensors on rig "
           f"{rig.name} ({anim.skeleton.frame}); heading from {r['heading_from']}, subject "

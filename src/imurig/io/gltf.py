@@ -35,6 +35,7 @@ from .gltf_mesh import (
     accessor,
     load,
     new_document,
+    repair_mesh_data,
     sample_channel,
     save_document,
     xyzw,
@@ -205,28 +206,10 @@ def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
         q_bind, p_bind = _rotation(W_bind, "a joint's bind matrix", path), W_bind[:, :3, 3]
         rest_used = rest
     W = W_bind if rest_used == "bind" else node_W[nodes]
-    q_W, p_W = (q_bind, p_bind) if rest_used == "bind" else (q_node, p_node)
 
-    rp = int(parent[nodes[int(np.nonzero(parents < 0)[0][0])]])
-    if rp >= 0:
-        q_rp, p_rp = _rotation(node_W[rp], "the armature node", path), node_W[rp][:3, 3]
-        s_rp = float(np.cbrt(np.linalg.det(node_W[rp][:3, :3])))
-    else:
-        q_rp, p_rp, s_rp = Q.identity(), np.zeros(3), 1.0
-    q_P = np.where((parents < 0)[:, None], q_rp, q_W[np.maximum(parents, 0)])
-    p_P = np.where((parents < 0)[:, None], p_rp, p_W[np.maximum(parents, 0)])
-    rest_local = Q.mul(Q.conj(q_P), q_W)
-    offsets = Q.rotate(Q.conj(q_P), p_W - p_P)
-
-    names = _unique_names([g.nodes[n].name or f"node{n}" for n in nodes], nodes)
-    end_sites = {}
-    for j, n in enumerate(nodes):
-        tips = [c for c in g.nodes[n].children or [] if c not in members and
-                g.nodes[c].mesh is None and g.nodes[c].camera is None]
-        if tips and not np.any(parents == j):
-            d = (W[j] @ local_M[tips[0]])[:3, 3] - p_W[j]
-            end_sites[j] = Q.rotate(Q.conj(q_W[j]), d)
-
+    names, rest_local, offsets, root, end_sites = joint_frames(doc, nodes, parents, W, parent,
+                                                               local_M, node_W, members)
+    rp, q_rp, p_rp, s_rp = root
     source = {
         "kind": "gltf", "path": str(path), "nodes": [int(n) for n in nodes], "skin": skin,
         "rest": rest_used, "extra_joints": [int(n) for n in extra],
@@ -244,6 +227,35 @@ def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
                     frame="gltf", humanoid=humanoid, root_parent=q_rp,
                     root_parent_position=p_rp, end_sites=end_sites, name=path.stem,
                     source=source)
+
+
+def joint_frames(doc: Doc, nodes: list[int], parents: np.ndarray, W: np.ndarray,
+                 parent: np.ndarray, local_M: np.ndarray, node_W: np.ndarray, members):
+    """Skeleton data of the joint nodes ``nodes`` (parents first) posed at world matrices
+    ``W`` (J, 4, 4): unique names, ``rest_local`` (J, 4), ``offsets`` (J, 3), the root parent
+    ``(node or -1, q_W,rp (4,), position (3,), uniform scale)`` and end sites (a leaf joint's
+    first child node that is not a joint, mesh or camera)."""
+    g, path = doc.gltf, doc.path
+    q_W, p_W = _rotation(W, "a joint's transform", path), W[:, :3, 3]
+    rp = int(parent[nodes[int(np.nonzero(parents < 0)[0][0])]])
+    if rp >= 0:
+        q_rp, p_rp = _rotation(node_W[rp], "the armature node", path), node_W[rp][:3, 3]
+        s_rp = float(np.cbrt(np.linalg.det(node_W[rp][:3, :3])))
+    else:
+        q_rp, p_rp, s_rp = Q.identity(), np.zeros(3), 1.0
+    q_P = np.where((parents < 0)[:, None], q_rp, q_W[np.maximum(parents, 0)])
+    p_P = np.where((parents < 0)[:, None], p_rp, p_W[np.maximum(parents, 0)])
+    rest_local = Q.mul(Q.conj(q_P), q_W)
+    offsets = Q.rotate(Q.conj(q_P), p_W - p_P)
+    names = _unique_names([g.nodes[n].name or f"node{n}" for n in nodes], nodes)
+    end_sites = {}
+    for j, n in enumerate(nodes):
+        tips = [c for c in g.nodes[n].children or [] if c not in members and
+                g.nodes[c].mesh is None and g.nodes[c].camera is None]
+        if tips and not np.any(parents == j):
+            d = (W[j] @ local_M[tips[0]])[:3, 3] - p_W[j]
+            end_sites[j] = Q.rotate(Q.conj(q_W[j]), d)
+    return names, rest_local, offsets, (rp, q_rp, p_rp, s_rp), end_sites
 
 
 def _bind_matrices(doc: Doc, skin: int, nodes: list[int], parents: np.ndarray,
@@ -332,7 +344,7 @@ def _humanoid(g: gl.GLTF2, names, parents, joint_of) -> tuple[dict[str, int], st
 # writing
 # --------------------------------------------------------------------------------------------
 def write_glb(anim: Animation, path, *, name: str = "imurig",
-              root_motion: bool | None = None) -> Path:
+              root_motion: bool | None = None, repair=()) -> Path:
     """Write ``anim`` as a glTF binary (.glb or .vrm; .gltf writes JSON with the data embedded).
 
     A rig read from glTF is written into a copy of its original file with one animation
@@ -340,12 +352,17 @@ def write_glb(anim: Animation, path, *, name: str = "imurig",
     Any other rig gets a new file with a node per joint, a skin, a capsule body and the
     animation. ``root_motion``: add a translation channel for the root joint from
     ``anim.root_translation`` (default: when the root moves, and always for new files).
+    ``repair``: opt-in fixes of the original file's own mesh data that the glTF validator
+    reports as errors, some of ``("normals", "weights")``
+    (:func:`~imurig.io.gltf_mesh.repair_mesh_data`); by default every mesh stays untouched.
     """
     anim = anim.in_frame("gltf")
     path = Path(path)
     sk = anim.skeleton
     if sk.source.get("kind") == "gltf":
-        g, blob, nodes, scale = _original_document(sk, path)
+        g, blob, nodes, scale, doc = _original_document(sk, path)
+        if repair:
+            repair_mesh_data(doc, g, blob, repair)
         if root_motion is None:
             root_motion = bool(np.ptp(anim.root_translation, axis=0).max() > 0)
     else:
@@ -378,7 +395,7 @@ def _original_document(sk: Skeleton, out: Path):
         if item.uri and not item.uri.startswith("data:"):
             item.uri = Path(os.path.relpath(src.parent / unquote(item.uri),
                                             out.parent)).as_posix()
-    return g, blob, nodes, float(sk.source.get("root_parent_scale", 1.0))
+    return g, blob, nodes, float(sk.source.get("root_parent_scale", 1.0)), doc
 
 
 def _add_animation(g: gl.GLTF2, blob: bytearray, anim: Animation, nodes: list[int],

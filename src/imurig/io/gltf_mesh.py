@@ -325,6 +325,59 @@ def new_document(sk: Skeleton):
 
 
 # --------------------------------------------------------------------------------------------
+# opt-in repairs of a character's own mesh data
+# --------------------------------------------------------------------------------------------
+REPAIRS = ("normals", "weights")
+UNIT_TOLERANCE = 1e-6  # a length or weight sum further from 1 than this is rescaled
+
+
+def repair_mesh_data(doc: Doc, g: gl.GLTF2, blob: bytearray, what) -> dict[str, int]:
+    """Replace a character's out-of-spec mesh attributes by fixed copies (new accessors; the
+    old ones stay in the buffer, unreferenced): ``"normals"`` scales float NORMALs to unit
+    length (renderers normalise them anyway), ``"weights"`` divides float WEIGHTS_0 by
+    its sum per vertex (changes the deformation in a player that does not normalise;
+    primitives with WEIGHTS_1 are left alone).
+    ``doc`` is the original file (its accessors are read), ``g``/``blob`` the document being
+    written. Returns the number of accessors replaced per kind."""
+    what = tuple(what)
+    bad = [w for w in what if w not in REPAIRS]
+    if bad:
+        raise ValueError(f"unknown repair {bad[0]!r}; expected some of {REPAIRS}")
+    pk = Packer(g, blob)
+    done: dict[int, int] = {}
+    count = {w: 0 for w in what}
+    for mesh in g.meshes:
+        for prim in mesh.primitives:
+            names = ["NORMAL"] if "normals" in what else []
+            if "weights" in what:
+                if getattr(prim.attributes, "WEIGHTS_1", None) is None:
+                    names.append("WEIGHTS_0")
+            for attr in names:
+                i = getattr(prim.attributes, attr, None)
+                if i is None or g.accessors[i].componentType != 5126 or \
+                        g.accessors[i].sparse is not None:
+                    continue
+                if i not in done:
+                    v = accessor(doc, i)
+                    if attr == "NORMAL":
+                        n = np.linalg.norm(v, axis=1, keepdims=True)
+                        off = (np.abs(n - 1) > UNIT_TOLERANCE) & (n > 0)
+                        fixed = np.where(off, v / np.where(n > 0, n, 1), v)
+                    else:
+                        sm = v.sum(axis=1, keepdims=True)
+                        off = (np.abs(sm - 1) > UNIT_TOLERANCE) & (sm > 0)
+                        fixed = np.where(off, v / np.where(sm > 0, sm, 1), v)
+                    if not off.any():
+                        done[i] = i
+                    else:
+                        done[i] = pk.add(fixed.astype(np.float32), g.accessors[i].type,
+                                         target=gl.ARRAY_BUFFER, minmax=attr == "NORMAL")
+                        count["normals" if attr == "NORMAL" else "weights"] += 1
+                setattr(prim.attributes, attr, done[i])
+    return count
+
+
+# --------------------------------------------------------------------------------------------
 # capsule body
 # --------------------------------------------------------------------------------------------
 SEGMENTS = 10  # vertices around each ring

@@ -1,0 +1,126 @@
+"""``imurig fuse``: raw accelerometer/gyroscope(/magnetometer) signals -> an orientation CSV."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from ..errors import ImuRigError
+
+EXAMPLE = """example:
+  imurig fuse walk-raw.csv -o walk.csv
+  imurig fuse MT_012005D6_031-000_00B421AF.txt MT_012005D6_031-000_00B4227B.txt -o rec.csv
+  imurig fuse trackers.csv --no-mag --map sensors.toml --tpose 0:2 --second-pose 4:5 -o rec.csv
+  imurig retarget rec.csv --rig a --tpose 0:2 --heading 0 -o rec.bvh
+
+RAW is a native raw CSV (time,<sensor>.acc_x..z,<sensor>.gyr_x..z[,<sensor>.mag_x..z] with
+'# acc_unit:' / '# gyr_unit:' / '# mag_unit:' lines), Xsens MT Manager exports with
+Acc/Gyr(/Mag) columns (one file per sensor, or their folder), RepoIMU CSV files or a BROAD
+.hdf5 trial. The output is in the ENU earth frame (x east, y north, z up) unless --frame says.
+
+Without a magnetometer (--no-mag, or 6-axis sensors) every sensor has its own heading zero:
+give --tpose and --second-pose (a squat: knees forward, trunk leaning, arms out in the T,
+heels up; see docs/fusion.md) and the offsets are estimated and applied; then retarget with
+--heading 0. --reset T0:T1 (repeatable) re-aligns the headings at a later T-pose."""
+
+
+def register(sub) -> None:
+    r = sub.add_parser("fuse", help="fuse raw IMU signals (vqf) into an orientation recording",
+                       epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
+    r.add_argument("raw", nargs="+", metavar="RAW", help="raw recording file(s) or folder")
+    r.add_argument("-o", "--output", required=True, help="output orientation recording (.csv)")
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--mag", dest="mag", action="store_true", default=None,
+                   help="9-axis: use the magnetometer (an error if a sensor has none)")
+    g.add_argument("--no-mag", dest="mag", action="store_false",
+                   help="6-axis: ignore the magnetometer (heading from the gyroscope only)")
+    r.add_argument("--acc-unit", help="accelerometer unit when the file does not say "
+                                      "(m/s2, g, mg)")
+    r.add_argument("--gyr-unit", help="gyroscope unit when the file does not say "
+                                      "(rad/s, deg/s)")
+    r.add_argument("--mag-unit", help="magnetometer unit when the file does not say "
+                                      "(uT, nT, gauss, mG, a.u.)")
+    r.add_argument("--rate", type=float, help="sample rate in Hz for Xsens exports without one")
+    r.add_argument("--frame", default="enu", help="earth frame of the output (default enu)")
+    r.add_argument("--online", action="store_true",
+                   help="use the causal filter (vqf.VQF) instead of the offline one")
+    r.add_argument("--no-rest-bias", dest="rest_bias", action="store_false",
+                   help="do not subtract the gyroscope bias measured at the first rest")
+    r.add_argument("--map", help="TOML map [sensors] \"<id>\" = \"<bone>\" (for the heading "
+                                 "procedure and the output)")
+    r.add_argument("--tpose", help="T-pose window T0:T1 in s (heading procedure)")
+    r.add_argument("--second-pose", help="second-pose window T0:T1 in s (heading procedure)")
+    r.add_argument("--pose", default="squat", choices=["squat", "bend"],
+                   help="what the second pose is (default squat)")
+    r.add_argument("--reset", action="append", default=[], metavar="T0:T1",
+                   help="a later T-pose facing forward that re-aligns the headings "
+                        "(repeatable)")
+    r.add_argument("--blend", default="step", choices=["step", "linear"],
+                   help="offsets between estimates: hold (step) or ramp (linear)")
+    r.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..fusion import fuse
+    from ..io.csv import write_recording_csv
+    from ..raw import read_raw
+    from ..recording import read_sensor_map, resolve_bones
+    from ..validate import captured
+
+    out = Path(args.output)
+    if out.suffix.lower() != ".csv":
+        raise ImuRigError(f"cannot write {out.name}: the output is an orientation CSV",
+                          file=out, expected=".csv", fix="give -o a file name ending in .csv")
+    ins = {Path(p).resolve() for p in args.raw if Path(p).exists()}
+    if out.resolve() in ins:
+        raise ImuRigError(f"refusing to overwrite the input file {out}", file=out,
+                          fix="choose another output name with -o")
+    if bool(args.tpose) != bool(args.second_pose):
+        raise ImuRigError("the heading procedure needs both --tpose and --second-pose",
+                          fix="give both windows, e.g. --tpose 0:2 --second-pose 4:5")
+    if args.reset and not args.second_pose:
+        raise ImuRigError("--reset needs the heading procedure (--tpose and --second-pose)",
+                          fix="add --tpose and --second-pose")
+    with captured() as notes:
+        raw = read_raw(args.raw if len(args.raw) > 1 else args.raw[0], acc_unit=args.acc_unit,
+                       gyr_unit=args.gyr_unit, mag_unit=args.mag_unit, rate=args.rate)
+        smap, map_file = None, None
+        if args.map:
+            map_file = args.map
+            smap, _ = read_sensor_map(args.map)
+        raw.bones = resolve_bones(raw.sensors, smap, map_file)
+        rec = fuse(raw, mag=args.mag, offline=not args.online, rest_bias=args.rest_bias,
+                   frame=args.frame)
+        off = None
+        if args.second_pose:
+            from ..heading6 import apply_offsets, estimate_offsets, reset_yaw
+
+            off = estimate_offsets(rec, args.tpose, args.second_pose, pose=args.pose)
+            for w in args.reset:
+                off = reset_yaw(rec, off, w)
+            rec = apply_offsets(rec, off, blend=args.blend)
+    for n in notes:
+        print(f"warning: {n}", file=sys.stderr)
+    write_recording_csv(rec, out)
+    f = rec.meta["fusion"]
+    modes = ", ".join(f"{s} {m}" for s, m in f["mode"].items())
+    print(f"{out}: {rec.n_frames} frames at {f['rate_hz']:.4g} Hz, {len(rec.sensors)} sensors "
+          f"({modes}), earth frame {rec.frame}, filter {f['filter']}"
+          + ("; signals resampled onto a uniform grid" if f["resampled"] else ""))
+    for s, b in f["gyro_bias_deg_s"].items():
+        w = f["rest_window_s"].get(s)
+        if w:
+            print(f"  {s}: gyroscope bias {b} °/s from the rest {w[0]:.2f}-{w[1]:.2f} s")
+        elif args.rest_bias:
+            print(f"  {s}: no rest of 0.5 s found; the filter estimates the bias alone")
+    six = [s for s, m in f["mode"].items() if m == "6D"]
+    if off is not None:
+        print("heading offsets (6-axis procedure, degrees):")
+        print(off.table())
+        print("retarget with --heading 0: the performer faces the frame's forward at the "
+              "calibration")
+    elif six:
+        print("note: " + ", ".join(six) + " fused without a magnetometer: each has its own "
+              "heading zero; add --tpose and --second-pose (docs/fusion.md)", file=sys.stderr)
+    return 0

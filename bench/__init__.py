@@ -1,0 +1,1 @@
+"""Benchmarks and accuracy runs (not part of the default test run): ``python -m bench.accuracy``."""

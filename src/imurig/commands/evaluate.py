@@ -1,0 +1,96 @@
+"""``imurig evaluate``: per-bone angular error of an animation against a ground truth."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from ..errors import ImuRigError
+
+EXAMPLE = """example:
+  imurig evaluate jacks.glb --truth truth.bvh --json err.json --plot err.png
+  imurig evaluate jacks.csv --rig character.glb --truth cmu_13_29.bvh --offset 2
+
+Per humanoid bone (matched by canonical name, so the two may be different rigs): the angle
+between the world rotation relative to the T-pose in the animation and in the truth, after
+removing one constant rotation between the two worlds (reported; its yaw is the heading
+error). RMS, 95th percentile and maximum over time. The truth is resampled by slerp to the
+animation's times; --offset is the animation time of the truth's first frame (imurig synth
+prints it). 'T-pose Δdir' is the angle between a limb's direction in the two T-poses: the
+rotation error cannot see a rig or clip whose T-pose is not one; this column does."""
+
+
+def register(sub) -> None:
+    e = sub.add_parser("evaluate", help="per-bone error of an animation against a ground truth",
+                       epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
+    e.add_argument("animation", help="animation to judge (.bvh, .glb/.gltf/.vrm, or retarget "
+                                     ".csv with --rig)")
+    e.add_argument("--truth", required=True, help="ground-truth clip (.bvh or .glb/.gltf)")
+    e.add_argument("--rig", help="rig of a CSV animation (or to read a glTF animation onto)")
+    e.add_argument("--offset", type=float, default=0.0,
+                   help="animation time (s) of the truth's first frame (default 0)")
+    e.add_argument("--bones", help="canonical bones to compare, comma-separated, or paper / "
+                                   "full (the synth sensor sets); default all both have")
+    e.add_argument("--fit-bones", help="bones the constant-rotation fit may use (default the "
+                                       "compared ones, reweighted by how well they match)")
+    e.add_argument("--align", choices=("full", "yaw", "none"), default="full",
+                   help="constant rotation removed: full 3D (default), yaw only, or none")
+    e.add_argument("--animation-index", default="-1",
+                   help="glTF files: which animation (index or name; default the last)")
+    e.add_argument("--json", metavar="OUT", help="write the results as JSON")
+    e.add_argument("--plot", metavar="OUT.png", help="plot error over time per bone")
+    e.add_argument("--fail-above", type=float, metavar="DEG",
+                   help="exit with code 1 if any compared bone's maximum error exceeds DEG")
+    e.set_defaults(func=run)
+
+
+def _bones(text):
+    if text is None:
+        return None
+    from ..synth import sensor_bones
+
+    return sensor_bones(text)[0]
+
+
+def run(args) -> int:
+    from ..evaluate import evaluate, load_animation, plot_errors
+
+    for p in (args.json, args.plot):
+        if p and Path(p).resolve() in (Path(args.animation).resolve(),
+                                       Path(args.truth).resolve()):
+            raise ImuRigError(f"refusing to overwrite the input file {p}", file=p,
+                              fix="choose another output name")
+    if args.plot and Path(args.plot).suffix.lower() != ".png":
+        raise ImuRigError(f"cannot write {Path(args.plot).name}: the plot is a .png file",
+                          file=args.plot, fix="give --plot a name ending in .png")
+    try:
+        which = int(args.animation_index)
+    except ValueError:
+        which = args.animation_index
+    anim = load_animation(args.animation, rig=args.rig, animation=which)
+    truth = load_animation(args.truth, animation=which if Path(args.truth).suffix.lower()
+                           in (".glb", ".gltf", ".vrm") else -1)
+    ev = evaluate(anim, truth, bones=_bones(args.bones), fit_bones=_bones(args.fit_bones),
+                  align=args.align, offset=args.offset)
+    if args.plot:
+        plot_errors(ev, args.plot)
+    d = ev.to_dict()
+    d["animation"], d["truth"] = str(args.animation), str(args.truth)
+    if args.json:
+        Path(args.json).write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+    al = d["alignment"]
+    print(f"{args.animation} against {args.truth}: {d['frames']} frames "
+          f"({d['time_range_s'][0]:.3f}..{d['time_range_s'][1]:.3f} s), {len(ev.bones)} bones")
+    for note in ev.notes:
+        print(f"note: {note}")
+    print(f"constant rotation removed ({args.align}): {al['angle_deg']:.4g}° about "
+          f"[{', '.join(f'{c:.3f}' for c in al['axis_R'])}] (x forward, y left, z up); "
+          f"heading error {al['heading_error_deg']:+.4g}°")
+    print(ev.table())
+    print(f"overall: rms {d['overall']['rms_deg']:.4g}°, max {d['overall']['max_deg']:.4g}°")
+    if args.fail_above is not None and d["overall"]["max_deg"] > args.fail_above:
+        worst = ev.bones[int(ev.max_deg.argmax())]
+        print(f"FAIL: {worst} reaches {d['overall']['max_deg']:.4g}° > {args.fail_above:g}°")
+        return 1
+    return 0

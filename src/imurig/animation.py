@@ -75,7 +75,8 @@ class Animation:
         )
 
     def save(self, path, **options) -> Path:
-        """Write the animation; the format follows the extension (.bvh, .glb, .gltf, .csv).
+        """Write the animation; the format follows the extension (.bvh, .glb, .gltf, .csv;
+        .fbx through Blender when ``blender`` is on PATH).
 
         Refuses to overwrite the file the rig was loaded from.
         """
@@ -94,6 +95,9 @@ class Animation:
         elif ext == ".csv":
             from .io.csv import write_animation_csv
             write_animation_csv(self, path, **options)
+        elif ext == ".fbx":
+            from .io.fbx import write_fbx
+            write_fbx(self, path, **options)
         else:
             raise ImuRigError(f"cannot write {path.name}: unknown output format {ext!r}",
                               file=path, expected=".bvh, .glb or .csv",

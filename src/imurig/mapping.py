@@ -12,7 +12,8 @@ Frames: ``G`` the recording's earth frame, ``S`` a sensor, ``W`` the rig's world
    two sensored joints along a chain).
 4. ``q_PJ(t) = q_WP(t)* ⊗ q_WJ(t)``.
 
-The rig's rest pose must be a T-pose facing its forward; the subject stands in one at ``t0``.
+The subject stands in a T-pose at ``t0``; the rig's reference is its canonical T-pose
+(:mod:`imurig.tpose` normalises A-pose and other rest poses when the rig is loaded).
 """
 
 from __future__ import annotations

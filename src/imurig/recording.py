@@ -223,8 +223,41 @@ def _read_any(path, *, rate, quat_order, trial_prefix, frame) -> Recording:
     return read_table(p, rate=rate, quat_order=quat_order, frame=frame)
 
 
+def _read_maybe_raw(path, *, fuse, mag, units, rate, **kw) -> Recording:
+    """Orientation readers first; raw signals through the fusion when that is what the file
+    holds (or ``fuse`` asks for it)."""
+    from .live.recorder import is_live_samples, read_live_samples
+    from .raw import raw_kind
+
+    single = isinstance(path, (str, Path)) and Path(path).exists()
+    if single and Path(path).is_file() and is_live_samples(path):
+        return read_live_samples(path)
+    kind = raw_kind(path) if single else None
+
+    def fused():
+        from .fusion import fuse as fuse_raw
+        from .raw import read_raw
+
+        raw = read_raw(path, acc_unit=units.get("acc"), gyr_unit=units.get("gyr"),
+                       mag_unit=units.get("mag"), rate=rate)
+        rec = fuse_raw(raw, mag=mag)
+        rec.meta.setdefault("fused_from", kind)
+        return rec
+
+    if kind in ("broad", "repoimu", "csv") or (kind == "xsens" and fuse):
+        return fused()
+    try:
+        return _read_any(path, rate=rate, **kw)
+    except FormatError:
+        if kind == "xsens" and fuse is not False:
+            return fused()
+        raise
+
+
 def read_recording(path, *, frame: str | None = None, sensor_map=None,
-                   rate: float | None = None, quat_order: str | None = None) -> Recording:
+                   rate: float | None = None, quat_order: str | None = None,
+                   fuse: bool | None = None, mag: bool | None = None,
+                   units: dict[str, str] | None = None) -> Recording:
     """Read a recording; the reader follows from what ``path`` is and holds.
 
     ``path``: a file (CSV/TSV table or imurig CSV, :mod:`imurig.io.table`; Xsens MT Manager
@@ -236,13 +269,20 @@ def read_recording(path, *, frame: str | None = None, sensor_map=None,
     quaternion columns. Returns ``q_GS`` (N, S, 4) w-first; ``meta`` holds what the reader
     noticed (:meth:`Recording.summary`), warnings also go out as
     :class:`imurig.validate.ImuRigWarning`.
+
+    Raw accelerometer/gyroscope(/magnetometer) files (:func:`imurig.raw.raw_kind`: native raw
+    CSV, RepoIMU, BROAD, Xsens exports without orientation columns) are fused into
+    orientations with :func:`imurig.fusion.fuse` (``mag`` None = use the magnetometer when
+    present; ``units`` e.g. ``{"gyr": "deg/s"}``); ``fuse=True`` fuses an Xsens export that
+    also has the device's own orientations. Live session files (``imurig live --record``)
+    are read as they were recorded.
     """
     map_frame = map_file = prefix = None
     if isinstance(sensor_map, (str, Path)):
         map_file = sensor_map
         sensor_map, map_frame, prefix = _read_map(sensor_map)
-    rec = _read_any(path, rate=rate, quat_order=quat_order, trial_prefix=prefix,
-                    frame=frame or map_frame)
+    rec = _read_maybe_raw(path, fuse=fuse, mag=mag, units=units or {}, rate=rate,
+                          quat_order=quat_order, trial_prefix=prefix, frame=frame or map_frame)
     if rate is not None and not rec.meta.get("rate_given"):
         from .validate import warn
         warn(rec.meta, f"--rate {rate:g} ignored: {rec.source} has its own time stamps")

@@ -38,6 +38,14 @@ def register(sub) -> None:
                         "'Update Rate', tables without a time column)")
     r.add_argument("--quat-order", choices=["wxyz", "xyzw"],
                    help="order of numbered quaternion columns (q0..q3) in a table")
+    raw = r.add_argument_group("raw accelerometer/gyroscope input (fused with vqf)")
+    raw.add_argument("--fuse", action="store_true", default=None,
+                     help="fuse raw signals even when the file has orientations too")
+    raw.add_argument("--mag", action=argparse.BooleanOptionalAction, default=None,
+                     help="use the magnetometer (default: when present)")
+    raw.add_argument("--acc-unit", help="m/s^2 or g, when the file does not say")
+    raw.add_argument("--gyr-unit", help="rad/s or deg/s, when the file does not say")
+    raw.add_argument("--mag-unit", help="uT or gauss, when the file does not say")
     r.add_argument("--tpose", help="T-pose time in s or window T0:T1 (default: first sample)")
     r.add_argument("--calibration", metavar="FILE",
                    help="take the T-pose from this recording (--tpose then applies to it)")
@@ -81,7 +89,10 @@ def run(args) -> int:
     check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map])
     with captured() as notes:
         rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
-                             rate=args.rate, quat_order=args.quat_order)
+                             rate=args.rate, quat_order=args.quat_order, fuse=args.fuse,
+                             mag=args.mag, units={k: v for k, v in (
+                                 ("acc", args.acc_unit), ("gyr", args.gyr_unit),
+                                 ("mag", args.mag_unit)) if v})
     print_warnings(notes)
     rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
     tpose = args.tpose

@@ -1,0 +1,324 @@
+"""Speed, latency and footprint of imurig beside its peers, all measured in one run.
+
+``python -m bench`` (or ``imurig bench``) prints a table and writes ``docs/performance.md``.
+Peers run in their own virtual environments made by ``bench/peers/setup.sh`` (x-io IMU-Mocap
+needs Python >= 3.12; OpenSense is ``pip install opensim``); a peer that is not set up is
+reported as such, never estimated. ``--tiny`` runs every step on tiny inputs (the CI smoke
+test: it checks the harness, not the speed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+ROOT = Path(__file__).resolve().parents[1]
+SHARED = ROOT.parent / "shared"
+WALK = SHARED / "data" / "opensense_walking_xsens8"
+PEERS = Path(__file__).resolve().parent / "peers"
+FULL = ("hips", "chest", "head", "leftShoulder", "leftUpperArm", "leftLowerArm", "leftHand",
+        "rightShoulder", "rightUpperArm", "rightLowerArm", "rightHand", "leftUpperLeg",
+        "leftLowerLeg", "leftFoot", "rightUpperLeg", "rightLowerLeg", "rightFoot")
+
+
+def best_of(fn, repeat: int) -> float:
+    """Smallest wall time of ``repeat`` calls (seconds)."""
+    times = []
+    for _ in range(repeat):
+        t = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t)
+    return min(times)
+
+
+def synthetic(n: int, sensors=FULL, rate: float = 100.0, seed: int = 0):
+    """A recording of ``n`` frames: each sensor turns smoothly (random angular velocity)."""
+    from imurig.recording import Recording
+
+    rng = np.random.default_rng(seed)
+    S = len(sensors)
+    mount = Rotation.random(S, random_state=rng)
+    # smooth motion: rotation vector = slowly varying sines, different per sensor
+    t = np.arange(n) / rate
+    f = rng.uniform(0.1, 1.0, (S, 3))
+    ph = rng.uniform(0, 2 * np.pi, (S, 3))
+    rv = 0.8 * np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None])
+    rv -= rv[:1]  # the first frame is the T-pose
+    q = np.empty((n, S, 4))
+    for k in range(S):  # one vectorised call per sensor
+        q[:, k] = (Rotation.from_rotvec(rv[:, k]) * mount[k]).as_quat(scalar_first=True)
+    return Recording(times=t, sensors=list(sensors), q_GS=q, frame="enu",
+                     bones={s: s for s in sensors})
+
+
+def scipy_loop(rec, rig, heading: float) -> float:
+    """The straightforward implementation a user would write: per frame, per sensor, with
+    scipy ``Rotation`` objects; returns seconds."""
+    from imurig import frames as fr
+
+    C = fr.matrix(rig.frame, rec.frame)
+    rest = Rotation.from_quat(rig.rest_world(), scalar_first=True)
+    joints = [rig.humanoid[b] for b in (rec.bones[s] for s in rec.sensors)]
+    q0 = [Rotation.from_quat(rec.q_GS[0, k], scalar_first=True) for k in range(len(joints))]
+    yaw = Rotation.from_euler("z", 0.0)
+    start = time.perf_counter()
+    for i in range(rec.n_frames):
+        world = {}
+        for k, j in enumerate(joints):
+            d = Rotation.from_quat(rec.q_GS[i, k], scalar_first=True) * q0[k].inv()
+            dW = Rotation.from_matrix(C @ d.as_matrix() @ C.T)
+            world[j] = yaw * dW * yaw.inv() * rest[j]
+        for j in range(rig.n_joints):
+            p = rig.parents[j]
+            if j not in world:
+                world[j] = (world[p] if p >= 0 else Rotation.identity()) * \
+                    Rotation.from_quat(rig.rest_local[j], scalar_first=True)
+            parent = world[p] if p >= 0 else Rotation.identity()
+            (parent.inv() * world[j]).as_quat()
+    return time.perf_counter() - start
+
+
+def walking():
+    """The OpenSense walking trial (8 Xsens MTw) through imurig's own readers."""
+    from imurig.recording import read_recording
+
+    return read_recording(WALK / "IMUData", sensor_map=WALK / "myIMUMappings.xml")
+
+
+def peer_python(name: str) -> Path | None:
+    p = PEERS / f".venv-{name}" / "bin" / "python"
+    return p if p.exists() else None
+
+
+def run_imumocap(rec, limit: int | None) -> dict:
+    py = peer_python("imumocap")
+    if py is None:
+        return {"status": "not set up (bash bench/peers/setup.sh)"}
+    with tempfile.TemporaryDirectory() as d:
+        n = rec.n_frames if limit is None else min(limit, rec.n_frames)
+        path = Path(d) / "in.npz"
+        q = rec.q_GS[:n]
+        np.savez(path, q_GS=np.nan_to_num(q, nan=0.0) + np.isnan(q[..., :1]) * [1, 0, 0, 0],
+                 bones=np.array([rec.bones[s] for s in rec.sensors]))
+        out = subprocess.run([str(py), str(PEERS / "imumocap_peer.py"), str(path)],
+                             capture_output=True, text=True, timeout=3600)
+    if out.returncode:
+        return {"status": "failed: " + out.stderr.strip().splitlines()[-1]}
+    return json.loads(out.stdout.strip().splitlines()[-1]) | {"status": "ok"}
+
+
+def run_opensense(t0: float, t1: float | None) -> dict:
+    py = peer_python("opensim")
+    if py is None:
+        return {"status": "not set up (bash bench/peers/setup.sh)"}
+    out_dir = ROOT / "bench" / "out" / "opensense"
+    args = [str(py), str(PEERS / "opensense_peer.py"), str(WALK), str(out_dir), str(t0)]
+    if t1 is not None:
+        args.append(str(t1))
+    out = subprocess.run(args, capture_output=True, text=True, timeout=3600)
+    if out.returncode:
+        return {"status": "failed: " + (out.stderr.strip().splitlines() or ["?"])[-1]}
+    return json.loads(out.stdout.strip().splitlines()[-1]) | {"status": "ok"}
+
+
+def online_latency(n: int) -> dict:
+    """Per-frame time of the online mapper, 17 sensors -> 22 bones (ms, p50/p99)."""
+    from imurig.live.online import OnlineMapper
+    from imurig.live.sinks import normalised_humanoid
+
+    rec = synthetic(n + 1)
+    m = OnlineMapper(normalised_humanoid(), rec.bones, rec.frame, heading=0.0)
+    m.update([(0.0, s, tuple(rec.q_GS[0, k]), 0.0) for k, s in enumerate(rec.sensors)], 0.0)
+    m.capture_tpose()
+    lat = np.empty(n)
+    for i in range(1, n + 1):  # the live path is one frame at a time by nature
+        samples = [(float(i), s, tuple(rec.q_GS[i, k]), 0.0) for k, s in enumerate(rec.sensors)]
+        t = time.perf_counter()
+        m.update(samples, 0.0)
+        m.local()
+        lat[i - 1] = time.perf_counter() - t
+    return {"p50_ms": float(np.percentile(lat, 50) * 1e3),
+            "p99_ms": float(np.percentile(lat, 99) * 1e3)}
+
+
+def udp_to_vmc_latency(n: int) -> dict:
+    """Loopback: JSON datagram sent -> VMC bundle received, through a live Session (ms)."""
+    from imurig.live.session import Session
+    from imurig.live.sources import UdpSource, parse_json
+
+    rec = synthetic(n + 1)
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(2.0)
+    src = UdpSource("127.0.0.1", 0, parse_json)
+    session = Session(src, rec.bones, rec.frame, heading=0.0, vmc=rx.getsockname(),
+                      tpose_first=True)
+    stop = threading.Event()
+    th = threading.Thread(target=session.run, kwargs={"out": None, "stop": stop.is_set},
+                          daemon=True)
+    th.start()
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    lat = []
+    for i in range(n + 1):  # one packet in flight at a time: latency, not throughput
+        pkt = json.dumps({"t": float(i), "sensors": {s: rec.q_GS[i, k].tolist()
+                                                     for k, s in enumerate(rec.sensors)}})
+        t = time.perf_counter()
+        tx.sendto(pkt.encode(), src.address)
+        try:
+            rx.recv(65536)
+        except TimeoutError:
+            break
+        lat.append(time.perf_counter() - t)
+    stop.set()
+    th.join(5)
+    lat = np.array(lat[1:])
+    return {"p50_ms": float(np.percentile(lat, 50) * 1e3),
+            "p99_ms": float(np.percentile(lat, 99) * 1e3), "frames": int(lat.size)}
+
+
+def reader_speed(mb: float) -> dict:
+    """MB/s of the native CSV reader and the Xsens text reader on generated files."""
+    from imurig.io.csv import write_recording_csv
+    from imurig.recording import read_recording
+
+    out = {}
+    with tempfile.TemporaryDirectory() as d:
+        d = Path(d)
+        rows = int(mb * 1e6 / (17 * 4 * 12 + 10))
+        rec = synthetic(rows)
+        p = write_recording_csv(rec, d / "big.csv")
+        size = p.stat().st_size / 1e6
+        out["csv"] = {"MB": size, "MB_per_s": size / best_of(lambda: read_recording(p), 2)}
+        from imurig.synth import write_xsens_txt
+
+        one = synthetic(int(mb * 1e6 / 110), sensors=("hips",))
+        paths = write_xsens_txt(one, d / "xs")
+        size = sum(Path(x).stat().st_size for x in paths) / 1e6
+        out["xsens"] = {"MB": size,
+                        "MB_per_s": size / best_of(lambda: read_recording(paths[0]), 2)}
+    return out
+
+
+def footprint(hour_frames: int) -> dict:
+    """Wall time of ``imurig --help`` and ``import imurig``; peak RSS mapping the hour."""
+    exe = [sys.executable, "-m", "imurig", "--help"]
+    helps = best_of(lambda: subprocess.run(exe, capture_output=True, check=True), 5)
+    imp = best_of(lambda: subprocess.run([sys.executable, "-c", "import imurig"], check=True), 5)
+    code = (f"import resource,sys; sys.path.insert(0, {str(ROOT)!r}); from bench.performance "
+            "import synthetic; from imurig.rigs import builtin_rig; from imurig.mapping import "
+            f"retarget; r=synthetic({hour_frames}); a=retarget(r, builtin_rig('a'), heading=0.0); "
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+    rss = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    return {"help_s": helps, "import_s": imp, "hour_peak_rss_MB": int(rss.stdout) / 1024,
+            "hour_frames": hour_frames}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench", description=__doc__)
+    ap.add_argument("--tiny", action="store_true", help="tiny inputs: check the harness only")
+    ap.add_argument("--out", default=str(ROOT / "docs" / "performance.md"))
+    ap.add_argument("--no-peers", action="store_true", help="skip x-io and OpenSense")
+    a = ap.parse_args(argv)
+    from imurig.mapping import retarget
+    from imurig.rigs import builtin_rig
+
+    tiny = a.tiny
+    res: dict = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} "
+                            f"cores, Python {platform.python_version()}, numpy {np.__version__}"}
+    rig = builtin_rig("a")
+    # 1. batch: the walking trial
+    if WALK.exists():
+        rec = walking()
+        if tiny:
+            rec = type(rec)(rec.times[:200], rec.sensors, rec.q_GS[:200], rec.frame, rec.bones)
+        t = best_of(lambda: retarget(rec, rig, heading="pelvis:+z"), 3 if tiny else 7)
+        walk = {"frames": rec.n_frames, "imurig_fps": rec.n_frames / t,
+                "imurig_bone_fps": rec.n_frames * rig.n_joints / t,
+                "scipy_loop_fps": rec.n_frames / scipy_loop(rec, rig, 0.0)}
+        if not a.no_peers:
+            walk["xio"] = run_imumocap(rec, 200 if tiny else None)
+            walk["opensense"] = run_opensense(7.25, 7.5 if tiny else None)
+        res["walking"] = walk
+    # 2. batch: a synthetic hour of 17 sensors at 100 Hz
+    n = 2000 if tiny else 360_000
+    hour = synthetic(n)
+    t = best_of(lambda: retarget(hour, rig, heading=0.0), 1 if tiny else 3)
+    res["hour"] = {"frames": n, "imurig_fps": n / t, "imurig_bone_fps": n * rig.n_joints / t,
+                   "scipy_loop_fps": min(n, 3000) / scipy_loop(
+                       type(hour)(hour.times[:3000], hour.sensors, hour.q_GS[:3000],
+                                  hour.frame, hour.bones), rig, 0.0)}
+    # 3. live
+    res["online"] = online_latency(200 if tiny else 20_000)
+    res["udp_vmc"] = udp_to_vmc_latency(50 if tiny else 2000)
+    # 4. readers, 5. footprint
+    res["readers"] = reader_speed(1 if tiny else 100)
+    res["footprint"] = footprint(2000 if tiny else 360_000)
+    text = report(res, argv)
+    print(text)
+    if not tiny:
+        Path(a.out).write_text(text)
+    return 0
+
+
+def _ratio(a, b):
+    return f"{a / b:,.0f}×" if b else "-"
+
+
+def report(r: dict, argv) -> str:
+    """Markdown with the table, the machine and the command."""
+    cmd = "python -m bench " + " ".join(argv or [])
+    lines = ["# Performance", "", f"Measured by `{cmd.strip()}` on {r['machine']}, "
+             f"{time.strftime('%Y-%m-%d')}. Every number below comes from that one run.", ""]
+    w = r.get("walking")
+    if w:
+        lines += ["## Batch retarget: OpenSense walking trial (8 sensors)", "",
+                  "| implementation | frames/s | bone-frames/s | imurig is |", "|---|---|---|---|",
+                  f"| imurig | {w['imurig_fps']:,.0f} | {w['imurig_bone_fps']:,.0f} | |",
+                  f"| scipy Rotation, per frame | {w['scipy_loop_fps']:,.0f} | | "
+                  f"{_ratio(w['imurig_fps'], w['scipy_loop_fps'])} faster |"]
+        for key, label in (("xio", "x-io IMU-Mocap (per frame)"),
+                           ("opensense", "OpenSense IMU IK")):
+            p = w.get(key, {"status": "skipped (--no-peers)"})
+            if p.get("status") == "ok":
+                lines.append(f"| {label} | {p['frames_per_s']:,.1f} | | "
+                             f"{_ratio(w['imurig_fps'], p['frames_per_s'])} faster |")
+            else:
+                lines.append(f"| {label} | {p['status']} | | |")
+        lines.append("")
+    h = r["hour"]
+    lines += ["## Batch retarget: synthetic hour, 17 sensors at 100 Hz", "",
+              f"{h['frames']:,} frames: {h['imurig_fps']:,.0f} frames/s, "
+              f"{h['imurig_bone_fps']:,.0f} bone-frames/s (22 bones); the scipy per-frame loop "
+              f"{h['scipy_loop_fps']:,.0f} frames/s ({_ratio(h['imurig_fps'], h['scipy_loop_fps'])}"
+              " slower).", "",
+              "## Live", "",
+              f"Online mapper, 17 sensors -> 22 bones, per frame: p50 {r['online']['p50_ms']:.3f} "
+              f"ms, p99 {r['online']['p99_ms']:.3f} ms.  ",
+              f"UDP in -> VMC out on loopback: p50 {r['udp_vmc']['p50_ms']:.3f} ms, p99 "
+              f"{r['udp_vmc']['p99_ms']:.3f} ms ({r['udp_vmc']['frames']} frames).", "",
+              "## Readers", ""]
+    for k, v in r["readers"].items():
+        lines.append(f"- {k}: " + (f"{v['MB_per_s']:.1f} MB/s on {v['MB']:.0f} MB"
+                                   if "MB_per_s" in v else v["status"]))
+    f = r["footprint"]
+    lines += ["", "## Footprint", "",
+              f"`imurig --help` {f['help_s']:.3f} s, `import imurig` {f['import_s']:.3f} s, "
+              f"peak RSS retargeting {f['hour_frames']:,} frames of 17 sensors "
+              f"{f['hour_peak_rss_MB']:.0f} MB.", ""]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

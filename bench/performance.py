@@ -133,6 +133,70 @@ def run_opensense(t0: float, t1: float | None) -> dict:
     return json.loads(out.stdout.strip().splitlines()[-1]) | {"status": "ok"}
 
 
+JOINTS = {  # OpenSim coordinate -> (child bone, parent bone, sign of the flexion angle)
+    "hip_flexion_r": ("rightUpperLeg", "hips", 1.0), "hip_flexion_l": ("leftUpperLeg", "hips", 1.0),
+    "knee_angle_r": ("rightLowerLeg", "rightUpperLeg", -1.0),
+    "knee_angle_l": ("leftLowerLeg", "leftUpperLeg", -1.0),
+}
+
+
+def read_mot(path) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """An OpenSim ``.mot`` table: times and columns (degrees)."""
+    lines = Path(path).read_text().splitlines()
+    h = next(i for i, ln in enumerate(lines) if ln.strip() == "endheader")
+    cols = lines[h + 1].split("\t")
+    data = np.loadtxt(lines[h + 2:], ndmin=2)
+    return data[:, 0], {c: data[:, i] for i, c in enumerate(cols)}
+
+
+def agreement(rec, mot_path, plot_path) -> dict:
+    """Hip and knee flexion from imurig against OpenSense's IK on the same trial: RMS of the
+    difference per joint (degrees). imurig's angle is the first of the intrinsic ZXY angles
+    (OpenSim's flexion, adduction, rotation order) of the child's rotation relative to its
+    parent on the normalised humanoid in OpenSim's frame (z = the subject's right)."""
+    from imurig import quat as Q
+    from imurig.euler import to_euler
+    from imurig.mapping import retarget
+    from imurig.rigs import builtin_rig
+
+    hum = builtin_rig("a").in_frame("opensim")
+    anim = retarget(rec, hum, heading="pelvis:+z")
+    world = anim.world()
+    t_mot, cols = read_mot(mot_path)
+    idx = np.clip(np.searchsorted(anim.times, t_mot - 1e-6), 0, anim.n_frames - 1)
+    out, series = {}, {}
+    for coord, (child, parent, sign) in JOINTS.items():
+        rel = Q.mul(Q.conj(world[idx, hum.humanoid[parent]]), world[idx, hum.humanoid[child]])
+        ours = sign * to_euler(rel, "ZXY", degrees=True)[:, 0]
+        diff = ours - cols[coord]
+        out[coord] = {"rms_deg": float(np.sqrt(np.mean(diff ** 2))),
+                      "imurig_peak_deg": float(ours.max()),
+                      "opensense_peak_deg": float(cols[coord].max())}
+        series[coord] = (ours, cols[coord])
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(len(series), 1, figsize=(9, 8), sharex=True)
+        for ax, (coord, (ours, theirs)) in zip(axes, series.items(), strict=True):
+            ax.plot(t_mot, theirs, label="OpenSense IK", color="0.45")
+            ax.plot(t_mot, ours, label="imurig", color="#2f64c9")
+            ax.set_ylabel(coord + " (°)")
+            ax.grid(alpha=0.3)
+        axes[0].legend(loc="upper right")
+        axes[-1].set_xlabel("time (s)")
+        fig.suptitle("Walking trial: imurig vs OpenSense, hip and knee flexion")
+        fig.tight_layout()
+        fig.savefig(plot_path, dpi=110)
+        plt.close(fig)
+        out["plot"] = str(plot_path)
+    except ImportError:
+        out["plot"] = None
+    return out
+
+
 def online_latency(n: int) -> dict:
     """Per-frame time of the online mapper, 17 sensors -> 22 bones (ms, p50/p99)."""
     from imurig.live.online import OnlineMapper
@@ -249,7 +313,10 @@ def main(argv=None) -> int:
                 "scipy_loop_fps": rec.n_frames / scipy_loop(rec, rig, 0.0)}
         if not a.no_peers:
             walk["xio"] = run_imumocap(rec, 200 if tiny else None)
-            walk["opensense"] = run_opensense(7.25, 7.5 if tiny else None)
+            walk["opensense"] = run_opensense(7.25, 7.5 if tiny else 15.0)
+            if walk["opensense"].get("mot"):
+                walk["agreement"] = agreement(rec, walk["opensense"]["mot"],
+                                              ROOT / "docs" / "img" / "opensense_agreement.png")
         res["walking"] = walk
     # 2. batch: a synthetic hour of 17 sensors at 100 Hz
     n = 2000 if tiny else 360_000
@@ -297,6 +364,21 @@ def report(r: dict, argv) -> str:
             else:
                 lines.append(f"| {label} | {p['status']} | | |")
         lines.append("")
+        if w.get("opensense", {}).get("status") == "ok":
+            lines.append(f"OpenSense IK ran on {w['opensense']['frames']} frames (7.25-15 s, the "
+                         "trial's own IK setup); x-io and imurig on the whole trial.")
+            lines.append("")
+        ag = w.get("agreement")
+        if ag:
+            lines += ["## Agreement with OpenSense (walking trial, 7.25-15 s)", "",
+                      "| coordinate | RMS difference | imurig peak | OpenSense peak |",
+                      "|---|---|---|---|"]
+            lines += [f"| {c} | {v['rms_deg']:.1f}° | {v['imurig_peak_deg']:.1f}° | "
+                      f"{v['opensense_peak_deg']:.1f}° |" for c, v in ag.items() if c != "plot"]
+            if ag.get("plot"):
+                lines += ["", "![hip and knee flexion, imurig vs OpenSense]"
+                              "(img/opensense_agreement.png)"]
+            lines.append("")
     h = r["hour"]
     lines += ["## Batch retarget: synthetic hour, 17 sensors at 100 Hz", "",
               f"{h['frames']:,} frames: {h['imurig_fps']:,.0f} frames/s, "

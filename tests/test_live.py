@@ -2,6 +2,7 @@
 
 import json
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -285,3 +286,42 @@ def test_recorder_survives_sigkill(tmp_path):
     np.testing.assert_allclose(back.q_GS[: k + 1], rec.q_GS[: k + 1], atol=1e-8)
     frames = np.loadtxt(str(out) + ".frames.csv", delimiter=",", skiprows=1, ndmin=2)
     assert len(frames) >= span * 100 - 100
+
+
+def test_http_post_captures_the_tpose(scene):
+    import urllib.request
+
+    rec, _ = scene
+    port = free_port()
+    vmc = VmcReceiver()
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imurig", "live", "--source", f"udp://127.0.0.1:{port}",
+         "--sensors", ",".join(rec.sensors), "--frame", "enu", "--heading", str(HEADING),
+         "--tpose", "manual", "--vmc", f"127.0.0.1:{vmc.port}", "--duration", "20"],
+        stderr=subprocess.PIPE, text=True)
+    try:
+        line = proc.stderr.readline()
+        control = re.search(r"control (http://\S+)", line).group(1)
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        for i in range(20):  # no T-pose yet: nothing goes out
+            send_json(sock, port, rec.times[i], rec.sensors, rec.q_GS[i])
+            time.sleep(0.005)
+        time.sleep(0.3)
+        assert not vmc.frames
+        req = urllib.request.Request(control + "/tpose", method="POST")
+        assert urllib.request.urlopen(req, timeout=5).status == 202
+        for i in range(20, 40):
+            send_json(sock, port, rec.times[i], rec.sensors, rec.q_GS[i])
+            time.sleep(0.005)
+        deadline = time.monotonic() + 3
+        while len(vmc.frames) < 20 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        status = urllib.request.urlopen(control + "/status", timeout=5).read().decode()
+        assert "calibrated" in status
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+        vmc.close()
+    assert len(vmc.frames) == 20  # every sample after the request, with the T-pose at t[20]
+    hips = vmc.frames[round(float(rec.times[20]), 6)]["Hips"][3:]
+    assert abs(hips[3]) > 1 - 1e-6  # the T-pose frame itself: identity

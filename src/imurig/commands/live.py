@@ -13,7 +13,8 @@ EXAMPLE = """example:
 
 Packets: JSON {"t": s, "sensors": {"<id>": [w,x,y,z]}} over UDP, or OSC
 /imurig/sensor s f f f f [f] (id, w, x, y, z, time); /imurig/tpose captures the T-pose.
-Type t + Enter in the terminal to capture the T-pose too (see docs/live.md)."""
+Type t + Enter in the terminal, or POST /tpose to the control URL printed at start, to
+capture the T-pose (see docs/live.md)."""
 
 
 def register(sub) -> None:
@@ -36,6 +37,8 @@ def register(sub) -> None:
                    help="stream frames to the browser viewer over a WebSocket")
     p.add_argument("--record", metavar="OUT", help="append every sample (and mapped frame)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--control-port", type=int, default=0, metavar="PORT",
+                   help="HTTP control on 127.0.0.1 (POST /tpose, GET /status; default: free)")
     p.add_argument("--host", action="store_true",
                    help="allow listening on a non-loopback address given in --source")
     p.set_defaults(func=run)
@@ -119,11 +122,15 @@ def run(args) -> int:
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
     if session.ws is not None:
         viewer = start_viewer(session, args.rig, tmp.name)
+    from ..live.control import ControlServer
+
+    control = ControlServer(session, args.control_port)
     where = getattr(source, "address", None)
     print(f"imurig live: {args.source}" + (f" listening on {where[0]}:{where[1]}" if where else "")
           + (f"; VMC to {session.vmc.address[0]}:{session.vmc.address[1]}" if session.vmc else "")
           + (f"; viewer {viewer.url}" if viewer else "")
-          + (f"; recording to {args.record}" if args.record else ""), file=sys.stderr)
+          + (f"; recording to {args.record}" if args.record else "")
+          + f"; control {control.url} (POST /tpose)", file=sys.stderr)
     if sys.stdin is not None and sys.stdin.isatty():
         def keys():
             for line in sys.stdin:
@@ -133,6 +140,7 @@ def run(args) -> int:
     try:
         session.run(duration=args.duration)
     finally:
+        control.close()
         if viewer is not None:
             viewer.close()
         tmp.cleanup()

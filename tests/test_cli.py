@@ -141,3 +141,22 @@ def test_info_on_recording_and_rig(recording):
     assert r.returncode == 0 and "frame: enu" in r.stdout and "rightHand" in r.stdout
     r = imurig("info", "b", "--json")
     assert r.returncode == 0 and '"facing": "+z"' in r.stdout
+
+
+def test_repair_mesh_rescales_robot_weights(tmp_path, recording):
+    rig = shared("assets", "characters", "quaternius_RobotExpressive.glb")
+    out = tmp_path / "fixed.glb"
+    r = imurig("retarget", recording, "--rig", rig, "--heading", "40", "--repair-mesh", "-o", out)
+    assert r.returncode == 0, r.stderr
+    g = pygltflib.GLTF2().load(str(out))
+    blob = g.binary_blob()
+    for m in g.meshes:
+        for p in m.primitives:
+            if p.attributes.WEIGHTS_0 is None:
+                continue
+            acc = g.accessors[p.attributes.WEIGHTS_0]
+            view = g.bufferViews[acc.bufferView]
+            assert acc.componentType == 5126  # float weights in this file
+            w = np.frombuffer(blob, np.float32, acc.count * 4,
+                              view.byteOffset + (acc.byteOffset or 0)).reshape(-1, 4)
+            np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=2e-6)

@@ -58,6 +58,9 @@ def register(sub) -> None:
                    help="spread motion over joints between two sensors (spine)")
     r.add_argument("--bvh-order", default="ZXY", choices=BVH_ORDERS, type=str.upper,
                    help="BVH rotation channel order (default ZXY: Zrotation Xrotation Yrotation)")
+    r.add_argument("--repair-mesh", action="store_true",
+                   help="GLB: rescale the character's non-unit normals and skin weights that "
+                        "do not sum to 1 (what gltf-validator reports); default: untouched")
     r.add_argument("-o", "--output", required=True, help="output .bvh, .glb, .csv or .fbx")
     r.set_defaults(func=run)
 
@@ -109,7 +112,10 @@ def run(args) -> int:
 
         write_fbx(anim, out)
     else:
-        anim.save(out, **({"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}))
+        opts = {"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}
+        if args.repair_mesh and out.suffix.lower() == ".glb":
+            opts["repair"] = ("normals", "weights")
+        anim.save(out, **opts)
     r = anim.report
     tp = rig.source.get("tpose", {})
     if tp.get("reference_kind", "T-pose") != "T-pose":

@@ -336,7 +336,47 @@ def main(argv=None) -> int:
     print(text)
     if not tiny:
         Path(a.out).write_text(text)
+        out = ROOT / "bench" / "out"
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "performance.json").write_text(json.dumps(res, indent=1, default=str))
     return 0
+
+
+def targets(r: dict) -> list[str]:
+    """The issue's targets, each met or not, with the plan where not."""
+    rows = []
+
+    def row(name, value, goal, ok, plan):
+        rows.append(f"| {name} | {value} | {goal} | {'met' if ok else 'not met: ' + plan} |")
+
+    w = r.get("walking", {})
+    for key, goal, label in (("xio", 100, "x-io IMU-Mocap"), ("opensense", 1000, "OpenSense IK")):
+        p = w.get(key, {})
+        if p.get("status") == "ok":
+            ratio = w["imurig_fps"] / p["frames_per_s"]
+            row(f"batch vs {label}", f"{ratio:,.0f}×", f"≥ {goal}×", ratio >= goal,
+                "see the plan for bone-frames/s below")
+    h = r["hour"]["imurig_bone_fps"]
+    row("bone-frames/s, one core", f"{h / 1e6:.1f} M", "≥ 10 M", h >= 10e6,
+        "the remaining time is numpy temporaries in the quaternion products; fusing them "
+        "(one pass over (N, J, 4) with preallocated outputs, or a small compiled kernel) is "
+        "the next step")
+    o = r["online"]["p99_ms"]
+    row("online mapper p99", f"{o:.3f} ms", "≤ 0.2 ms", o <= 0.2,
+        "per-call numpy overhead on tiny arrays; a 4x4-matrix path without temporaries")
+    u = r["udp_vmc"]["p99_ms"]
+    row("UDP -> VMC p99", f"{u:.3f} ms", "≤ 2 ms", u <= 2, "measure on an idle machine first")
+    for k, v in r["readers"].items():
+        if "MB_per_s" in v:
+            row(f"{k} reader", f"{v['MB_per_s']:.0f} MB/s", "≥ 50 MB/s", v["MB_per_s"] >= 50,
+                "most of the time is numpy.loadtxt's float parsing itself, so the next step "
+                "is a faster parser (e.g. pyarrow's CSV reader as an optional fast path)")
+    f = r["footprint"]
+    row("`imurig --help`", f"{f['help_s']:.3f} s", "≤ 0.3 s", f["help_s"] <= 0.3,
+        "interpreter start-up dominates")
+    row("hour of 17 sensors, peak RSS", f"{f['hour_peak_rss_MB']:.0f} MB", "≤ 1 GB",
+        f["hour_peak_rss_MB"] <= 1024, "stream the input in chunks too")
+    return ["## Targets", "", "| target | measured | goal | |", "|---|---|---|---|"] + rows + [""]
 
 
 def _ratio(a, b):
@@ -399,6 +439,12 @@ def report(r: dict, argv) -> str:
               f"`imurig --help` {f['help_s']:.3f} s, `import imurig` {f['import_s']:.3f} s, "
               f"peak RSS retargeting {f['hour_frames']:,} frames of 17 sensors "
               f"{f['hour_peak_rss_MB']:.0f} MB.", ""]
+    lines += targets(r)
+    lines += ["Peers: `bash bench/peers/setup.sh` makes their virtual environments "
+              "(bench/peers/requirements-*.txt); x-io runs `set_pose_from_imus` per frame on "
+              "a 23-link body after its calibration, OpenSense runs IMUPlacer then "
+              "IMUInverseKinematicsTool with the trial's own settings. The machine was shared "
+              "with other work while this ran; the ratios compare runs made side by side.", ""]
     return "\n".join(lines)
 
 

@@ -236,23 +236,9 @@ class HeadingOffsets:
 
 def _window(times: np.ndarray, spec, what: str) -> np.ndarray:
     """Indices of a time (nearest sample) or a window ``(t0, t1)`` / ``"t0:t1"``."""
-    if isinstance(spec, str):
-        a, sep, b = spec.partition(":")
-        try:
-            spec = (float(a), float(b)) if sep else float(a)
-        except ValueError:
-            raise MappingError(f"cannot read the {what} time {spec!r}",
-                               expected="a time in seconds (3.5) or a window (3:4)",
-                               fix="write e.g. 3:4") from None
-    if np.ndim(spec) == 0:
-        return np.array([int(np.argmin(np.abs(times - float(spec))))])
-    t0, t1 = map(float, spec)
-    sel = np.nonzero((times >= t0) & (times <= t1))[0]
-    if sel.size == 0:
-        raise MappingError(f"no samples in the {what} window {t0}:{t1} s",
-                           expected=f"times between {times[0]:.3f} and {times[-1]:.3f} s",
-                           fix=f"choose a {what} window inside the recording")
-    return sel
+    from .mapping import time_window
+
+    return time_window(times, spec, what)
 
 
 def _window_quats(rec: Recording, win: np.ndarray, what: str):

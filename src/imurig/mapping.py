@@ -91,27 +91,30 @@ def _fill_missing(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return filled, ~valid
 
 
-def _tpose_index(times: np.ndarray, tpose) -> np.ndarray:
-    """Frame indices of the T-pose window from None (first sample), a time or (t0, t1)."""
-    if tpose is None:
-        return np.array([0])
-    if isinstance(tpose, str):
-        a, sep, b = tpose.partition(":")
+def time_window(times: np.ndarray, spec, what: str = "T-pose") -> np.ndarray:
+    """Frame indices of a time (nearest sample) or a window ``(t0, t1)`` / ``"t0:t1"``."""
+    if isinstance(spec, str):
+        a, sep, b = spec.partition(":")
         try:
-            tpose = (float(a), float(b)) if sep else float(a)
+            spec = (float(a), float(b)) if sep else float(a)
         except ValueError:
-            raise MappingError(f"cannot read the T-pose time {tpose!r}",
+            raise MappingError(f"cannot read the {what} time {spec!r}",
                                expected="a time in seconds (1.5) or a window (0:2)",
-                               fix="write e.g. --tpose 0:1") from None
-    if np.ndim(tpose) == 0:
-        return np.array([int(np.argmin(np.abs(times - float(tpose))))])
-    t0, t1 = map(float, tpose)
+                               fix="write e.g. 0:1") from None
+    if np.ndim(spec) == 0:
+        return np.array([int(np.argmin(np.abs(times - float(spec))))])
+    t0, t1 = map(float, spec)
     sel = np.nonzero((times >= t0) & (times <= t1))[0]
     if sel.size == 0:
-        raise MappingError(f"no samples in the T-pose window {t0}:{t1} s",
+        raise MappingError(f"no samples in the {what} window {t0}:{t1} s",
                            expected=f"times between {times[0]:.3f} and {times[-1]:.3f} s",
-                           fix="choose a window inside the recording")
+                           fix=f"choose a {what} window inside the recording")
     return sel
+
+
+def _tpose_index(times: np.ndarray, tpose) -> np.ndarray:
+    """Frame indices of the T-pose window from None (first sample), a time or (t0, t1)."""
+    return np.array([0]) if tpose is None else time_window(times, tpose, "T-pose")
 
 
 def _reference(q, held, times, tpose, names, source):

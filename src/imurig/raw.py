@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError, ImuRigError
+from .recording import Timeline
 
 G0 = 9.80665  #: standard gravity, m/s² per g
 
@@ -81,7 +82,7 @@ def unit_factor(kind: str, unit: str) -> float | None:
 
 
 @dataclass
-class RawRecording:
+class RawRecording(Timeline):
     """Raw samples of S sensors at N instants (module docstring).
 
     ``times`` (N,) seconds, increasing; ``sensors`` S ids; ``acc``, ``gyr``, ``mag``
@@ -116,18 +117,6 @@ class RawRecording:
         units.update(self.units or {})
         self.units = {k: parse_unit(k, units[k]) for k in SIGNALS}
 
-    @property
-    def n_frames(self) -> int:
-        return self.times.shape[0]
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1] - self.times[0]) if self.n_frames else 0.0
-
-    @property
-    def rate(self) -> float:
-        """Mean sample rate in Hz (from the timestamps)."""
-        return (self.n_frames - 1) / self.duration if self.duration > 0 else 0.0
 
     @property
     def has_mag(self) -> np.ndarray:

@@ -17,8 +17,27 @@ from . import frames as fr
 from .errors import FormatError, ImuRigError, MappingError
 
 
+class Timeline:
+    """Frame count, duration and mean rate of anything with ``times`` (N,) in seconds."""
+
+    times: np.ndarray
+
+    @property
+    def n_frames(self) -> int:
+        return self.times.shape[0]
+
+    @property
+    def duration(self) -> float:
+        return float(self.times[-1] - self.times[0]) if self.n_frames else 0.0
+
+    @property
+    def rate(self) -> float:
+        """Mean sample rate in Hz (from the timestamps)."""
+        return (self.n_frames - 1) / self.duration if self.duration > 0 else 0.0
+
+
 @dataclass
-class Recording:
+class Recording(Timeline):
     """Orientations of S sensors at N instants.
 
     ``times`` (N,) seconds, increasing; ``sensors`` S ids; ``q_GS`` (N, S, 4) unit quaternions
@@ -51,18 +70,6 @@ class Recording:
         """(N, S) True where a sample is present."""
         return np.all(np.isfinite(self.q_GS), axis=-1)
 
-    @property
-    def n_frames(self) -> int:
-        return self.times.shape[0]
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1] - self.times[0]) if self.n_frames else 0.0
-
-    @property
-    def rate(self) -> float:
-        """Mean sample rate in Hz."""
-        return (self.n_frames - 1) / self.duration if self.duration > 0 else 0.0
 
     def summary(self) -> dict:
         """Plain-data description for ``imurig info``: what was read and what the reader
@@ -248,8 +255,8 @@ def _read_maybe_raw(path, *, fuse, mag, units, rate, **kw) -> Recording:
         return fused()
     try:
         return _read_any(path, rate=rate, **kw)
-    except FormatError:
-        if kind == "xsens" and fuse is not False:
+    except FormatError as e:  # an export with raw signals but no orientation columns
+        if kind == "xsens" and fuse is not False and "no orientation columns" in e.message:
             return fused()
         raise
 

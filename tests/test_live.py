@@ -325,3 +325,30 @@ def test_http_post_captures_the_tpose(scene):
     assert len(vmc.frames) == 20  # every sample after the request, with the T-pose at t[20]
     hips = vmc.frames[round(float(rec.times[20]), 6)]["Hips"][3:]
     assert abs(hips[3]) > 1 - 1e-6  # the T-pose frame itself: identity
+
+
+def test_automatic_tpose_after_standing_still():
+    t, truth = arm_circles(rate=50.0, hold=3.0)  # three still seconds, then motion
+    rec = virtual_recording(t, truth, frame="enu", heading_deg=HEADING, seed=8)
+    m = OnlineMapper(normalised_humanoid(), dict(rec.bones), rec.frame, heading=HEADING,
+                     still_seconds=2.0)
+    for i in range(rec.n_frames):
+        now = float(rec.times[i])
+        m.update(samples_at(rec, i, now), now)
+        if now < 1.9:
+            assert m.mapper is None
+    assert m.mapper is not None and 1.9 <= m.tpose_time <= 2.2
+    # calibrated on a still T-pose sample: the same as the offline mapping
+    off = retarget(rec, normalised_humanoid(), heading=HEADING)
+    np.testing.assert_allclose(np.abs(np.sum(m.local() * off.local[-1], -1)), 1, atol=1e-9)
+
+
+def test_only_loopback_unless_asked():
+    from imurig.errors import ImuRigError
+    from imurig.live.sources import open_source
+
+    with pytest.raises(ImuRigError, match="only loopback"):
+        open_source("udp://0.0.0.0:9000")
+    src = open_source("udp://127.0.0.1:0")
+    assert src.address[0] == "127.0.0.1"
+    src.sock.close()

@@ -54,11 +54,11 @@ def synthetic(n: int, sensors=FULL, rate: float = 100.0, seed: int = 0):
     t = np.arange(n) / rate
     f = rng.uniform(0.1, 1.0, (S, 3))
     ph = rng.uniform(0, 2 * np.pi, (S, 3))
-    rv = 0.8 * np.sin(2 * np.pi * f[None] * t[:, None, None] + ph[None])
-    rv -= rv[:1]  # the first frame is the T-pose
     q = np.empty((n, S, 4))
-    for k in range(S):  # one vectorised call per sensor
-        q[:, k] = (Rotation.from_rotvec(rv[:, k]) * mount[k]).as_quat(scalar_first=True)
+    for k in range(S):  # one vectorised call per sensor (bounded temporaries)
+        rv = 0.8 * np.sin(2 * np.pi * f[k] * t[:, None] + ph[k])
+        rv -= rv[:1]  # the first frame is the T-pose
+        q[:, k] = (Rotation.from_rotvec(rv) * mount[k]).as_quat(scalar_first=True)
     return Recording(times=t, sensors=list(sensors), q_GS=q, frame="enu",
                      bones={s: s for s in sensors})
 

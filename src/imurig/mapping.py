@@ -82,6 +82,8 @@ class Heading:
 def _fill_missing(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Hold the last valid sample (the first valid one before any); returns (filled, held)."""
     valid = np.all(np.isfinite(q), axis=-1)  # (N, S)
+    if valid.all():  # nothing to hold: no copy (hour-long recordings)
+        return q, ~valid
     N = q.shape[0]
     idx = np.where(valid, np.arange(N)[:, None], -1)
     last = np.maximum.accumulate(idx, axis=0)

@@ -30,7 +30,7 @@ def test_live_view_shows_the_streamed_pose(tmp_path):
          "--tpose", "first", "--heading", str(HEADING), "--duration", "120"],
         stderr=subprocess.PIPE, text=True)
     try:
-        url = re.search(r"viewer (http://\S+)", proc.stderr.readline()).group(1)
+        url = re.search(r"viewer (http://[^\s;]+)", proc.stderr.readline()).group(1)
         out = probe(url, [
             {"eval": "new Promise((r) => { const w = () => (window.imurigViewer.live && "
                      f"window.imurigViewer.live.t >= {float(rec.times[-1] - 1e-6)!r}) ? r(1) "

@@ -280,10 +280,12 @@ def footprint(hour_frames: int) -> dict:
     exe = [sys.executable, "-m", "imurig", "--help"]
     helps = best_of(lambda: subprocess.run(exe, capture_output=True, check=True), 5)
     imp = best_of(lambda: subprocess.run([sys.executable, "-c", "import imurig"], check=True), 5)
-    code = (f"import resource,sys; sys.path.insert(0, {str(ROOT)!r}); from bench.performance "
+    # VmHWM, not ru_maxrss: Linux carries ru_maxrss across exec from this (large) process
+    code = (f"import sys; sys.path.insert(0, {str(ROOT)!r}); from bench.performance "
             "import synthetic; from imurig.rigs import builtin_rig; from imurig.mapping import "
             f"retarget; r=synthetic({hour_frames}); a=retarget(r, builtin_rig('a'), heading=0.0); "
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "print(next(ln.split()[1] for ln in open('/proc/self/status') "
+            "if ln.startswith('VmHWM')))")
     rss = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     return {"help_s": helps, "import_s": imp, "hour_peak_rss_MB": int(rss.stdout) / 1024,
             "hour_frames": hour_frames}
@@ -443,8 +445,8 @@ def report(r: dict, argv) -> str:
     lines += ["Peers: `bash bench/peers/setup.sh` makes their virtual environments "
               "(bench/peers/requirements-*.txt); x-io runs `set_pose_from_imus` per frame on "
               "a 23-link body after its calibration, OpenSense runs IMUPlacer then "
-              "IMUInverseKinematicsTool with the trial's own settings. The machine was shared "
-              "with other work while this ran; the ratios compare runs made side by side.", ""]
+              "IMUInverseKinematicsTool with the trial's own settings. The ratios compare "
+              "runs made side by side on the same machine, in the same run.", ""]
     return "\n".join(lines)
 
 

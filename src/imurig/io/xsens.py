@@ -132,20 +132,27 @@ def _rate_from_header(head, path) -> tuple[float | None, str | None]:
     return rate, f"'// Update Rate: {h.value}' (line {h.line})"
 
 
-def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
-    """Read one MT Manager export (module docstring). ``rate`` (Hz) overrides the file's."""
-    path = Path(path)
+def open_export(path, expected: str):
+    """The header of one MT Manager export: ``(meta, cursor at the first data row, '//'
+    header lines, delimiter, column names, header line number)``; ``expected`` names the
+    columns the caller needs, for the error when the column header is missing."""
     meta: dict = {}
     cur = Cursor(read_text(path, meta))
     head, header = comment_header(cur, prefixes=("//",))
     if header is None:
         raise FormatError("no column header after the '//' lines", file=path,
-                          expected="PacketCounter<TAB>...<TAB>Quat_q0...",
-                          fix="export the data rows too")
+                          expected=expected, fix="export the data rows too")
     hline = cur.line
     d = sniff_delimiter(header, cur.peek(3))
     cols = split_cells(header, d)
     check_unique(cols, file=path, what="column", line=hline)
+    return meta, cur, head, d, cols, hline
+
+
+def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
+    """Read one MT Manager export (module docstring). ``rate`` (Hz) overrides the file's."""
+    path = Path(path)
+    meta, cur, head, d, cols, hline = open_export(path, "PacketCounter<TAB>...<TAB>Quat_q0...")
     kind, ocols = _orientation_columns(cols, path, hline)
     # optional columns left empty in the first row (SampleTimeFine of many exports) are
     # dropped: empty cells cost the parser a slow pass

@@ -21,9 +21,8 @@ import numpy as np
 
 from ..errors import FormatError
 from ..raw import RawRecording
-from ..validate import check_unique
-from .table import Cursor, comment_header, parse_block, read_text, sniff_delimiter, split_cells
-from .xsens import _time_base, expand, sensor_id_of
+from .table import parse_block
+from .xsens import _time_base, expand, open_export, sensor_id_of
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
 _GROUPS = {"acc": "Acc", "gyr": "Gyr", "mag": "Mag"}
@@ -43,17 +42,8 @@ def read_xsens_raw_file(path, *, rate: float | None = None) -> dict:
     """One export's raw columns: ``{"sensor", "index" (n,), "rate", "acc", "gyr", "mag"
     (n, 3, NaN when absent), "lines", "meta"}``."""
     path = Path(path)
-    meta: dict = {}
-    cur = Cursor(read_text(path, meta))
-    head, header = comment_header(cur, prefixes=("//",))
-    if header is None:
-        raise FormatError("no column header after the '//' lines", file=path,
-                          expected="PacketCounter<TAB>...<TAB>Acc_X...Gyr_X...",
-                          fix="export the data rows too")
-    hline = cur.line
-    d = sniff_delimiter(header, cur.peek(3))
-    cols = split_cells(header, d)
-    check_unique(cols, file=path, what="column", line=hline)
+    meta, cur, head, d, cols, hline = open_export(path,
+                                                  "PacketCounter<TAB>...<TAB>Acc_X...Gyr_X...")
     groups = {k: _group(cols, p) for k, p in _GROUPS.items()}
     for k, g in groups.items():
         if g == "partial":

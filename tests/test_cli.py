@@ -45,25 +45,62 @@ def test_help_has_examples():
         assert r.returncode == 0 and "example" in r.stdout
 
 
+def _float_rows(g, i: int) -> np.ndarray:
+    acc = g.accessors[i]
+    view = g.bufferViews[acc.bufferView]
+    n = {"VEC3": 3, "VEC4": 4}[acc.type]
+    assert acc.componentType == 5126 and view.byteStride in (None, 0, 4 * n)
+    return np.frombuffer(g.binary_blob(), "<f4", acc.count * n,
+                         (view.byteOffset or 0) + (acc.byteOffset or 0)).reshape(-1, n)
+
+
+def _same_bytes(a, b, i: int, j: int | None = None) -> bool:
+    j = i if j is None else j
+    va, vb = a.bufferViews[a.accessors[i].bufferView], b.bufferViews[b.accessors[j].bufferView]
+    return a.binary_blob()[va.byteOffset:va.byteOffset + va.byteLength] == \
+        b.binary_blob()[vb.byteOffset:vb.byteOffset + vb.byteLength]
+
+
 def test_retarget_onto_robot_expressive_keeps_meshes_and_skin(tmp_path, recording):
+    """Everything of the character is kept byte for byte, except its skin weights that do
+    not sum to 1 (up to 1.07; glTF forbids it): those are rescaled into a new accessor, each
+    vertex's weights in the same proportions, with a warning. --keep-mesh keeps them too."""
     rig = shared("assets", "characters", "quaternius_RobotExpressive.glb")
-    out = tmp_path / "robot.glb"
+    out, kept = tmp_path / "robot.glb", tmp_path / "robot-kept.glb"
     r = imurig("retarget", recording, "--rig", rig, "--heading", "40", "-o", out)
     assert r.returncode == 0, r.stderr
-    a, b = pygltflib.GLTF2().load(str(rig)), pygltflib.GLTF2().load(str(out))
-    assert len(b.animations) == len(a.animations) + 1
-    ja, jb = json.loads(a.gltf_to_json()), json.loads(b.gltf_to_json())
-    for part in ("meshes", "skins", "materials", "nodes"):
-        assert ja[part] == jb[part]
-    blob_a, blob_b = a.binary_blob(), b.binary_blob()
+    assert "skin-weight accessor" in r.stderr and "--keep-mesh" in r.stderr
+    r = imurig("retarget", recording, "--rig", rig, "--heading", "40", "--keep-mesh", "-o", kept)
+    assert r.returncode == 0, r.stderr
+    assert "rescaled" not in r.stderr
+    a, b, k = (pygltflib.GLTF2().load(str(p)) for p in (rig, out, kept))
+    ja, jb, jk = (json.loads(g.gltf_to_json()) for g in (a, b, k))
+    for g in (b, k):
+        assert len(g.animations) == len(a.animations) + 1
+    for part in ("skins", "materials", "nodes"):
+        assert ja[part] == jb[part] == jk[part]
+    assert ja["meshes"] == jk["meshes"]
     used = {p.attributes.POSITION for m in a.meshes for p in m.primitives}
     used |= {s.inverseBindMatrices for s in a.skins}
     for i in used:
-        acc = a.accessors[i]
-        assert jb["accessors"][i] == ja["accessors"][i]
-        va, vb = a.bufferViews[acc.bufferView], b.bufferViews[acc.bufferView]
-        assert blob_a[va.byteOffset:va.byteOffset + va.byteLength] == \
-            blob_b[vb.byteOffset:vb.byteOffset + vb.byteLength]
+        assert jb["accessors"][i] == ja["accessors"][i] == jk["accessors"][i]
+        assert _same_bytes(a, b, i) and _same_bytes(a, k, i)
+    rescaled = 0
+    for ma, mb, mk in zip(a.meshes, b.meshes, k.meshes, strict=True):
+        for pa, pb, pk in zip(ma.primitives, mb.primitives, mk.primitives, strict=True):
+            da, db = pa.attributes.__dict__, pb.attributes.__dict__
+            assert {n: v for n, v in da.items() if n != "WEIGHTS_0"} == \
+                {n: v for n, v in db.items() if n != "WEIGHTS_0"}
+            assert pa.indices == pb.indices and pa.material == pb.material
+            if pa.attributes.WEIGHTS_0 is None:
+                continue
+            assert _same_bytes(a, k, pa.attributes.WEIGHTS_0, pk.attributes.WEIGHTS_0)
+            w0 = _float_rows(a, pa.attributes.WEIGHTS_0)
+            w1 = _float_rows(b, pb.attributes.WEIGHTS_0)
+            np.testing.assert_allclose(w1.sum(axis=1), 1.0, atol=2e-6)
+            np.testing.assert_allclose(w1 * w0.sum(axis=1, keepdims=True), w0, atol=2e-6)
+            rescaled += int(np.abs(w0.sum(axis=1) - 1).max() > 1e-3)
+    assert rescaled > 0  # the source really is off, so the test can fail
     # BVH of the same run uses the rig's joint names
     out_bvh = tmp_path / "robot.bvh"
     r = imurig("retarget", recording, "--rig", rig, "--heading", "40", "-o", out_bvh)
@@ -141,22 +178,3 @@ def test_info_on_recording_and_rig(recording):
     assert r.returncode == 0 and "frame: enu" in r.stdout and "rightHand" in r.stdout
     r = imurig("info", "b", "--json")
     assert r.returncode == 0 and '"facing": "+z"' in r.stdout
-
-
-def test_repair_mesh_rescales_robot_weights(tmp_path, recording):
-    rig = shared("assets", "characters", "quaternius_RobotExpressive.glb")
-    out = tmp_path / "fixed.glb"
-    r = imurig("retarget", recording, "--rig", rig, "--heading", "40", "--repair-mesh", "-o", out)
-    assert r.returncode == 0, r.stderr
-    g = pygltflib.GLTF2().load(str(out))
-    blob = g.binary_blob()
-    for m in g.meshes:
-        for p in m.primitives:
-            if p.attributes.WEIGHTS_0 is None:
-                continue
-            acc = g.accessors[p.attributes.WEIGHTS_0]
-            view = g.bufferViews[acc.bufferView]
-            assert acc.componentType == 5126  # float weights in this file
-            w = np.frombuffer(blob, np.float32, acc.count * 4,
-                              view.byteOffset + (acc.byteOffset or 0)).reshape(-1, 4)
-            np.testing.assert_allclose(w.sum(axis=1), 1.0, atol=2e-6)

@@ -224,10 +224,11 @@ def test_write_round_trip_keeps_the_original_and_adds_one_animation(tmp_path):
     _needs(ROBOT)
     rig = read_gltf_rig(ROBOT)
     anim = _random_animation(rig)
-    out = write_glb(anim, tmp_path / "robot_anim.glb")
+    out = write_glb(anim, tmp_path / "robot_anim.glb", keep_mesh=True)
     a, b = _load(ROBOT), _load(out)
 
-    # (i) meshes, skins, materials, textures, images, nodes unchanged; their bytes identical
+    # (i) with keep_mesh, meshes, skins, materials, textures, images, nodes unchanged; their
+    # bytes identical (the default's rescaled weights: tests/test_cli.py)
     ja, jb = json.loads(a.gltf_to_json()), json.loads(b.gltf_to_json())
     for what in ("meshes", "skins", "materials", "textures", "images", "samplers", "nodes",
                  "scenes", "extensions"):

@@ -262,14 +262,13 @@ def validator(exports, tmp_path_factory):
     if node is None or not (NODE_MODULES / "gltf-validator").exists():
         pytest.skip("node or node_modules/gltf-validator missing (CI: npm install)")
     from imurig.io.gltf import write_glb
-    from imurig.io.gltf_mesh import REPAIRS
 
     files = {n: e.glb for n, e in exports.items()}
     for n, spec in SUBJECTS.items():
         if n in exports and isinstance(spec, Path) and spec.suffix.lower() in (".glb", ".vrm"):
             files["input:" + n] = spec
-            files["repaired:" + n] = write_glb(exports[n].anim, exports[n].glb.with_name(
-                n + "-repaired.glb"), repair=REPAIRS)
+            files["kept:" + n] = write_glb(exports[n].anim, exports[n].glb.with_name(
+                n + "-kept.glb"), keep_mesh=True)
     keys = list(files)
     r = subprocess.run([node, str(HERE / "validate.mjs"), *map(str, files.values())],
                        cwd=REPO, capture_output=True, text=True, timeout=300)
@@ -285,32 +284,30 @@ def _codes(report, key) -> dict[str, int]:
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_validator_finds_no_error_we_added(name, exports, validator, record_property):
-    """0 errors; a character that already has errors of its own (RobotExpressive's weights,
-    the VRM sphere's normals) must keep exactly those and get no new ones, and no new
-    warnings either (docs/programs.md)."""
+def test_validator_finds_no_error(name, exports, validator, record_property):
+    """Every exported GLB: 0 errors, and no warning the input did not have. RobotExpressive
+    (weights summing to 1.07) and the VRM sphere (normals of length 100) bring errors of
+    their own, which the default export rescales away (docs/programs.md)."""
     _need(name, exports)
     rep = validator[name]
     record_property("errors", rep["numErrors"])
+    assert rep["numErrors"] == 0, rep["errors"][:5]
     inp = validator.get("input:" + name)
     if inp is None:  # a file imurig built from scratch
-        assert rep["numErrors"] == 0 and rep["numWarnings"] == 0, rep["errors"] + rep["warnings"]
+        assert rep["numWarnings"] == 0, rep["warnings"]
         return
-    assert _codes(rep, "errors") == _codes(inp, "errors"), rep["errors"][:5]
     assert _codes(rep, "warnings") == _codes(inp, "warnings"), rep["warnings"][:5]
-    if inp["numErrors"] == 0:
-        assert rep["numErrors"] == 0
 
 
 @pytest.mark.parametrize("name", [n for n, s in SUBJECTS.items() if isinstance(s, Path)
                                   and s.suffix.lower() in (".glb", ".vrm")])
-def test_validator_finds_no_error_after_the_opt_in_repair(name, exports, validator):
-    """write_glb(..., repair=("normals", "weights")) fixes the characters' own errors
-    (RobotExpressive's weight sums, the VRM sphere's normals of length 100) and adds no
-    warning."""
+def test_keep_mesh_keeps_exactly_the_characters_own_errors(name, exports, validator):
+    """write_glb(..., keep_mesh=True) adds no error and no warning and fixes none: the
+    export has exactly the input's codes (752 weight errors on RobotExpressive, 1984 normal
+    errors on the VRM sphere stay)."""
     _need(name, exports)
-    rep, inp = validator["repaired:" + name], validator["input:" + name]
-    assert rep["numErrors"] == 0, rep["errors"][:5]
+    rep, inp = validator["kept:" + name], validator["input:" + name]
+    assert _codes(rep, "errors") == _codes(inp, "errors"), rep["errors"][:5]
     assert _codes(rep, "warnings") == _codes(inp, "warnings"), rep["warnings"][:5]
 
 
@@ -326,13 +323,14 @@ def _float_accessor(g, i: int) -> np.ndarray:
 @pytest.mark.parametrize("name,attr", [("vrm-sphere", "NORMAL"),
                                        ("robot-expressive", "WEIGHTS_0")])
 def test_repair_rescales_only_what_is_off(name, attr, exports, validator):
-    """The repaired attribute is the original scaled per vertex: unit normals pointing the
-    same way, weights in the same proportions summing to 1 (read back with numpy)."""
+    """The default export's repaired attribute is the original scaled per vertex: unit
+    normals pointing the same way, weights in the same proportions summing to 1 (read back
+    with numpy)."""
     import pygltflib
 
     e = _need(name, exports)
     orig = pygltflib.GLTF2().load_binary(str(SUBJECTS[name]))
-    fixed = pygltflib.GLTF2().load_binary(str(e.glb.with_name(name + "-repaired.glb")))
+    fixed = pygltflib.GLTF2().load_binary(str(e.glb))
     changed = 0
     for m0, m1 in zip(orig.meshes, fixed.meshes, strict=True):
         for p0, p1 in zip(m0.primitives, m1.primitives, strict=True):

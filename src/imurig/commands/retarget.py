@@ -58,9 +58,10 @@ def register(sub) -> None:
                    help="spread motion over joints between two sensors (spine)")
     r.add_argument("--bvh-order", default="ZXY", choices=BVH_ORDERS, type=str.upper,
                    help="BVH rotation channel order (default ZXY: Zrotation Xrotation Yrotation)")
-    r.add_argument("--repair-mesh", action="store_true",
-                   help="GLB: rescale the character's non-unit normals and skin weights that "
-                        "do not sum to 1 (what gltf-validator reports); default: untouched")
+    r.add_argument("--keep-mesh", action="store_true",
+                   help="GLB: keep the character's own normals of non-unit length and skin "
+                        "weights not summing to 1 as they are (default: rescaled, as glTF "
+                        "requires, with a warning; everything else is always kept)")
     r.add_argument("-o", "--output", required=True, help="output .bvh, .glb, .csv or .fbx")
     r.set_defaults(func=run)
 
@@ -113,9 +114,11 @@ def run(args) -> int:
         write_fbx(anim, out)
     else:
         opts = {"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}
-        if args.repair_mesh and out.suffix.lower() == ".glb":
-            opts["repair"] = ("normals", "weights")
-        anim.save(out, **opts)
+        if args.keep_mesh and out.suffix.lower() in (".glb", ".gltf", ".vrm"):
+            opts["keep_mesh"] = True
+        with captured() as notes:
+            anim.save(out, **opts)
+        print_warnings(notes)
     r = anim.report
     tp = rig.source.get("tpose", {})
     if tp.get("reference_kind", "T-pose") != "T-pose":

@@ -18,6 +18,7 @@ glTF stores quaternions x, y, z, w; everything here is w-first (:mod:`imurig.qua
 from __future__ import annotations
 
 import os
+import warnings
 from pathlib import Path
 from urllib.parse import unquote
 
@@ -30,6 +31,7 @@ from ..errors import FormatError, ImuRigError, RigError
 from ..skeleton import Skeleton
 from .gltf_mesh import (
     EXPORT_FIX,
+    REPAIRS,
     Doc,
     Packer,
     accessor,
@@ -343,8 +345,21 @@ def _humanoid(g: gl.GLTF2, names, parents, joint_of) -> tuple[dict[str, int], st
 # --------------------------------------------------------------------------------------------
 # writing
 # --------------------------------------------------------------------------------------------
+def _report_repairs(count: dict[str, int], source) -> None:
+    what = {"normals": ("normal", "to unit length"), "weights": ("skin-weight", "to sum 1")}
+    done = [f"{n} {what[k][0]} accessor{'s' * (n != 1)} {what[k][1]}"
+            for k, n in count.items() if n]
+    if done:
+        from ..validate import ImuRigWarning
+
+        warnings.warn(f"{Path(source).name if source else 'the character'}: rescaled "
+                      + " and ".join(done) + ", as glTF requires and three.js and Blender do "
+                      "when drawing (--keep-mesh keeps them as they were)",
+                      ImuRigWarning, stacklevel=3)
+
+
 def write_glb(anim: Animation, path, *, name: str = "imurig",
-              root_motion: bool | None = None, repair=()) -> Path:
+              root_motion: bool | None = None, keep_mesh: bool = False) -> Path:
     """Write ``anim`` as a glTF binary (.glb or .vrm; .gltf writes JSON with the data embedded).
 
     A rig read from glTF is written into a copy of its original file with one animation
@@ -352,17 +367,20 @@ def write_glb(anim: Animation, path, *, name: str = "imurig",
     Any other rig gets a new file with a node per joint, a skin, a capsule body and the
     animation. ``root_motion``: add a translation channel for the root joint from
     ``anim.root_translation`` (default: when the root moves, and always for new files).
-    ``repair``: opt-in fixes of the original file's own mesh data that the glTF validator
-    reports as errors, some of ``("normals", "weights")``
-    (:func:`~imurig.io.gltf_mesh.repair_mesh_data`); by default every mesh stays untouched.
+    Mesh data of the original file that the glTF specification forbids and the validator
+    reports as errors (normals not of unit length, skin weights not summing to 1) is rescaled
+    in new accessors (:func:`~imurig.io.gltf_mesh.repair_mesh_data`), with a warning saying
+    what changed: three.js and Blender normalise both when they draw, so the character looks
+    and deforms there as before, and the file is valid. Everything else is kept byte for byte.
+    ``keep_mesh=True`` keeps those accessors too, errors included.
     """
     anim = anim.in_frame("gltf")
     path = Path(path)
     sk = anim.skeleton
     if sk.source.get("kind") == "gltf":
         g, blob, nodes, scale, doc = _original_document(sk, path)
-        if repair:
-            repair_mesh_data(doc, g, blob, repair)
+        if not keep_mesh:
+            _report_repairs(repair_mesh_data(doc, g, blob, REPAIRS), sk.source.get("path"))
         if root_motion is None:
             root_motion = bool(np.ptp(anim.root_translation, axis=0).max() > 0)
     else:

@@ -325,7 +325,7 @@ def new_document(sk: Skeleton):
 
 
 # --------------------------------------------------------------------------------------------
-# opt-in repairs of a character's own mesh data
+# repairs of a character's own out-of-spec mesh data (write_glb's default)
 # --------------------------------------------------------------------------------------------
 REPAIRS = ("normals", "weights")
 UNIT_TOLERANCE = 1e-6  # a length or weight sum further from 1 than this is rescaled

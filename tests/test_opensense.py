@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from imurig import frames as fr
 from imurig import quat as Q
 from imurig.errors import FormatError, MappingError
 from imurig.io.opensense import (
@@ -174,42 +175,93 @@ def test_calibration_heading_does_not_change_joint_rotations(swinger):
     np.testing.assert_allclose(yaw, 180.0, atol=1e-6)
 
 
+def _tilt_and_heading(a, b):
+    """Per sensor: tilt (degrees, heading-free: the angle between the sensors' up directions)
+    and heading (degrees about up) between orientations ``a`` and ``b`` (S, 4), with scipy."""
+    ra, rb = (Rotation.from_quat(q, scalar_first=True) for q in (a, b))
+    up = np.array([0.0, 0.0, 1.0])  # xsens-nwu
+    tilt = np.degrees(np.arccos(np.clip(np.sum(ra.inv().apply(up) * rb.inv().apply(up), -1),
+                                        -1, 1)))
+    d = (ra * rb.inv()).as_quat(scalar_first=True)
+    heading = np.degrees(2 * np.arctan2(d[:, 3], d[:, 0]))
+    return tilt, (heading + 180) % 360 - 180
+
+
 def test_calibration_facing_x_and_negx(swinger):
     """The real standing trials facing +X and -X, each the T-pose of the hip-circumduction
     trial (heading pelvis:+z, the imuPlacer XMLs' base_heading_axis).
 
-    Measured per joint (RMS over the trial, degrees; root relative to its first frame; the
-    same on rigs a and b): hips 0.8, chest 18.8, leftUpperLeg 11.6, leftLowerLeg 11.7,
-    leftFoot 11.5, rightUpperLeg 6.7, rightLowerLeg 16.7, rightFoot 23.3: above the 5° aimed
-    at. The two standing trials themselves differ that way: their sensors' tilts agree within
-    6.5° (torso; the others within 3°), but their headings differ per sensor by -9.9° to
-    +13.6° (a turn of the subject would turn all by one angle), as per-session heading
-    references or a disturbed field do; no single-pose calibration can tell that from the
-    pose. Removing those per-sensor heading offsets (measured on the standing trials alone)
-    leaves every leg joint within 1.9° and the pelvis at 0.8°; the chest keeps 9.2° from the
-    different trunk lean.
+    As recorded, the joints differ by 7-23° RMS: the two standing trials' sensors agree in
+    tilt within 6.5° but their headings differ per sensor by -10° to +14° (a turn of the
+    subject would turn all by one angle): per-session magnetic headings. With the headings
+    re-aligned at the trial's first 0.3 s of standing (``align``), every leg joint agrees
+    within 1.9° and the pelvis within 0.8°. The chest keeps 9.2°: the trunk's inclination
+    (fixed by gravity, free of heading) differs by 6.5° between the two standing trials
+    against the pelvis's 2.8°, a posture difference; taking the torso's calibration from the
+    other trial brings the chest to 2.8°.
     """
     trial, cal_x, cal_nx = swinger
     rig = builtin_rig("a")
     a = retarget(trial, rig, tpose=cal_x, heading="pelvis:+z")
     b = retarget(trial, rig, tpose=cal_nx, heading="pelvis:+z")
     raw = joint_rms(a, b, SENSORED)
-    # per sensor: heading (about up) and tilt between the two standing poses
-    d = Q.mul(cal_x.q_GS[0], Q.conj(cal_nx.q_GS[0]))
-    twist = Q.normalize(np.stack([d[:, 0], 0 * d[:, 0], 0 * d[:, 0], d[:, 3]], -1))
-    tilt = np.degrees(Q.angle(Q.mul(Q.conj(twist), d)))
-    heading = np.degrees(2 * np.arctan2(twist[:, 3], twist[:, 0]))
-    assert tilt.max() < 10 and np.ptp(heading) > 20  # the poses differ in heading, per sensor
-    fixed = Recording(cal_nx.times, cal_nx.sensors, Q.mul(twist[None], cal_nx.q_GS),
-                      frame=cal_nx.frame, bones=cal_nx.bones)
-    c = retarget(trial, rig, tpose=fixed, heading="pelvis:+z")
-    corrected = joint_rms(a, c, SENSORED)
+    tilt, heading = _tilt_and_heading(cal_x.q_GS[0], cal_nx.q_GS[0])
+    heading -= heading[trial.sensors.index("pelvis_imu")]
+    assert tilt.max() < 7 and np.ptp(heading) > 20  # the trials differ in heading, per sensor
+    assert max(raw.values()) > 15
+
+    window = (trial.times[0], trial.times[0] + 0.3)
+    a = retarget(trial, rig, tpose=cal_x, heading="pelvis:+z", align=window)
+    b = retarget(trial, rig, tpose=cal_nx, heading="pelvis:+z", align=window)
+    aligned = joint_rms(a, b, SENSORED)
     for n in SENSORED:
         if n != "chest":
-            assert corrected[n] < 5.0, (n, corrected[n], raw[n])
-    assert corrected["chest"] < raw["chest"]
-    # the raw differences are the per-sensor heading offsets, not noise of the mapper
-    assert all(corrected[n] < raw[n] for n in SENSORED if n != "hips")
+            assert aligned[n] < 2.0, (n, aligned[n], raw[n])
+    assert 5.0 < aligned["chest"] < raw["chest"]
+    torso = trial.sensors.index("torso_imu")
+    pelvis = trial.sensors.index("pelvis_imu")
+    assert tilt[torso] - tilt[pelvis] > 3.5  # the trunk stood differently, by gravity alone
+    # the chest's difference is the torso's calibration: the same torso sample in both
+    swap = cal_nx.q_GS[:1].copy()
+    swap[0, torso] = cal_x.q_GS[0, torso]
+    c = retarget(trial, rig, tpose=Recording(cal_nx.times[:1], cal_nx.sensors, swap,
+                                             frame=cal_nx.frame, bones=cal_nx.bones),
+                 heading="pelvis:+z", align=window)
+    assert joint_rms(a, c, ["chest"])["chest"] < 3.0
+    # the report says what alignment did, per sensor
+    rep = b.report["align"]
+    assert set(rep["heading_change_deg"]) == set(trial.sensors)
+    assert rep["tilt_mismatch_deg"]["tibia_l_imu"] > 3  # the trial starts with knees bent
+
+
+def test_alignment_recovers_per_sensor_heading_errors_exactly():
+    """A calibration whose sensors' headings are each off by their own angle (scipy-made),
+    re-aligned at the recording's own T-pose, gives the recording's own joint rotations to
+    1e-9°; without it, they are off (the test can fail)."""
+    from imurig.synth import arm_circles, virtual_recording
+
+    t, truth = arm_circles(rate=30.0)
+    rec = virtual_recording(t, truth)
+    up = fr.get(rec.frame).up
+    rng = np.random.default_rng(7)
+    yaw = Rotation.from_rotvec(rng.uniform(-0.4, 0.4, len(rec.sensors))[:, None] * up)
+    cal_q = (yaw * Rotation.from_quat(rec.q_GS[0], scalar_first=True)).as_quat(
+        scalar_first=True)
+    cal = Recording(rec.times[:1], rec.sensors, cal_q[None], frame=rec.frame, bones=rec.bones)
+    rig = builtin_rig("b")
+    ref = retarget(rec, rig, heading=30.0)
+    off = retarget(rec, rig, tpose=cal, heading=30.0)
+    fixed = retarget(rec, rig, tpose=cal, heading=30.0, align=0.0)
+    assert np.degrees(Q.angle_between(off.local, ref.local)).max() > 5
+    assert np.degrees(Q.angle_between(fixed.local, ref.local)).max() < 1e-9
+    got = np.array(list(fixed.report["align"]["heading_change_deg"].values()))
+    np.testing.assert_allclose(got, -np.degrees(yaw.as_rotvec() @ up), atol=1e-3)
+
+
+def test_alignment_window_errors(swinger):
+    trial, cal_x, _ = swinger
+    with pytest.raises(MappingError, match="no samples in the alignment window"):
+        retarget(trial, builtin_rig("a"), tpose=cal_x, heading="pelvis:+z", align="1:2")
 
 
 def test_a_table_rotated_by_opensense_reads_in_the_opensim_frame(tmp_path):
@@ -231,3 +283,26 @@ def test_a_table_rotated_by_opensense_reads_in_the_opensim_frame(tmp_path):
     a = retarget(rec, rig, heading="pelvis:+z")
     b = retarget(back, rig, heading="pelvis:+z")
     assert np.degrees(Q.angle_between(a.local, b.local)).max() < 1e-6
+
+
+def test_cli_align_with_a_calibration_from_another_trial(tmp_path):
+    """`imurig retarget --calibration --align` writes the same joint rotations as the API and
+    prints each sensor's heading change and the largest tilt mismatch."""
+    from .test_cli import imurig
+
+    d = shared(*STO)
+    trial = d / "MT_012005D6_009-quaternions_RHJCSwinger.sto"
+    cal = d / "MT_012005D6_009-quaternions_calibration_trial_Facing_negX.sto"
+    out = tmp_path / "swing.csv"
+    r = imurig("retarget", trial, "--calibration", cal, "--align", "417:417.3", "--heading",
+               "pelvis:+z", "--rig", "a", "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert "headings re-aligned at 417.00-417.30 s" in r.stdout
+    assert "tilts differ up to" in r.stdout and "tibia_l_imu" in r.stdout
+    from imurig.rigs import load_rig  # as the CLI loads it (T-pose normalised)
+
+    api = retarget(read_sto(trial), load_rig("a"), tpose=read_sto(cal), heading="pelvis:+z",
+                   align="417:417.3")
+    data = np.loadtxt(out, delimiter=",", comments="#", skiprows=4)
+    q = data[:, 4:].reshape(len(data), -1, 4)
+    assert np.degrees(Q.angle_between(q, api.local)).max() < 1e-5

@@ -14,6 +14,18 @@ Frames: ``G`` the recording's earth frame, ``S`` a sensor, ``W`` the rig's world
 
 The subject stands in a T-pose at ``t0``; the rig's reference is its canonical T-pose
 (:mod:`imurig.tpose` normalises A-pose and other rest poses when the rig is loaded).
+
+**Heading alignment** (``align``, :func:`align_headings`). A T-pose taken from another
+recording (another session, the subject facing another way) brings its own magnetic heading
+per sensor: a field distorted differently at another place or facing turns each sensor's
+heading by its own few degrees (-10° to +14° between OpenSense's two standing trials), and
+step 1 then rotates each segment's motion axis by that error. With ``align`` = a moment of the
+recording where the performer stands as at the calibration, every calibration orientation is
+turned about up onto the recording's: ``q_GS(t0) <- Z(ψ_s) ⊗ q_GS(t0)``, ``ψ_s`` the
+least-squares yaw of ``q_GS(align) ⊗ q_GS(t0)*``. Heading then comes from the recording,
+inclination (what gravity fixes: the mounting's tilt) from the calibration. A different
+posture between the two (a trunk leaning differently) is not a heading and stays; the report
+gives each sensor's tilt mismatch so that it can be seen.
 """
 
 from __future__ import annotations
@@ -27,6 +39,7 @@ from . import frames as fr
 from . import quat as Q
 from .animation import Animation
 from .errors import MappingError
+from .heading6 import best_yaw, yaw_quat
 from .recording import Recording, resolve_bones
 from .skeleton import Skeleton
 
@@ -110,7 +123,7 @@ def time_window(times: np.ndarray, spec, what: str = "T-pose") -> np.ndarray:
     if sel.size == 0:
         raise MappingError(f"no samples in the {what} window {t0}:{t1} s",
                            expected=f"times between {times[0]:.3f} and {times[-1]:.3f} s",
-                           fix=f"choose a {what} window inside the recording")
+                           fix=f"choose the {what} window inside the recording")
     return sel
 
 
@@ -131,6 +144,29 @@ def _reference(q, held, times, tpose, names, source):
         return q[win[0]], win
     return np.stack([Q.mean(q[win][~held[win][:, k], k], axis=0)
                      for k in range(q.shape[1])]), win
+
+
+def align_headings(q0_GS: np.ndarray, q_GS: np.ndarray, up: np.ndarray, names=None,
+                   source=None):
+    """Turn each calibration orientation about ``up`` onto a recording's (module docstring).
+
+    ``q0_GS`` (S, 4) the T-pose orientations (sensor -> earth G); ``q_GS`` (n, S, 4) the
+    recording's samples in the alignment window, NaN where missing; ``up`` (3,) G's up.
+    Returns ``Z(ψ_s) ⊗ q0_s`` (S, 4), ``ψ`` (S,) radians and the tilt left between the two
+    poses (S,) radians, the angle of ``Z(ψ_s)* ⊗ mean(q_GS) ⊗ q0_s*``. ``names`` (S,)
+    and ``source`` name the sensor and file in errors."""
+    S = q0_GS.shape[0]
+    psi, tilt = np.zeros(S), np.zeros(S)
+    for k in range(S):
+        qs = q_GS[:, k][np.all(np.isfinite(q_GS[:, k]), axis=-1)]
+        if qs.shape[0] == 0:
+            raise MappingError(f"sensor {names[k] if names else k} has no valid sample in "
+                               "the alignment window", file=source,
+                               fix="choose another --align window")
+        A = Q.mul(qs, Q.conj(q0_GS[k])[None])  # Z(ψ) ⊗ (tilt between the poses)
+        psi[k] = best_yaw(A, up)
+        tilt[k] = Q.angle(Q.mul(Q.conj(yaw_quat(up, psi[k])), Q.mean(A, axis=0)))
+    return Q.mul(yaw_quat(up, psi), q0_GS), psi, tilt
 
 
 def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
@@ -374,7 +410,7 @@ def _gemm_blocks(A: np.ndarray, src: np.ndarray, n_src: int) -> np.ndarray:
 
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
              tpose=None, heading=DEFAULT_HEADING, target_frame: str | None = None,
-             interpolate: bool = False) -> Animation:
+             interpolate: bool = False, align=None) -> Animation:
     """Map a recording onto a rig (module docstring) and return the :class:`Animation`.
 
     ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
@@ -383,8 +419,11 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     separate calibration :class:`Recording` (its first sample) or ``(Recording, time|window)``;
     ``heading`` a :class:`Heading` spec, default ``"pelvis:+x"`` (the pelvis sensor's +x points
     forward at the T-pose); ``target_frame`` the frame of the output (default the rig's own);
-    ``interpolate`` spreads the motion over unsensored joints between two sensored ones.
-    Missing samples hold the last valid pose; the counts are in ``animation.report``.
+    ``interpolate`` spreads the motion over unsensored joints between two sensored ones;
+    ``align`` a time or window of ``recording`` where the performer stands as at the T-pose:
+    each sensor's T-pose heading is re-aligned there (:func:`align_headings`; for a T-pose
+    from another session). Missing samples hold the last valid pose; the counts are in
+    ``animation.report``.
     """
     sk = rig.in_frame(target_frame) if target_frame else rig
     bones = dict(recording.bones)
@@ -416,6 +455,17 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         cq, cheld = _fill_missing(cq)
         q0, win = _reference(cq, cheld, calib.times, tpose, names, calib.source)
         report["tpose_recording"] = calib.source
+    if align is not None:
+        awin = time_window(recording.times, align, "alignment")
+        qa = np.where(held[awin][..., None], np.nan, q[awin])
+        q0, psi, tilt = align_headings(q0, qa, fr.get(recording.frame).up, names,
+                                       recording.source)
+        report["align"] = {
+            "window_s": [float(recording.times[awin[0]]), float(recording.times[awin[-1]])],
+            "heading_change_deg": {s: round(float(np.degrees(p)), 3)
+                                   for s, p in zip(names, psi, strict=True)},
+            "tilt_mismatch_deg": {s: round(float(np.degrees(t)), 3)
+                                  for s, t in zip(names, tilt, strict=True)}}
 
     H, hrep = heading_yaw(q0, bone_list, Heading.parse(heading), recording.frame, sk.frame,
                           sk.facing())

@@ -11,6 +11,7 @@ from ..errors import ImuRigError
 EXAMPLE = """example:
   imurig retarget walk.csv --rig character.glb --map sensors.toml --tpose 0:1 -o walk.glb
   imurig retarget walk.csv --rig a --heading 90 --target-frame unity -o walk.csv
+  imurig retarget trial.sto --calibration standing.sto --align 0:0.3 --rig b -o trial.bvh
 
 The output format follows the extension of -o (.bvh, .glb, .csv; .fbx through Blender when
 `blender` is on PATH). --heading is either the
@@ -49,6 +50,11 @@ def register(sub) -> None:
     r.add_argument("--tpose", help="T-pose time in s or window T0:T1 (default: first sample)")
     r.add_argument("--calibration", metavar="FILE",
                    help="take the T-pose from this recording (--tpose then applies to it)")
+    r.add_argument("--align", metavar="T0:T1",
+                   help="with --calibration from another session: re-align every sensor's "
+                        "heading at this moment of the recording, where the performer stands "
+                        "as at the calibration (headings from the recording, tilts from the "
+                        "calibration)")
     r.add_argument("--heading", default="pelvis:+x",
                    help="pelvis:+x style sensor axis pointing forward, or degrees (default "
                         "pelvis:+x)")
@@ -107,7 +113,8 @@ def run(args) -> int:
         print_warnings(notes)
         tpose = (calib, args.tpose)
     anim = retarget(rec, rig, tpose=tpose, heading=args.heading,
-                    target_frame=args.target_frame, interpolate=args.interpolate)
+                    target_frame=args.target_frame, interpolate=args.interpolate,
+                    align=args.align)
     if out.suffix.lower() == ".fbx":
         from ..io.fbx import write_fbx
 
@@ -131,6 +138,13 @@ def run(args) -> int:
     print(f"{out}: {anim.n_frames} frames, {len(r['sensors'])} sensors on rig "
           f"{rig.name} ({anim.skeleton.frame}); heading from {r['heading_from']}, subject "
           f"faced {r['facing_azimuth_deg']:.1f}° azimuth")
+    if "align" in r:
+        ch, tilt = r["align"]["heading_change_deg"], r["align"]["tilt_mismatch_deg"]
+        print("headings re-aligned at {:.2f}-{:.2f} s (change per sensor, degrees): ".format(
+            *r["align"]["window_s"]) + ", ".join(f"{s} {v:+.1f}" for s, v in ch.items()))
+        worst = max(tilt, key=tilt.get)
+        print(f"pose at alignment vs calibration: tilts differ up to {tilt[worst]:.1f}° "
+              f"({worst}); a tilt is posture or mounting, not heading, and stays")
     if held:
         print("missing samples held at the last valid pose: "
               + ", ".join(f"{s} {n}" for s, n in held.items()))

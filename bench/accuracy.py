@@ -599,6 +599,17 @@ def report(args, results, failed_rigs, ablation, sweep, tcheck, paper, files, el
     return "\n".join(L)
 
 
+KEPT_FROM = "\n## Fusion\n"  # sections made by other benchmarks (bench/fusion_broad.py)
+
+
+def kept_sections(path: Path) -> str:
+    """The part of an existing report from :data:`KEPT_FROM` on, which this script does not
+    make and must not drop when it rewrites the file ("" when there is none)."""
+    old = path.read_text(encoding="utf-8") if path.exists() else ""
+    at = old.find(KEPT_FROM)
+    return "" if at < 0 else old[at:]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.accuracy", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -672,8 +683,10 @@ def main(argv=None) -> int:
     cpu = (time.process_time() - c0, sum(r["cpu"] for r in results))  # main, workers
     text = report(args, results, failed, ablation, sweep, tcheck, paper, files, elapsed,
                   command, cpu, (load0, os.getloadavg()[0]))
-    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.out).write_text(text, encoding="utf-8")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    text = text.rstrip("\n") + "\n" + kept_sections(out)
+    out.write_text(text, encoding="utf-8")
     print(f"wrote {args.out} in {elapsed:.0f} s")
     return 0
 

@@ -19,3 +19,17 @@ def test_bench_harness_runs_and_reports_every_section():
     assert re.search(r"- csv: [0-9.]+ MB/s", out) and re.search(r"- xsens: [0-9.]+ MB/s", out)
     fps = [float(x.replace(",", "")) for x in re.findall(r"([0-9,]+) frames/s", out)]
     assert fps and min(fps) > 0
+
+
+def test_accuracy_report_keeps_the_sections_other_benchmarks_wrote(tmp_path):
+    """bench/accuracy.py rewrites docs/accuracy.md; the Fusion section (bench/fusion_broad.py
+    and the RepoIMU test) must survive, and a file without one adds nothing."""
+    sys.path.insert(0, str(REPO))
+    from bench.accuracy import kept_sections
+
+    p = tmp_path / "accuracy.md"
+    assert kept_sections(p) == ""
+    p.write_text("# Accuracy\n\n## Summary\nold\n\n## Fusion\n\n| trial | 9D |\n|---|---|\n")
+    assert kept_sections(p) == "\n## Fusion\n\n| trial | 9D |\n|---|---|\n"
+    p.write_text("# Accuracy\n\n## Summary\nno fusion here\n")
+    assert kept_sections(p) == ""

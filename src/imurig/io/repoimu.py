@@ -16,8 +16,16 @@ rest; rates of a few rad/s for a swinging pendulum; field norm about 1).
 
 The pendulum files' rows come at the Vicon rate (about 163 Hz) and repeat the last IMU sample
 until a new one arrives (gyroscope and magnetometer about 50 Hz, accelerometer about 25 Hz):
-``meta["held_fraction"]`` reports the share of repeated rows; the samples are kept as
-sample-and-hold values (the fusion integrates them as such).
+``meta["held_fraction"]`` reports the share of repeated gyroscope rows and
+``meta["imu_rate_hz"]`` the rate of new samples per signal. By default (``hold=False``) the
+IMU's own samples are recovered: each signal's value at the row where it first appears (a
+row that differs from the one before in any axis), linearly interpolated over the rows that
+repeat it. Integrating the repeated rows as they are (``hold=True``) is a staircase: the
+gyroscope then lags by about half its 20 ms sample interval and every swing's rate is cut
+into steps, which costs 0.1-0.3° of relative orientation on the pendulum
+(``tests/test_repoimu.py``). A sample's time is that of its first row; it arrived within the
+row interval before (6 ms at most). Files whose rows are all new samples (the T-stick, 100 Hz)
+are unchanged.
 
 Several files of one trial (``Pendulum_Test03_Trial1_Segment_1..3``) are several sensors,
 aligned on their timestamps (ms resolution) over the union of their rows, NaN where a file
@@ -84,8 +92,24 @@ def _read_one(path: Path):
     return data, lines
 
 
-def load_repoimu(paths) -> RepoImuTrial:
-    """Read one or several RepoIMU files (module docstring) with their Vicon reference."""
+def _unhold(t, x):
+    """``x`` (n, 3) rows of a file at times ``t`` (n,) that repeat the last sample until a new
+    one arrives -> the samples (the rows that differ from the previous row) interpolated
+    linearly over the repeats, and the number of samples."""
+    new = np.ones(x.shape[0], bool)
+    new[1:] = np.any(x[1:] != x[:-1], axis=-1)
+    ts, xs = t[new], x[new]
+    if ts.size < 2:
+        return x.copy(), int(ts.size)
+    return np.stack([np.interp(t, ts, xs[:, k]) for k in range(3)], axis=-1), int(ts.size)
+
+
+def load_repoimu(paths, *, hold: bool = False) -> RepoImuTrial:
+    """Read one or several RepoIMU files (module docstring) with their Vicon reference.
+
+    ``hold=False`` (default) recovers the IMU's own samples from the rows that repeat them
+    (interpolated between the rows where each first appears); ``hold=True`` keeps the rows'
+    values as they are (sample-and-hold)."""
     items = [Path(p) for p in (paths if isinstance(paths, (list, tuple)) else [paths])]
     names = [sensor_name(p) for p in items]
     if len(set(names)) < len(names):
@@ -102,12 +126,16 @@ def load_repoimu(paths) -> RepoImuTrial:
     N, S = grid.size, len(items)
     arr = {k: np.full((N, S, 3), np.nan) for k in ("acc", "gyr", "mag")}
     q_ref = np.full((N, S, 4), np.nan)
-    held = {}
+    held, rates = {}, {}
     for j, ((d, _), k) in enumerate(zip(parts, keys, strict=True)):
         rows = np.searchsorted(grid, k)
-        arr["acc"][rows, j] = d[:, 5:8]
-        arr["gyr"][rows, j] = d[:, 8:11]
-        arr["mag"][rows, j] = d[:, 11:14]
+        t_file = d[:, 0]
+        span = t_file[-1] - t_file[0]
+        rates[names[j]] = {}
+        for kind, cols in (("acc", slice(5, 8)), ("gyr", slice(8, 11)), ("mag", slice(11, 14))):
+            x, n_new = _unhold(t_file, d[:, cols])
+            arr[kind][rows, j] = d[:, cols] if hold else x
+            rates[names[j]][kind] = round(float((n_new - 1) / span), 2) if span > 0 else None
         q = d[:, 1:5]
         n = np.linalg.norm(q, axis=-1)
         q_ref[rows, j] = np.where((n > 0.5)[:, None], q / np.where(n > 0, n, 1)[:, None],
@@ -117,7 +145,9 @@ def load_repoimu(paths) -> RepoImuTrial:
                                                         axis=-1))), 4)
     meta = {"format": "repoimu", "files": {s: str(p) for s, p in zip(names, items,
                                                                       strict=True)},
-            "held_fraction": held,
+            "held_fraction": held, "imu_rate_hz": rates,
+            "imu_samples": "held rows (as in the file)" if hold else
+                           "samples interpolated over the rows that repeat them",
             "units_source": "RepoIMU convention (m/s², rad/s, normalised field)"}
     if not np.isfinite(q_ref).any():
         meta["reference"] = "none (no Vicon data in the file)"
@@ -127,9 +157,9 @@ def load_repoimu(paths) -> RepoImuTrial:
     return RepoImuTrial(raw=raw, q_ref=q_ref)
 
 
-def read_repoimu(paths) -> RawRecording:
+def read_repoimu(paths, *, hold: bool = False) -> RawRecording:
     """The raw signals of RepoIMU files (:func:`load_repoimu`)."""
-    return load_repoimu(paths).raw
+    return load_repoimu(paths, hold=hold).raw
 
 
 def reference_gaps(times, q_ref, *, jump_rad_s: float = 1.0, max_gap_s: float = 0.5):

@@ -233,6 +233,14 @@ def check_units(raw_si: RawRecording) -> None:
                           fix="the values are probably deg/s: pass --gyr-unit deg/s")
 
 
+def check_stated_units(raw: RawRecording) -> None:
+    """:func:`check_units` on ``raw`` in its stated units (converted to SI here), e.g. the
+    first second of a live sensor's samples."""
+    si = raw.to_si()
+    si.meta["_stated_units"] = dict(raw.units)
+    check_units(si)
+
+
 def earth_to(q_ES, frame: str) -> np.ndarray:
     """``q_GS = q_GE ⊗ q_ES``: orientations sensor -> ENU re-expressed in the earth frame
     ``frame`` (``enu``, ``xsens-nwu`` or ``ned``). Only the earth frame changes; the sensor's

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
+from .raw_args import add_mag_flags, add_unit_flags
 
 EXAMPLE = """example:
   imurig fuse walk-raw.csv -o walk.csv
@@ -30,17 +31,9 @@ def register(sub) -> None:
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
     r.add_argument("raw", nargs="+", metavar="RAW", help="raw recording file(s) or folder")
     r.add_argument("-o", "--output", required=True, help="output orientation recording (.csv)")
-    g = r.add_mutually_exclusive_group()
-    g.add_argument("--mag", dest="mag", action="store_true", default=None,
-                   help="9-axis: use the magnetometer (an error if a sensor has none)")
-    g.add_argument("--no-mag", dest="mag", action="store_false",
-                   help="6-axis: ignore the magnetometer (heading from the gyroscope only)")
-    r.add_argument("--acc-unit", help="accelerometer unit when the file does not say "
-                                      "(m/s2, g, mg)")
-    r.add_argument("--gyr-unit", help="gyroscope unit when the file does not say "
-                                      "(rad/s, deg/s)")
-    r.add_argument("--mag-unit", help="magnetometer unit when the file does not say "
-                                      "(uT, nT, gauss, mG, a.u.)")
+    add_mag_flags(r, "9-axis: use the magnetometer (an error if a sensor has none)",
+                  "6-axis: ignore the magnetometer (heading from the gyroscope only)")
+    add_unit_flags(r, "when the file does not say")
     r.add_argument("--rate", type=float, help="sample rate in Hz for Xsens exports without one")
     r.add_argument("--frame", default="enu", help="earth frame of the output (default enu)")
     r.add_argument("--online", action="store_true",

@@ -6,13 +6,24 @@ import argparse
 import sys
 import threading
 
+from .raw_args import add_mag_flags, add_unit_flags, units_of
+
 EXAMPLE = """example:
   imurig live --source udp://127.0.0.1:9000 --map suit.toml --vmc 127.0.0.1:39539
   imurig live --source replay:walk.csv --rig character.glb --record session.csv
   imurig live --source osc://127.0.0.1:9001 --sensors hips,rightUpperArm --tpose still:2
+  imurig live --source udp://127.0.0.1:9000 --sensors hips,rightUpperArm --frame enu \\
+      --rate 100 --acc-unit g --gyr-unit deg/s --mag --vmc --record take1.csv
 
 Packets: JSON {"t": s, "sensors": {"<id>": [w,x,y,z]}} over UDP, or OSC
 /imurig/sensor s f f f f [f] (id, w, x, y, z, time); /imurig/tpose captures the T-pose.
+Raw input: a sensor may send {"acc": [ax,ay,az], "gyr": [gx,gy,gz], "mag": [mx,my,mz]}
+(mag optional) instead of [w,x,y,z], OSC /imurig/raw s f f f f f f [f f f] [f] (id, acc,
+gyr, optional mag, time) or serial lines id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]. Raw sensors
+are fused live with the causal VQF filter into the --frame earth frame; --rate is then
+required (it is not estimated; a rate the packets' time stamps contradict by more than
+10 % stops the session), units as --acc-unit/--gyr-unit/--mag-unit (default m/s2, rad/s,
+uT), --mag/--no-mag as in imurig fuse. --record keeps the fused orientations.
 Type t + Enter in the terminal, or POST /tpose to the control URL printed at start, to
 capture the T-pose (see docs/live.md)."""
 
@@ -26,7 +37,8 @@ def register(sub) -> None:
     p.add_argument("--rig", help="character for the viewer and the recorded frames")
     p.add_argument("--map", help="sensor map (TOML): ids -> bones, earth frame")
     p.add_argument("--sensors", help="comma-separated bone names used as sensor ids (no map)")
-    p.add_argument("--frame", help="earth frame of the incoming quaternions")
+    p.add_argument("--frame", help="earth frame of the incoming quaternions, and the one raw "
+                                   "sensors are fused into (default xsens-nwu)")
     p.add_argument("--heading", default="pelvis:+x", help="as in imurig retarget")
     p.add_argument("--tpose", default="still:2",
                    help="first (the first complete sample), still:N (after N s standing "
@@ -41,6 +53,14 @@ def register(sub) -> None:
                    help="HTTP control on 127.0.0.1 (POST /tpose, GET /status; default: free)")
     p.add_argument("--host", action="store_true",
                    help="allow listening on a non-loopback address given in --source")
+    raw = p.add_argument_group("raw input (accelerometer/gyroscope[/magnetometer] packets, "
+                               "or a replayed raw file)")
+    raw.add_argument("--rate", type=float, metavar="HZ",
+                     help="the raw sensors' sample rate (required for raw packets; for a "
+                          "replayed raw file only when it states none)")
+    add_mag_flags(raw, "9-axis: use the magnetometer (raw samples without one are dropped)",
+                  "6-axis: ignore the magnetometer (each sensor has its own heading zero)")
+    add_unit_flags(raw, "of raw packets, default SI")
     p.set_defaults(func=run)
 
 
@@ -104,7 +124,9 @@ def run(args) -> int:
     from ..live.sources import open_source
     from ..rigs import load_rig
 
-    source = open_source(args.source, host_allowed=args.host, sensor_map=args.map)
+    units = units_of(args)
+    source = open_source(args.source, host_allowed=args.host, sensor_map=args.map,
+                         mag=args.mag, units=units, rate=args.rate)
     bones, frame = _bones(args, source)
     mode = args.tpose
     still = float(mode.split(":", 1)[1]) if mode.startswith("still:") else None
@@ -117,7 +139,7 @@ def run(args) -> int:
                       heading=args.heading,
                       vmc=parse_hostport(args.vmc, VMC_PORT) if args.vmc else None,
                       view_port=args.view, record=args.record, still_seconds=still,
-                      tpose_first=mode == "first")
+                      tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag)
     viewer = None
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
     if session.ws is not None:

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
+from .raw_args import add_unit_flags, units_of
 
 EXAMPLE = """example:
   imurig retarget walk.csv --rig character.glb --map sensors.toml --tpose 0:1 -o walk.glb
@@ -44,9 +45,7 @@ def register(sub) -> None:
                      help="fuse raw signals even when the file has orientations too")
     raw.add_argument("--mag", action=argparse.BooleanOptionalAction, default=None,
                      help="use the magnetometer (default: when present)")
-    raw.add_argument("--acc-unit", help="m/s^2 or g, when the file does not say")
-    raw.add_argument("--gyr-unit", help="rad/s or deg/s, when the file does not say")
-    raw.add_argument("--mag-unit", help="uT or gauss, when the file does not say")
+    add_unit_flags(raw, "when the file does not say")
     r.add_argument("--tpose", help="T-pose time in s or window T0:T1 (default: first sample)")
     r.add_argument("--calibration", metavar="FILE",
                    help="take the T-pose from this recording (--tpose then applies to it)")
@@ -100,9 +99,7 @@ def run(args) -> int:
     with captured() as notes:
         rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
                              rate=args.rate, quat_order=args.quat_order, fuse=args.fuse,
-                             mag=args.mag, units={k: v for k, v in (
-                                 ("acc", args.acc_unit), ("gyr", args.gyr_unit),
-                                 ("mag", args.mag_unit)) if v})
+                             mag=args.mag, units=units_of(args))
     print_warnings(notes)
     rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
     tpose = args.tpose

@@ -1,19 +1,30 @@
 """Live sources: packets in, timestamped samples per sensor out.
 
-A *sample* is ``(t, sensor_id, q_GS, arrival)``: the sample time in seconds (the sender's, or
-the arrival time when the packet has none), ``q_GS`` (4,) w-first in the session's earth frame,
-and the ``time.monotonic()`` at which it arrived (for latency).
+A *sample* is ``(t, sensor_id, payload, arrival)``: the sample time in seconds (the sender's,
+or the arrival time when the packet has none), the payload, and the ``time.monotonic()`` at
+which it arrived (for latency). The payload is either an orientation ``q_GS`` (4,) w-first in
+the session's earth frame, or a :class:`RawSample` (accelerometer, gyroscope, optional
+magnetometer in the sensor's axes) that the session fuses into ``q_GS``
+(:class:`imurig.fusion.OnlineFusion`) before mapping.
 Every parser returns a list of samples for one packet and raises :class:`PacketError` for a
 malformed one; the session counts and drops those, it never stops on them.
 
 Packet forms (UDP datagrams, one packet per datagram):
 
 * JSON: ``{"t": 12.345, "sensors": {"hips": [w, x, y, z], "00B4": [w, x, y, z]}}``; ``t`` in
-  seconds is optional (the arrival time is used then).
-* OSC: ``/imurig/sensor s f f f f [f]`` = id, w, x, y, z, optional timestamp, as single
-  messages or bundles of them; ``/imurig/tpose`` asks for a T-pose capture.
+  seconds is optional (the arrival time is used then). A sensor may send raw signals instead
+  of a quaternion: ``"hips": {"acc": [ax, ay, az], "gyr": [gx, gy, gz], "mag": [mx, my, mz]}``
+  (``mag`` optional); both forms may be mixed in one packet.
+* OSC: ``/imurig/sensor s f f f f [f]`` = id, w, x, y, z, optional timestamp;
+  ``/imurig/raw s f f f f f f [f f f] [f]`` = id, ax, ay, az, gx, gy, gz, optional mx, my, mz,
+  optional timestamp; as single messages or bundles of them; ``/imurig/tpose`` asks for a
+  T-pose capture.
 
-Serial lines: ``id,w,x,y,z[,t]`` one sample per line (text).
+Serial lines: ``id,w,x,y,z[,t]`` one sample per line (text), or raw
+``id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]`` (told apart by the number of cells).
+
+Raw signals are in the units the session is told (``--acc-unit``, ``--gyr-unit``,
+``--mag-unit``; SI by default), sampled at ``--rate``.
 """
 
 from __future__ import annotations
@@ -25,6 +36,7 @@ import threading
 import time
 from collections import deque
 from pathlib import Path
+from typing import NamedTuple
 from urllib.parse import urlparse
 
 from ..errors import ImuRigError
@@ -34,6 +46,60 @@ TPOSE = "__tpose__"  # pseudo sensor id of a T-pose request
 
 class PacketError(ValueError):
     """A packet that cannot be read (counted and dropped)."""
+
+
+class RawSample(NamedTuple):
+    """Raw signals of one sensor sample, in the sensor's own axes and the units the session
+    states: ``acc`` specific force (3,), ``gyr`` angular rate (3,), ``mag`` magnetic field
+    (3,) or None (no magnetometer in this sample)."""
+
+    acc: tuple[float, float, float]
+    gyr: tuple[float, float, float]
+    mag: tuple[float, float, float] | None = None
+
+
+def _time(value) -> float:
+    t = float(value)
+    if not math.isfinite(t):
+        raise PacketError("the sample time is not a finite number")
+    return t
+
+
+def _vec3(values, what: str, *, text: bool = False) -> tuple[float, float, float]:
+    """Three finite numbers; ``text`` accepts strings (serial cells), else only numbers
+    (a JSON or OSC string or boolean where a number belongs is a malformed packet)."""
+    if not isinstance(values, (list, tuple)) or len(values) != 3:
+        raise PacketError(f"{what} needs 3 numbers")
+    if not text and not all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                            for v in values):
+        raise PacketError(f"{what} needs 3 numbers")
+    try:
+        v = tuple(float(c) for c in values)
+    except (TypeError, ValueError):
+        raise PacketError(f"{what} needs 3 numbers") from None
+    if not all(math.isfinite(c) for c in v):
+        raise PacketError(f"{what}: not finite")
+    return v
+
+
+def _raw(values, sid: str, *, text: bool = False) -> RawSample:
+    """A :class:`RawSample` from ``ax, ay, az, gx, gy, gz[, mx, my, mz]``."""
+    if len(values) not in (6, 9):
+        raise PacketError(f"{sid}: raw signals need acc (3) and gyr (3), optionally mag (3)")
+    acc = _vec3(values[0:3], f"{sid} acc", text=text)
+    gyr = _vec3(values[3:6], f"{sid} gyr", text=text)
+    mag = _vec3(values[6:9], f"{sid} mag", text=text) if len(values) == 9 else None
+    return RawSample(acc, gyr, mag)
+
+
+def _raw_json(obj: dict, sid: str) -> RawSample:
+    extra = set(obj) - {"acc", "gyr", "mag"}
+    if extra or "acc" not in obj or "gyr" not in obj:
+        raise PacketError(f'{sid}: raw signals are {{"acc": [3], "gyr": [3], "mag": [3]}} '
+                          "(mag optional)")
+    mag = obj.get("mag")
+    return RawSample(_vec3(obj["acc"], f"{sid} acc"), _vec3(obj["gyr"], f"{sid} gyr"),
+                     None if mag is None else _vec3(mag, f"{sid} mag"))
 
 
 def _quat(values, what: str):
@@ -47,7 +113,7 @@ def _quat(values, what: str):
 
 
 def parse_json(data: bytes, now: float) -> list[tuple]:
-    """Samples of one JSON datagram (module docstring)."""
+    """Samples of one JSON datagram (module docstring): quaternions or raw signals."""
     try:
         obj = json.loads(data.decode("utf-8"))
     except (UnicodeDecodeError, json.JSONDecodeError) as e:
@@ -58,18 +124,23 @@ def parse_json(data: bytes, now: float) -> list[tuple]:
         return [(now, TPOSE, None, now)]
     t = obj.get("t", now)
     sensors = obj.get("sensors")
-    if not isinstance(t, (int, float)) or not isinstance(sensors, dict) or not sensors:
+    if not isinstance(t, (int, float)) or isinstance(t, bool) or not isinstance(sensors, dict) \
+            or not sensors:
         raise PacketError('JSON packet needs "sensors": {id: [w, x, y, z]} and a numeric "t"')
-    if not all(isinstance(v, list) for v in sensors.values()):
-        raise PacketError("each sensor needs a list [w, x, y, z]")
+    if not all(isinstance(v, (list, dict)) for v in sensors.values()):
+        raise PacketError('each sensor needs a list [w, x, y, z] or raw signals '
+                          '{"acc": [...], "gyr": [...], "mag": [...]}')
+    t = _time(t)
     try:
-        return [(float(t), str(k), _quat(v, k), now) for k, v in sensors.items()]
+        return [(t, str(k), _raw_json(v, k) if isinstance(v, dict) else _quat(v, k), now)
+                for k, v in sensors.items()]
     except (TypeError, ValueError) as e:
         raise PacketError(str(e)) from None
 
 
 def parse_osc(data: bytes, now: float) -> list[tuple]:
-    """Samples of one OSC datagram: a message or a bundle of ``/imurig/sensor`` messages."""
+    """Samples of one OSC datagram: a message or a bundle of ``/imurig/sensor`` and
+    ``/imurig/raw`` messages (module docstring)."""
     from pythonosc.osc_bundle import OscBundle
     from pythonosc.osc_message import OscMessage
 
@@ -86,12 +157,19 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
             if m.address == "/imurig/tpose":
                 out.append((now, TPOSE, None, now))
                 continue
+            p = m.params
+            if m.address == "/imurig/raw":
+                if len(p) not in (7, 8, 10, 11) or not isinstance(p[0], str):
+                    raise PacketError("/imurig/raw needs s f f f f f f [f f f] [f]")
+                n = 10 if len(p) >= 10 else 7  # id + 9 or id + 6 signal values
+                t = _time(p[n]) if len(p) == n + 1 else now
+                out.append((t, p[0], _raw(p[1:n], p[0]), now))
+                continue
             if m.address != "/imurig/sensor":
                 raise PacketError(f"unknown OSC address {m.address!r}")
-            p = m.params
             if len(p) not in (5, 6) or not isinstance(p[0], str):
                 raise PacketError("/imurig/sensor needs s f f f f [f]")
-            t = float(p[5]) if len(p) == 6 else now
+            t = _time(p[5]) if len(p) == 6 else now
             out.append((t, p[0], _quat(p[1:5], p[0]), now))
     except PacketError:
         raise
@@ -101,14 +179,20 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
 
 
 def parse_line(line: str, now: float) -> list[tuple]:
-    """Samples of one serial text line ``id,w,x,y,z[,t]``."""
+    """Samples of one serial text line ``id,w,x,y,z[,t]`` or raw
+    ``id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]``."""
     cells = [c.strip() for c in line.strip().split(",")]
     if cells == ["tpose"]:
         return [(now, TPOSE, None, now)]
-    if len(cells) not in (5, 6):
-        raise PacketError("serial line needs id,w,x,y,z[,t]")
     try:
-        t = float(cells[5]) if len(cells) == 6 else now
+        if len(cells) in (7, 8, 10, 11):  # raw: id + 6 or 9 signal values [+ t]
+            n = 10 if len(cells) >= 10 else 7
+            t = _time(cells[n]) if len(cells) == n + 1 else now
+            return [(t, cells[0], _raw(cells[1:n], cells[0], text=True), now)]
+        if len(cells) not in (5, 6):
+            raise PacketError("serial line needs id,w,x,y,z[,t] or "
+                              "id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]")
+        t = _time(cells[5]) if len(cells) == 6 else now
         return [(t, cells[0], _quat(cells[1:5], cells[0]), now)]
     except ValueError as e:
         raise PacketError(str(e)) from None
@@ -214,13 +298,16 @@ class SerialSource(Source):
 
 class ReplaySource(Source):
     """Any recording imurig reads, played back at ``speed`` × real time (0 = as fast as
-    possible); one packet per recorded frame with every valid sensor."""
+    possible); one packet per recorded frame with every valid sensor. A raw file is fused
+    first, as ``imurig retarget`` does (``mag``, ``units``, ``rate`` as there)."""
 
-    def __init__(self, path, speed: float = 1.0, sensor_map=None, **kw):
+    def __init__(self, path, speed: float = 1.0, sensor_map=None, *, mag: bool | None = None,
+                 units: dict | None = None, rate: float | None = None, **kw):
         super().__init__(**kw)
         from ..recording import read_recording
 
-        self.recording = read_recording(path, sensor_map=sensor_map)
+        self.recording = read_recording(path, sensor_map=sensor_map, mag=mag, units=units,
+                                        rate=rate)
         self.speed = speed
 
     def _run(self) -> None:
@@ -242,15 +329,20 @@ class ReplaySource(Source):
         self.finished = True
 
 
-def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None) -> Source:
+def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
+                mag: bool | None = None, units: dict | None = None,
+                rate: float | None = None) -> Source:
     """A source from ``udp://HOST:PORT``, ``osc://HOST:PORT``, ``serial:///dev/ttyUSB0[?baud=N]``
-    or ``replay:FILE[?speed=N]``. Only loopback hosts unless ``host_allowed``."""
+    or ``replay:FILE[?speed=N]``. Only loopback hosts unless ``host_allowed``. ``mag``,
+    ``units`` and ``rate`` apply to a replayed raw file (network raw packets are fused by the
+    session)."""
     if spec.startswith("replay:"):
         path, _, q = spec[len("replay:"):].partition("?")
         speed = float(q.split("=", 1)[1]) if q.startswith("speed=") else 1.0
         if not Path(path).exists():
             raise ImuRigError("replay file not found", file=path, fix="check the path")
-        return ReplaySource(path, speed=speed, sensor_map=sensor_map)
+        return ReplaySource(path, speed=speed, sensor_map=sensor_map, mag=mag, units=units,
+                            rate=rate)
     u = urlparse(spec)
     if u.scheme in ("udp", "osc"):
         host = u.hostname or "127.0.0.1"

@@ -192,7 +192,7 @@ def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
         q[~np.all(np.isfinite(rpy), axis=-1)] = np.nan
         q = clean_quaternions(q[:, None], [sensor], file=path, lines=lines, meta=meta)[:, 0]
     col = {name: data[:, k + i] for i, name in enumerate(extra)}
-    index, index_kind, rate, rate_source = _time_base(col, rate, head, path, lines, meta)
+    index, index_kind, rate, rate_source = time_base(col, rate, head, path, lines, meta)
     h = head.get("coordinate system")
     if h is not None:
         frame = FRAMES.get(h.value.strip().lower())
@@ -235,8 +235,10 @@ def _integers(v, what, path, lines):
     return v.astype(np.int64)
 
 
-def _time_base(col, rate, head, path, lines, meta):
-    """Integer sample index (n,), its kind, the rate (Hz) and where the rate came from."""
+def time_base(col, rate, head, path, lines, meta):
+    """Integer sample index (n,), its kind, the rate (Hz) and where the rate came from, for
+    one export's numeric columns ``col`` (name -> (n,)) and header ``head``; ``rate`` an
+    explicit rate or None. Shared by the orientation and the raw Xsens readers."""
     header_rate, header_src = _rate_from_header(head, path)
     stf = col.get("SampleTimeFine")
     has_stf = stf is not None and np.all(np.isfinite(stf))

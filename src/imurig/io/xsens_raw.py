@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import FormatError
 from ..raw import RawRecording
 from .table import parse_block
-from .xsens import _time_base, expand, open_export, sensor_id_of
+from .xsens import expand, open_export, sensor_id_of, time_base
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
 _GROUPS = {"acc": "Acc", "gyr": "Gyr", "mag": "Mag"}
@@ -69,7 +69,7 @@ def read_xsens_raw_file(path, *, rate: float | None = None) -> dict:
                           fix="export a recording with samples")
     k = 6 + (3 if groups["mag"] else 0)
     col = {name: data[:, k + i] for i, name in enumerate(extra)}
-    index, kind, rate, rate_source = _time_base(col, rate, head, path, lines, meta)
+    index, kind, rate, rate_source = time_base(col, rate, head, path, lines, meta)
     sensor = head["deviceid"].value.upper() if head.get("deviceid") and \
         head["deviceid"].value else sensor_id_of(path)[0]
     mag = data[:, 6:9] if groups["mag"] else np.full((data.shape[0], 3), np.nan)

@@ -459,7 +459,10 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
 
     Rotation channels set joint local rotations, a root translation channel the root
     translation; joints without a channel keep their ``rest_local``. Joints are matched by node
-    index when ``rig`` was read from this file, else by node name.
+    index when ``rig`` was read from this file, else by node name. The default rig is the
+    file's skeleton as stored (bind pose as rest, not T-pose normalised): the local rotations
+    are the same either way, but motion relative to imurig's T-pose reference (what
+    :mod:`imurig.evaluate` compares) needs ``rig=load_rig(path)``.
     """
     doc = load(path)
     g, path = doc.gltf, doc.path

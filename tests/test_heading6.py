@@ -82,12 +82,12 @@ def six_axis(seed: int, G: str = "enu", noise_deg: float = 0.0, bad_squat_deg: f
 
 def motion_error_deg(anim, D, frames) -> np.ndarray:
     """Per frame in ``frames``, the largest angle over the sensored bones between the
-    animation's world motion since rest and the truth ``C_WR D C_WRᵀ`` (builtin rigs face the
-    reference forward in glTF)."""
+    animation's world motion since the rig's T-pose reference and the truth ``C_WR D C_WRᵀ``
+    (builtin rigs face the reference forward in glTF)."""
     sk = anim.skeleton
     world = Rotation.from_quat(anim.world()[frames].reshape(-1, 4), scalar_first=True)
     world = world.as_matrix().reshape(len(frames), sk.n_joints, 3, 3)
-    rest = Rotation.from_quat(sk.rest_world(), scalar_first=True).as_matrix()
+    rest = Rotation.from_quat(sk.tpose_world(), scalar_first=True).as_matrix()
     C = np.array(AXES[sk.frame], float)
     err = np.zeros(len(frames))
     for k, b in enumerate(BONES):
@@ -328,12 +328,9 @@ def test_raw_6_axis_session_end_to_end():
     assert np.median(motion_error_deg(alone, Dm, motion)) > 20.0
 
 
-def test_fuse_command_runs_the_procedure(tmp_path):
-    import subprocess
-    import sys
-
+def _raw_session_file(tmp_path):
+    """A raw 6-axis session of 15 trackers on disk (native raw CSV) with its TOML map."""
     from imurig.io.raw_csv import write_raw_csv
-    from imurig.recording import read_recording
 
     from .test_fusion import raw_from
 
@@ -348,13 +345,52 @@ def test_fuse_command_runs_the_procedure(tmp_path):
     p = write_raw_csv(raw, tmp_path / "raw.csv")
     m = tmp_path / "map.toml"
     m.write_text("[sensors]\n" + "".join(f'"tracker{k}" = "{b}"\n' for k, b in enumerate(BONES)))
+    return t, D.as_matrix().reshape(n, S, 3, 3), p, m
+
+
+def _imurig(*args):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_fuse_command_runs_the_procedure(tmp_path):
+    from imurig.recording import read_recording
+
+    t, D, p, m = _raw_session_file(tmp_path)
     out = tmp_path / "rec.csv"
-    r = subprocess.run([sys.executable, "-m", "imurig", "fuse", p, "--map", m, "--tpose",
-                        "0.2:1.9", "--second-pose", "3.1:3.9", "--reset", "5.2:6.3", "-o", out],
-                       capture_output=True, text=True, timeout=300)
+    r = _imurig("fuse", p, "--map", m, "--tpose", "0.2:1.9", "--second-pose", "3.1:3.9",
+                "--reset", "5.2:6.3", "-o", out)
     assert r.returncode == 0, r.stderr
     assert "heading offsets" in r.stdout and "reset" in r.stdout and "--heading 0" in r.stdout
     rec = read_recording(out, sensor_map=str(m))
     anim = retarget(rec, builtin_rig("a"), tpose=(0.2, 1.9), heading=0.0)
     motion = np.nonzero(t > 7.0)[0]
-    assert motion_error_deg(anim, D.as_matrix().reshape(n, S, 3, 3), motion).max() < 1.0
+    assert motion_error_deg(anim, D, motion).max() < 1.0
+
+
+def test_retarget_command_runs_the_procedure_on_raw_input(tmp_path):
+    """`imurig retarget RAW --second-pose` fuses, estimates the offsets and retargets in one
+    step: joint rotations within 1° of the truth; the same without --second-pose is far off;
+    --heading with --second-pose is refused (the procedure fixes the facing)."""
+    from imurig.io.csv import read_animation_csv
+    from imurig.rigs import load_rig
+
+    t, D, p, m = _raw_session_file(tmp_path)
+    motion = np.nonzero(t > 7.0)[0]
+    errs = {}
+    for name, extra in (("two-pose", ["--second-pose", "3.1:3.9"]), ("alone", [])):
+        out = tmp_path / f"{name}.csv"
+        r = _imurig("retarget", p, "--map", m, "--tpose", "0.2:1.9", *extra, "--rig", "a",
+                    "-o", out)
+        assert r.returncode == 0, r.stderr
+        assert ("heading offsets" in r.stdout) == bool(extra)
+        anim = read_animation_csv(out, load_rig("a"))
+        errs[name] = motion_error_deg(anim, D, motion)
+    assert errs["two-pose"].max() < 1.0
+    assert np.median(errs["alone"]) > 20.0
+    r = _imurig("retarget", p, "--map", m, "--tpose", "0.2:1.9", "--second-pose", "3.1:3.9",
+                "--heading", "pelvis:+x", "--rig", "a", "-o", tmp_path / "x.csv")
+    assert r.returncode == 2 and "takes no --calibration or --heading" in r.stderr

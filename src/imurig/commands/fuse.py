@@ -7,7 +7,13 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
-from .raw_args import add_mag_flags, add_unit_flags
+from .raw_args import (
+    add_heading6_flags,
+    add_mag_flags,
+    add_unit_flags,
+    check_heading6_args,
+    heading6_of,
+)
 
 EXAMPLE = """example:
   imurig fuse walk-raw.csv -o walk.csv
@@ -43,14 +49,7 @@ def register(sub) -> None:
     r.add_argument("--map", help="TOML map [sensors] \"<id>\" = \"<bone>\" (for the heading "
                                  "procedure and the output)")
     r.add_argument("--tpose", help="T-pose window T0:T1 in s (heading procedure)")
-    r.add_argument("--second-pose", help="second-pose window T0:T1 in s (heading procedure)")
-    r.add_argument("--pose", default="squat", choices=["squat", "bend"],
-                   help="what the second pose is (default squat)")
-    r.add_argument("--reset", action="append", default=[], metavar="T0:T1",
-                   help="a later T-pose facing forward that re-aligns the headings "
-                        "(repeatable)")
-    r.add_argument("--blend", default="step", choices=["step", "linear"],
-                   help="offsets between estimates: hold (step) or ramp (linear)")
+    add_heading6_flags(r)
     r.set_defaults(func=run)
 
 
@@ -69,12 +68,7 @@ def run(args) -> int:
     if out.resolve() in ins:
         raise ImuRigError(f"refusing to overwrite the input file {out}", file=out,
                           fix="choose another output name with -o")
-    if bool(args.tpose) != bool(args.second_pose):
-        raise ImuRigError("the heading procedure needs both --tpose and --second-pose",
-                          fix="give both windows, e.g. --tpose 0:2 --second-pose 4:5")
-    if args.reset and not args.second_pose:
-        raise ImuRigError("--reset needs the heading procedure (--tpose and --second-pose)",
-                          fix="add --tpose and --second-pose")
+    check_heading6_args(args)
     with captured() as notes:
         raw = read_raw(args.raw if len(args.raw) > 1 else args.raw[0], acc_unit=args.acc_unit,
                        gyr_unit=args.gyr_unit, mag_unit=args.mag_unit, rate=args.rate)
@@ -85,14 +79,7 @@ def run(args) -> int:
         raw.bones = resolve_bones(raw.sensors, smap, map_file)
         rec = fuse(raw, mag=args.mag, offline=not args.online, rest_bias=args.rest_bias,
                    frame=args.frame)
-        off = None
-        if args.second_pose:
-            from ..heading6 import apply_offsets, estimate_offsets, reset_yaw
-
-            off = estimate_offsets(rec, args.tpose, args.second_pose, pose=args.pose)
-            for w in args.reset:
-                off = reset_yaw(rec, off, w)
-            rec = apply_offsets(rec, off, blend=args.blend)
+        rec, off = heading6_of(rec, args)
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
     write_recording_csv(rec, out)

@@ -23,3 +23,42 @@ def add_unit_flags(group, when: str) -> None:
 def units_of(args) -> dict[str, str]:
     """The units given on the command line, {"acc": "g", ...} (absent ones left out)."""
     return {k: v for k in UNITS if (v := getattr(args, f"{k}_unit", None))}
+
+
+def add_heading6_flags(group) -> None:
+    """The two-pose heading procedure for 6-axis sensors (:mod:`imurig.heading6`); the T-pose
+    window is the command's own ``--tpose``."""
+    group.add_argument("--second-pose", metavar="T0:T1",
+                       help="6-axis heading procedure: the second pose's window in s (with "
+                            "--tpose; see docs/fusion.md)")
+    group.add_argument("--pose", default="squat", choices=["squat", "bend"],
+                       help="what the second pose is (default squat)")
+    group.add_argument("--reset", action="append", default=[], metavar="T0:T1",
+                       help="a later T-pose facing forward that re-aligns the headings "
+                            "(repeatable)")
+    group.add_argument("--blend", default="step", choices=["step", "linear"],
+                       help="offsets between estimates: hold (step) or ramp (linear)")
+
+
+def check_heading6_args(args, tpose_alone: bool = False) -> None:
+    """Refuse a half-given heading procedure (``tpose_alone``: a --tpose without
+    --second-pose is the command's own T-pose, not half a procedure)."""
+    from ..errors import ImuRigError
+
+    if (bool(args.tpose) != bool(args.second_pose)) and not (tpose_alone and args.tpose):
+        raise ImuRigError("the heading procedure needs both --tpose and --second-pose",
+                          fix="give both windows, e.g. --tpose 0:2 --second-pose 4:5")
+    if args.reset and not args.second_pose:
+        raise ImuRigError("--reset needs the heading procedure (--tpose and --second-pose)",
+                          fix="add --tpose and --second-pose")
+
+
+def heading6_of(rec, args):
+    """``rec`` corrected by the two-pose procedure when ``--second-pose`` was given, and the
+    :class:`~imurig.heading6.HeadingOffsets` (None otherwise)."""
+    if not args.second_pose:
+        return rec, None
+    from ..heading6 import calibrate
+
+    return calibrate(rec, args.tpose, args.second_pose, pose=args.pose, resets=args.reset,
+                     blend=args.blend)

@@ -7,17 +7,26 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
-from .raw_args import add_unit_flags, units_of
+from .raw_args import (
+    add_heading6_flags,
+    add_unit_flags,
+    check_heading6_args,
+    heading6_of,
+    units_of,
+)
 
 EXAMPLE = """example:
   imurig retarget walk.csv --rig character.glb --map sensors.toml --tpose 0:1 -o walk.glb
   imurig retarget walk.csv --rig a --heading 90 --target-frame unity -o walk.csv
   imurig retarget trial.sto --calibration standing.sto --align 0:0.3 --rig b -o trial.bvh
+  imurig retarget trackers-raw.csv --no-mag --tpose 0:2 --second-pose 4:5 --rig a -o take.glb
 
 The output format follows the extension of -o (.bvh, .glb, .csv; .fbx through Blender when
 `blender` is on PATH). --heading is either the
 pelvis sensor's axis that points forward at the T-pose (pelvis:+x, pelvis:-z, the default
-pelvis:+x) or the subject's compass azimuth in degrees (0 = the earth frame's north)."""
+pelvis:+x) or the subject's compass azimuth in degrees (0 = the earth frame's north).
+Sensors without a magnetometer: --tpose plus --second-pose (a squat, docs/fusion.md) estimate
+every sensor's heading zero; the facing then comes from them (no --heading)."""
 BVH_ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
 
 
@@ -46,6 +55,8 @@ def register(sub) -> None:
     raw.add_argument("--mag", action=argparse.BooleanOptionalAction, default=None,
                      help="use the magnetometer (default: when present)")
     add_unit_flags(raw, "when the file does not say")
+    add_heading6_flags(r.add_argument_group(
+        "heading without a magnetometer (6-axis sensors: T-pose + second pose)"))
     r.add_argument("--tpose", help="T-pose time in s or window T0:T1 (default: first sample)")
     r.add_argument("--calibration", metavar="FILE",
                    help="take the T-pose from this recording (--tpose then applies to it)")
@@ -54,7 +65,7 @@ def register(sub) -> None:
                         "heading at this moment of the recording, where the performer stands "
                         "as at the calibration (headings from the recording, tilts from the "
                         "calibration)")
-    r.add_argument("--heading", default="pelvis:+x",
+    r.add_argument("--heading", default=None,
                    help="pelvis:+x style sensor axis pointing forward, or degrees (default "
                         "pelvis:+x)")
     r.add_argument("--frame", help="earth frame of the recording if the file does not say")
@@ -96,11 +107,22 @@ def run(args) -> int:
 
     out = Path(args.output)
     check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map])
+    check_heading6_args(args, tpose_alone=True)
+    if args.second_pose and (args.calibration or args.heading is not None):
+        raise ImuRigError("--second-pose estimates every sensor's heading from this recording's "
+                          "T-pose and second pose; it takes no --calibration or --heading",
+                          fix="drop --calibration/--heading, or drop --second-pose")
+    heading = "pelvis:+x" if args.heading is None else args.heading
     with captured() as notes:
         rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
                              rate=args.rate, quat_order=args.quat_order, fuse=args.fuse,
                              mag=args.mag, units=units_of(args))
+        rec, offsets = heading6_of(rec, args)
     print_warnings(notes)
+    if offsets is not None:
+        heading = 0.0  # the corrected frame: the performer faces its forward at the T-pose
+        print("heading offsets (6-axis procedure, degrees):")
+        print(offsets.table())
     rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
     tpose = args.tpose
     if args.calibration:
@@ -109,7 +131,7 @@ def run(args) -> int:
                                    rate=args.rate, quat_order=args.quat_order)
         print_warnings(notes)
         tpose = (calib, args.tpose)
-    anim = retarget(rec, rig, tpose=tpose, heading=args.heading,
+    anim = retarget(rec, rig, tpose=tpose, heading=heading,
                     target_frame=args.target_frame, interpolate=args.interpolate,
                     align=args.align)
     if out.suffix.lower() == ".fbx":

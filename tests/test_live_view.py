@@ -10,7 +10,7 @@ from scipy.spatial.transform import Rotation
 
 from imurig.io.csv import write_recording_csv
 from imurig.mapping import retarget
-from imurig.rigs import builtin_rig
+from imurig.rigs import load_rig
 from imurig.synth import arm_circles, virtual_recording
 
 from .test_viewer import need_browser, probe
@@ -43,7 +43,7 @@ def test_live_view_shows_the_streamed_pose(tmp_path):
         proc.wait(10)
     live, world = out["results"][1], out["results"][2]
     assert live["frames"] >= 1 and abs(live["t"] - rec.times[-1]) < 1e-6
-    rig = builtin_rig("a")
+    rig = load_rig("a")  # what imurig live --view shows, as imurig retarget --rig a loads it
     off = retarget(rec, rig, heading=HEADING).world()[-1]
     err = [(Rotation.from_quat(world[name]).inv() *
             Rotation.from_quat(off[j], scalar_first=True)).magnitude()

@@ -14,6 +14,8 @@ EXAMPLE = """example:
   imurig live --source osc://127.0.0.1:9001 --sensors hips,rightUpperArm --tpose still:2
   imurig live --source udp://127.0.0.1:9000 --sensors hips,rightUpperArm --frame enu \\
       --rate 100 --acc-unit g --gyr-unit deg/s --mag --vmc --record take1.csv
+  imurig live --source udp://127.0.0.1:9000 --map suit.toml --frame enu --rate 100 \\
+      --no-mag --squat --vmc             # 6-axis: T-pose, then squat + s Enter
 
 Packets: JSON {"t": s, "sensors": {"<id>": [w,x,y,z]}} over UDP, or OSC
 /imurig/sensor s f f f f [f] (id, w, x, y, z, time); /imurig/tpose captures the T-pose.
@@ -25,7 +27,14 @@ required (it is not estimated; a rate the packets' time stamps contradict by mor
 10 % stops the session), units as --acc-unit/--gyr-unit/--mag-unit (default m/s2, rad/s,
 uT), --mag/--no-mag as in imurig fuse. --record keeps the fused orientations.
 Type t + Enter in the terminal, or POST /tpose to the control URL printed at start, to
-capture the T-pose (see docs/live.md)."""
+capture the T-pose (see docs/live.md).
+6-axis sensors (--no-mag, or sensors without a magnetometer) each have their own heading
+zero; --squat adds the two-pose heading procedure: after the T-pose, squat (knees forward,
+hips back, arms out in the T, heels up) and hold, then s + Enter, POST /squat, OSC
+/imurig/squat or JSON {"squat": true} (or --squat still:N: taken after N s of holding it
+still). The heading offsets are printed and applied from then on. Later, standing in the
+T-pose again facing forward: r + Enter, POST /reset, /imurig/reset or {"reset": true}
+re-aligns them (yaw reset)."""
 
 
 def register(sub) -> None:
@@ -39,10 +48,16 @@ def register(sub) -> None:
     p.add_argument("--sensors", help="comma-separated bone names used as sensor ids (no map)")
     p.add_argument("--frame", help="earth frame of the incoming quaternions, and the one raw "
                                    "sensors are fused into (default xsens-nwu)")
-    p.add_argument("--heading", default="pelvis:+x", help="as in imurig retarget")
+    p.add_argument("--heading", default=None,
+                   help="as in imurig retarget (default pelvis:+x; with --squat and no "
+                        "hips sensor, 0 until the squat fixes every heading)")
     p.add_argument("--tpose", default="still:2",
                    help="first (the first complete sample), still:N (after N s standing "
                         "still, default still:2) or manual (/imurig/tpose, or t + Enter)")
+    p.add_argument("--squat", nargs="?", const="manual", metavar="manual|still:N",
+                   help="6-axis heading procedure: after the T-pose, capture a held squat "
+                        "(s + Enter, POST /squat, /imurig/squat; still:N also after N s "
+                        "holding it still) and correct each sensor's heading from it")
     p.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", metavar="HOST:PORT",
                    help="send VMC (default 127.0.0.1:39539)")
     p.add_argument("--view", nargs="?", const=0, type=int, metavar="PORT",
@@ -50,7 +65,8 @@ def register(sub) -> None:
     p.add_argument("--record", metavar="OUT", help="append every sample (and mapped frame)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--control-port", type=int, default=0, metavar="PORT",
-                   help="HTTP control on 127.0.0.1 (POST /tpose, GET /status; default: free)")
+                   help="HTTP control on 127.0.0.1 (POST /tpose, /squat, /reset, GET /status; "
+                        "default: free)")
     p.add_argument("--host", action="store_true",
                    help="allow listening on a non-loopback address given in --source")
     raw = p.add_argument_group("raw input (accelerometer/gyroscope[/magnetometer] packets, "
@@ -116,6 +132,22 @@ def start_viewer(session, rig_spec: str | None, tmp: str):
     return ViewerServer(site).start()
 
 
+def _seconds(mode: str, flag: str) -> float | None:
+    """N of ``still:N`` (seconds), None for the other modes; a bad N is an error."""
+    from ..errors import ImuRigError
+
+    if not mode.startswith("still:"):
+        return None
+    try:
+        n = float(mode.split(":", 1)[1])
+    except ValueError:
+        n = float("nan")
+    if not n > 0:
+        raise ImuRigError(f"{flag} {mode!r}: N is not a positive number of seconds",
+                          fix=f"write e.g. {flag} still:2")
+    return n
+
+
 def run(args) -> int:
     import tempfile
 
@@ -129,17 +161,25 @@ def run(args) -> int:
                          mag=args.mag, units=units, rate=args.rate)
     bones, frame = _bones(args, source)
     mode = args.tpose
-    still = float(mode.split(":", 1)[1]) if mode.startswith("still:") else None
-    rig = load_rig(args.rig) if args.rig else None
-    if rig is None and args.view is not None:
-        from ..rigs import builtin_rig
+    still = _seconds(mode, "--tpose")
+    squat_still = _seconds(args.squat, "--squat") if args.squat else None
+    if args.squat and squat_still is None and args.squat != "manual":
+        from ..errors import ImuRigError
 
-        rig = builtin_rig("a")
+        raise ImuRigError(f"--squat {args.squat!r} is not a squat capture mode",
+                          expected="manual (s + Enter, POST /squat) or still:N",
+                          fix="write --squat, --squat manual or --squat still:1.5")
+    rig = load_rig(args.rig if args.rig else "a") if args.rig or args.view is not None \
+        else None
+    heading = args.heading
+    if heading is None:  # with --squat the facing before the squat is provisional
+        heading = 0.0 if args.squat and "hips" not in bones.values() else "pelvis:+x"
     session = Session(source, bones, frame, rig=rig,
-                      heading=args.heading,
+                      heading=heading,
                       vmc=parse_hostport(args.vmc, VMC_PORT) if args.vmc else None,
                       view_port=args.view, record=args.record, still_seconds=still,
-                      tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag)
+                      tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag,
+                      squat=bool(args.squat), squat_still=squat_still)
     viewer = None
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
     if session.ws is not None:
@@ -152,12 +192,17 @@ def run(args) -> int:
           + (f"; VMC to {session.vmc.address[0]}:{session.vmc.address[1]}" if session.vmc else "")
           + (f"; viewer {viewer.url}" if viewer else "")
           + (f"; recording to {args.record}" if args.record else "")
-          + f"; control {control.url} (POST /tpose)", file=sys.stderr)
+          + f"; control {control.url} (POST /tpose"
+          + (", /squat, /reset" if session.heading6 else "") + ")", file=sys.stderr)
     if sys.stdin is not None and sys.stdin.isatty():
+        actions = {"t": session.request_tpose, "s": session.request_squat,
+                   "r": session.request_reset}
+
         def keys():
             for line in sys.stdin:
-                if line.strip().lower() == "t":
-                    session.request_tpose()
+                act = actions.get(line.strip().lower())
+                if act is not None:
+                    act()  # a refused squat or reset says why on the terminal
         threading.Thread(target=keys, daemon=True).start()
     try:
         session.run(duration=args.duration)

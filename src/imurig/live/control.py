@@ -1,5 +1,8 @@
 """A tiny HTTP control endpoint of a live session on 127.0.0.1: ``POST /tpose`` captures the
-T-pose at the next sample, ``GET /status`` returns the status line. Nothing else is served."""
+T-pose at the next sample, ``POST /squat`` the squat of the two-pose heading procedure
+(``--squat``), ``POST /reset`` resets its heading offsets at a repeated T-pose; ``GET /status``
+returns the status line. A request the session cannot take (a squat before the T-pose, a
+session without ``--squat``) is answered 409 with the reason. Nothing else is served."""
 
 from __future__ import annotations
 
@@ -26,11 +29,18 @@ class ControlServer:
                 self.wfile.write(body)
 
             def do_POST(self):  # noqa: N802
-                if self.path != "/tpose":
+                s = owner.session
+                if self.path == "/tpose":
+                    s.request_tpose()
+                    why, done = None, "T-pose will be taken at the next sample"
+                elif self.path == "/squat":
+                    why, done = s.request_squat(), "squat will be taken at the next sample"
+                elif self.path == "/reset":
+                    why, done = s.request_reset(), "heading reset at the next sample"
+                else:
                     return self._reply(404, "not found\n")
-                owner.session.request_tpose()
                 owner.requests += 1
-                return self._reply(202, "T-pose will be taken at the next sample\n")
+                return self._reply(409, why + "\n") if why else self._reply(202, done + "\n")
 
             def do_GET(self):  # noqa: N802
                 if self.path != "/status":

@@ -7,6 +7,15 @@ second out, none skipped, however the packets were batched on the way.
 Raw samples (accelerometer, gyroscope, optional magnetometer) are first fused into ``q_GS``
 in the session's earth frame by :class:`RawFusion` (one causal VQF per sensor); from there on
 they are orientation samples like any other: mapped, recorded, sent.
+
+With ``squat=True`` (6-axis sensors: each has its own heading zero) the session runs the
+two-pose heading procedure (:class:`imurig.live.online.LiveHeading6`): after the T-pose the
+performer squats and holds; at the squat capture the per-sensor heading offsets are estimated
+from the last second before each capture, printed, and applied to every later sample, and the
+mappers are re-referenced on the corrected T-pose with heading 0. Until then frames go out as
+before, with the 6-axis error (the status line says "waiting for squat"): the receivers stay
+connected and the operator sees the stream is live. A yaw reset re-aligns the offsets at a
+repeated T-pose. The recorder keeps the uncorrected samples, as they arrived.
 """
 
 from __future__ import annotations
@@ -19,9 +28,9 @@ from collections import deque
 import numpy as np
 
 from ..errors import ImuRigError
-from .online import OnlineMapper
+from .online import LiveHeading6, OnlineMapper
 from .sinks import VmcSink, WebSocketSink, normalised_humanoid
-from .sources import TPOSE, RawSample, Source
+from .sources import CONTROL_IDS, SQUAT, TPOSE, RawSample, Source
 
 
 class RawFusion:
@@ -169,13 +178,21 @@ class Session:
     """Wire a :class:`Source` to mappers and sinks. ``rig`` drives the viewer and the
     recorder's frames; VMC always gets the normalised humanoid. ``rate``, ``units`` and
     ``mag`` configure the fusion of raw samples (:class:`RawFusion`); the recorder keeps
-    their fused orientations."""
+    their fused orientations.
+
+    ``squat`` enables the two-pose heading procedure (module docstring): the squat is
+    captured on :meth:`request_squat` (a key, ``POST /squat``, ``/imurig/squat``, ``{"squat":
+    true}``) or, with ``squat_still`` seconds, once the performer has held a still squat that
+    long; ``heading_window`` (s) is how much of the stream before each capture is averaged.
+    :meth:`request_reset` is the yaw reset. What the procedure has to say (the offsets, a
+    refused request) goes to :attr:`messages` (and the terminal in :meth:`run`)."""
 
     def __init__(self, source: Source, bones: dict[str, str], frame: str, *, rig=None,
                  heading="pelvis:+x", vmc: tuple[str, int] | None = None, view_port=None,
                  record=None, still_seconds: float | None = None, tpose_first: bool = False,
                  stale_after: float = 0.5, rate: float | None = None,
-                 units: dict | None = None, mag: bool | None = None):
+                 units: dict | None = None, mag: bool | None = None, squat: bool = False,
+                 squat_still: float | None = None, heading_window: float = 1.0):
         self.source = source
         kw = dict(heading=heading, stale_after=stale_after, still_seconds=still_seconds)
         self.vmc_mapper = OnlineMapper(normalised_humanoid(), bones, frame, **kw) if vmc else None
@@ -202,10 +219,56 @@ class Session:
         self.latency = deque(maxlen=2000)  # seconds from arrival to sent
         self.t0 = time.monotonic()
         self._tpose_pending = False
+        self.still_seconds = still_seconds
+        self.messages: deque[str] = deque(maxlen=200)  # what the session said, latest last
+        self._outbox: deque[str] = deque(maxlen=200)     # ... not printed yet
+        self.heading6 = None
+        self._squat_pending = self._reset_pending = False
+        if squat or squat_still is not None:
+            # one buffer over every mapper's sensors (a rig may lack bones VMC has)
+            ids = list(dict.fromkeys(s for m in self.mappers for s in m.sensors))
+            self.heading6 = LiveHeading6(ids, bones, frame, window=heading_window,
+                                         auto_seconds=squat_still)
+            self._cols = [np.array([ids.index(s) for s in m.sensors]) for m in self.mappers]
+            self._state = np.full((len(ids), 4), np.nan)
+
+    def say(self, text: str) -> None:
+        """A message for the operator (kept in :attr:`messages`, printed by :meth:`run`)."""
+        self.messages.append(text)
+        self._outbox.append(text)
 
     def request_tpose(self) -> None:
         """Capture the T-pose at the next sample (HTTP POST, a key, ``/imurig/tpose``)."""
         self._tpose_pending = True
+
+    def request_squat(self) -> str | None:
+        """Capture the squat at the next sample (a key, ``POST /squat``, ``/imurig/squat``);
+        returns None when accepted, else why not (also said)."""
+        h = self.heading6
+        why = ("the squat step needs the two-pose heading procedure: start imurig live "
+               "with --squat" if h is None else
+               "squat requested before the T-pose: stand in the T-pose and capture it first "
+               "(t + Enter, POST /tpose), then squat, hold, and capture the squat"
+               if h.tpose is None or self._tpose_pending else None)
+        if why is None:
+            self._squat_pending = True
+        else:
+            self.say(why)
+        return why
+
+    def request_reset(self) -> str | None:
+        """Reset the heading offsets at the next sample, the performer standing in the T-pose
+        again (a key, ``POST /reset``, ``/imurig/reset``); None when accepted, else why not."""
+        h = self.heading6
+        why = ("a heading reset needs the two-pose heading procedure: start imurig live "
+               "with --squat" if h is None else
+               "nothing to reset yet: capture the T-pose and the squat first"
+               if h.offsets is None else None)
+        if why is None:
+            self._reset_pending = True
+        else:
+            self.say(why)
+        return why
 
     def step(self) -> int:
         """Process what the source has queued; returns the number of frames emitted."""
@@ -219,20 +282,83 @@ class Session:
         start = 0
         for i in range(1, len(samples) + 1):  # group consecutive samples sharing a time
             if i < len(samples) and samples[i][0] == samples[start][0] \
-                    and samples[i][1] != TPOSE:
+                    and samples[i][1] != TPOSE and samples[i][1] not in CONTROL_IDS \
+                    and samples[start][1] not in CONTROL_IDS:
                 continue
             group = samples[start:i]
             start = i
+            if group[0][1] in CONTROL_IDS:  # a squat / reset packet, in stream order
+                (self.request_squat if group[0][1] == SQUAT else self.request_reset)()
+                self._heading_step(group)
+                continue
             now = time.monotonic()
+            captures = [m.captures for m in self.mappers]
             for m in self.mappers:
                 if self._tpose_pending or (self.tpose_first and m.mapper is None):
                     m.tpose_requested = True
                 m.update(group, now)
+            if self.heading6 is not None:
+                self._heading_step(group, captures)
             if all(m.mapper is not None for m in self.mappers):
                 self._tpose_pending = False
-                self._emit(group)
-                emitted += 1
+                if any(s[1] != TPOSE for s in group):  # a request alone has no sample time
+                    self._emit(group)
+                    emitted += 1
         return emitted
+
+    def _heading_step(self, group, captures=None) -> None:
+        """The two-pose procedure after a group: buffer the sensors' latest orientations,
+        note a T-pose capture, take a requested (or, automatically, a held) squat or reset."""
+        h = self.heading6
+        if h is None:
+            return
+        times = [s[0] for s in group if s[1] != TPOSE and s[1] not in CONTROL_IDS]
+        if times:  # a request alone carries its arrival time, not a sample time
+            for cols, m in zip(self._cols, self.mappers, strict=True):
+                self._state[cols] = m.q
+            h.add(max(times), self._state)
+        if captures is not None and any(m.captures != c for m, c in
+                                        zip(self.mappers, captures, strict=True)):
+            h.mark_tpose(self.still_seconds)
+            self._squat_pending = self._reset_pending = False
+            self.say("T-pose captured: now squat (knees forward, hips back, arms out in the "
+                     "T, heels up) and hold it, then capture the squat (s + Enter, POST "
+                     "/squat)" + (f", or hold it still for {h.auto_seconds:g} s"
+                                  if h.auto_seconds is not None else ""))
+        if self._squat_pending:
+            self._squat_pending = False
+            self._heading_apply(h.capture_squat, "squat not taken")
+        elif self._reset_pending:
+            self._reset_pending = False
+            self._heading_apply(h.reset, "heading reset not done")
+        else:
+            self._heading_apply(h.squat_due, None)
+
+    def _heading_apply(self, estimate, failed: str | None) -> None:
+        """Run ``estimate`` (a :class:`LiveHeading6` step) and hand new offsets to the
+        mappers; an :class:`ImuRigError` becomes a message (``failed`` its lead), not a stop."""
+        h = self.heading6
+        before = h.offsets
+        try:
+            off = estimate()
+        except ImuRigError as e:
+            if failed is not None:
+                self.say(f"{failed}: {e}")
+            return
+        if off is None or off is before:
+            return
+        reset = off.kinds[-1] == "reset"
+        for cols, m in zip(self._cols, self.mappers, strict=True):
+            # a squat re-references on the corrected T-pose means (what the offline
+            # heading6.retarget does with the same window); a reset only turns the offsets
+            m.set_heading_offsets(off.yaw[-1][cols], None if reset else off.reference[cols])
+        if reset:
+            self.say("heading reset (the T-pose again, facing forward), degrees:\n" + h.table())
+        else:
+            ta, tb = h.tpose[0], h.squat_times
+            self.say(f"heading offsets from the T-pose ({ta[0]:.2f}-{ta[-1]:.2f} s) and the "
+                     f"squat ({tb[0]:.2f}-{tb[-1]:.2f} s), degrees; the output is corrected "
+                     "from now on:\n" + h.table())
 
     def _emit(self, group) -> None:
         t = group[-1][0]
@@ -261,7 +387,12 @@ class Session:
         rates = " ".join(f"{s}:{r:.0f}" for s, r in zip(m.sensors, rate, strict=True))
         lat = np.array(self.latency) * 1e3 if self.latency else np.array([np.nan])
         silent = m.silent(now)
-        state = "calibrated" if m.mapper is not None else "waiting for T-pose"
+        h = self.heading6
+        state = ("waiting for T-pose" if m.mapper is None else
+                 "waiting for squat" if h is not None and h.offsets is None else
+                 "calibrated (T-pose + squat" + (f", {h.resets} reset{'s' * (h.resets > 1)}"
+                                                 if h.resets else "") + ")"
+                 if h is not None else "calibrated")
         return (f"{state} | sensors {seen}/{len(m.sensors)} | Hz {rates} | frames {self.frames}"
                 + (f" | fused {len(self.raw.sensors)} raw at {self.raw.rate:g} Hz"
                    if self.raw.sensors else "")
@@ -285,6 +416,8 @@ class Session:
                         break
                     time.sleep(0.0005)
                 now = time.monotonic()
+                if out is not None:
+                    self._print_messages(out)
                 if out is not None and now - last >= status_every:
                     out.write("\r" + self.status()[:200])
                     out.flush()
@@ -298,7 +431,14 @@ class Session:
         finally:
             self.close()
             if out is not None:
+                self._print_messages(out)
                 out.write("\r" + self.status()[:200] + "\n")
+
+    def _print_messages(self, out) -> None:
+        """Messages not printed yet, each below the status line (which stays as it was)."""
+        while self._outbox:
+            out.write("\n" + self._outbox.popleft() + "\n")
+            out.flush()
 
     def close(self) -> None:
         self.source.stop()

@@ -19,6 +19,11 @@ Packet forms (UDP datagrams, one packet per datagram):
   ``/imurig/raw s f f f f f f [f f f] [f]`` = id, ax, ay, az, gx, gy, gz, optional mx, my, mz,
   optional timestamp; as single messages or bundles of them; ``/imurig/tpose`` asks for a
   T-pose capture.
+* Requests: ``/imurig/tpose``, ``/imurig/squat``, ``/imurig/reset`` (OSC), ``{"tpose": true}``,
+  ``{"squat": true}``, ``{"reset": true}`` (JSON), a serial line ``tpose``, ``squat`` or
+  ``reset``: capture the T-pose, capture the squat of the two-pose heading procedure, reset
+  the heading offsets at a repeated T-pose. Each is a sample of a pseudo sensor
+  (:data:`TPOSE`, :data:`SQUAT`, :data:`RESET`) with no payload, in stream order.
 
 Serial lines: ``id,w,x,y,z[,t]`` one sample per line (text), or raw
 ``id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]`` (told apart by the number of cells).
@@ -42,6 +47,10 @@ from urllib.parse import urlparse
 from ..errors import ImuRigError
 
 TPOSE = "__tpose__"  # pseudo sensor id of a T-pose request
+SQUAT = "__squat__"  # ... of a squat capture (two-pose heading procedure)
+RESET = "__reset__"  # ... of a heading (yaw) reset at a repeated T-pose
+REQUESTS = {"tpose": TPOSE, "squat": SQUAT, "reset": RESET}  # packet word -> pseudo id
+CONTROL_IDS = frozenset((SQUAT, RESET))  # handled by the session, not the mapper
 
 
 class PacketError(ValueError):
@@ -120,8 +129,9 @@ def parse_json(data: bytes, now: float) -> list[tuple]:
         raise PacketError(f"not JSON: {e}") from None
     if not isinstance(obj, dict):
         raise PacketError("JSON packet must be an object")
-    if obj.get("tpose"):
-        return [(now, TPOSE, None, now)]
+    asked = [(now, sid, None, now) for word, sid in REQUESTS.items() if obj.get(word)]
+    if asked:
+        return asked
     t = obj.get("t", now)
     sensors = obj.get("sensors")
     if not isinstance(t, (int, float)) or isinstance(t, bool) or not isinstance(sensors, dict) \
@@ -154,8 +164,8 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
     out = []
     try:
         for m in messages(data):
-            if m.address == "/imurig/tpose":
-                out.append((now, TPOSE, None, now))
+            if m.address.startswith("/imurig/") and m.address[8:] in REQUESTS:
+                out.append((now, REQUESTS[m.address[8:]], None, now))
                 continue
             p = m.params
             if m.address == "/imurig/raw":
@@ -182,8 +192,8 @@ def parse_line(line: str, now: float) -> list[tuple]:
     """Samples of one serial text line ``id,w,x,y,z[,t]`` or raw
     ``id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]``."""
     cells = [c.strip() for c in line.strip().split(",")]
-    if cells == ["tpose"]:
-        return [(now, TPOSE, None, now)]
+    if len(cells) == 1 and cells[0] in REQUESTS:
+        return [(now, REQUESTS[cells[0]], None, now)]
     try:
         if len(cells) in (7, 8, 10, 11):  # raw: id + 6 or 9 signal values [+ t]
             n = 10 if len(cells) >= 10 else 7

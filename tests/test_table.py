@@ -208,3 +208,17 @@ def test_cli_prints_reader_warnings_one_line_each(tmp_path):
     r = subprocess.run([sys.executable, "-m", "imurig", "info", p, "--json"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0 and '"warnings"' in r.stdout and not r.stderr
+
+
+def test_sorted_union_equals_numpy_unique():
+    """The readers' fast union of sample indices is np.unique of their concatenation, for
+    increasing, overlapping, repeated and empty inputs; one increasing array comes back as
+    it is (no copy)."""
+    from imurig.io.table import sorted_union
+
+    rng = np.random.default_rng(3)
+    a = np.cumsum(rng.integers(1, 4, 1000))
+    b = np.cumsum(rng.integers(1, 4, 700)) + 50
+    for parts in ([a], [a, b], [b, a, a], [a[:0]], [a[:0], b], [np.array([5, 5, 2])]):
+        np.testing.assert_array_equal(sorted_union(parts), np.unique(np.concatenate(parts)))
+    assert sorted_union([a]) is a

@@ -44,7 +44,7 @@ import numpy as np
 from ..errors import FormatError
 from ..raw import RawRecording
 from ..validate import check_times
-from .table import Cursor, parse_block, read_text
+from .table import Cursor, parse_block, read_text, sorted_union
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
 NCOLS = 14
@@ -122,7 +122,7 @@ def load_repoimu(paths, *, hold: bool = False) -> RepoImuTrial:
         if same.size:
             raise FormatError("two rows share a millisecond timestamp", file=p,
                               line=int(lines[same[0] + 1]), fix="remove the repeated row")
-    grid = np.unique(np.concatenate(keys))
+    grid = sorted_union(keys)
     N, S = grid.size, len(items)
     arr = {k: np.full((N, S, 3), np.nan) for k in ("acc", "gyr", "mag")}
     q_ref = np.full((N, S, 4), np.nan)

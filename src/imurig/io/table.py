@@ -573,3 +573,13 @@ def _native_error(cols, path, line) -> FormatError | None:
                                expected="<sensor>.w, <sensor>.x, <sensor>.y or <sensor>.z",
                                fix="name every quaternion column <sensor>.<component>")
     return None
+
+
+def sorted_union(indices: list[np.ndarray]) -> np.ndarray:
+    """The sorted distinct values of 1-D arrays (a union of files' sample indices or times):
+    a sort and a neighbour comparison, several times faster than ``np.unique``'s hashing on
+    millions of rows; a single increasing array is returned as it is."""
+    if len(indices) == 1 and (indices[0].size < 2 or np.all(np.diff(indices[0]) > 0)):
+        return indices[0]
+    g = np.sort(np.concatenate(indices))
+    return g[np.concatenate(([True], g[1:] != g[:-1]))] if g.size else g

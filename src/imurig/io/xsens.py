@@ -40,7 +40,15 @@ from ..validate import (
     quat_from_matrices,
     warn,
 )
-from .table import Cursor, comment_header, parse_block, read_text, sniff_delimiter, split_cells
+from .table import (
+    Cursor,
+    comment_header,
+    parse_block,
+    read_text,
+    sniff_delimiter,
+    sorted_union,
+    split_cells,
+)
 
 QUAT = [f"Quat_q{i}" for i in range(4)]
 MAT = [f"Mat[{r}][{c}]" for r in (1, 2, 3) for c in (1, 2, 3)]  # row-major names
@@ -391,8 +399,7 @@ def combine(parts: list[SensorFile]) -> Recording:
     if start > end:
         raise FormatError("the files do not overlap in time", file=first.path,
                           fix="give files of one trial")
-    grid = np.unique(np.concatenate([p.index[(p.index >= start) & (p.index <= end)]
-                                     for p in parts]))
+    grid = sorted_union([p.index[(p.index >= start) & (p.index <= end)] for p in parts])
     q = np.full((grid.size, len(parts), 4), np.nan)
     trimmed, missing = {}, {}
     for s, p in enumerate(parts):

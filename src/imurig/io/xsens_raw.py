@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..raw import RawRecording
-from .table import parse_block
+from .table import parse_block, sorted_union
 from .xsens import expand, open_export, sensor_id_of, time_base
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
@@ -101,8 +101,8 @@ def read_xsens_raw(paths, *, rate: float | None = None) -> RawRecording:
     if start > end:
         raise FormatError("the files do not overlap in time", file=parts[0]["path"],
                           fix="give files of one trial")
-    grid = np.unique(np.concatenate([p["index"][(p["index"] >= start) & (p["index"] <= end)]
-                                     for p in parts]))
+    grid = sorted_union([p["index"][(p["index"] >= start) & (p["index"] <= end)]
+                         for p in parts])
     N, S = grid.size, len(parts)
     arr = {k: np.full((N, S, 3), np.nan) for k in ("acc", "gyr", "mag")}
     missing = {}

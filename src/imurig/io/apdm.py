@@ -39,7 +39,7 @@ from ..validate import (
     clean_quaternions,
     warn,
 )
-from .table import TIME_UNITS, Cursor, component_columns, parse_block, read_text
+from .table import TIME_UNITS, Cursor, component_columns, parse_rows, read_text
 
 FRAME = "xsens-nwu"
 _SIDED = {"thigh": "UpperLeg", "upper leg": "UpperLeg", "shank": "LowerLeg",
@@ -144,12 +144,8 @@ def read_apdm(path) -> Recording:
                     break
     usecols = [0] + [c for s in sensors for c in found.groups[s]] + [
         c for idx in vec_cols.values() for c in idx]
-    body, first_line = cur.rest()
-    data, lines = parse_block(body, first_line, delimiter=",", ncols=len(cols),
-                              usecols=usecols, file=path)
-    if data.shape[0] == 0:
-        raise FormatError("the file has a header but no data rows", file=path, line=hline,
-                          fix="export a recording with samples")
+    data, lines = parse_rows(cur, delimiter=",", ncols=len(cols), usecols=usecols, file=path,
+                             header_line=hline, fix="export a recording with samples")
     raw_t = data[:, 0]
     check_times(raw_t, file=path, lines=lines)
     times = (raw_t - raw_t[0]) * scale if unit == "us" else raw_t * scale

@@ -31,7 +31,7 @@ from .table import (
     TIME_UNITS,
     Cursor,
     comment_header,
-    parse_block,
+    parse_rows,
     read_text,
     sniff_delimiter,
     split_cells,
@@ -125,12 +125,9 @@ def read_raw_csv(path, *, acc_unit: str | None = None, gyr_unit: str | None = No
         for sig in SIGNALS:
             if sig in groups[s]:
                 use += [groups[s][sig][a] for a in _AXES]
-    body, first = cur.rest()
-    data, lines = parse_block(body, first, delimiter=d, ncols=len(cols), usecols=use,
-                              file=path, comment="#")
-    if data.shape[0] == 0:
-        raise FormatError("the file has a header but no data rows", file=path, line=hline,
-                          fix="write the samples below the header")
+    data, lines = parse_rows(cur, delimiter=d, ncols=len(cols), usecols=use, file=path,
+                             header_line=hline, fix="write the samples below the header",
+                             comment="#")
     times = data[:, 0] * scale
     check_times(times, file=path, lines=lines)
     N, S = data.shape[0], len(sensors)

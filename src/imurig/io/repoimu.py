@@ -44,7 +44,7 @@ import numpy as np
 from ..errors import FormatError
 from ..raw import RawRecording
 from ..validate import check_times
-from .table import Cursor, parse_block, read_text, sorted_union
+from .table import Cursor, parse_rows, read_text, sorted_union
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
 NCOLS = 14
@@ -82,12 +82,8 @@ def _read_one(path: Path):
     if cells[:5] != ["", "W", "X", "Y", "Z"]:
         raise FormatError("the second header line is not RepoIMU's", file=path, line=2,
                           expected=";W;X;Y;Z;X;Y;Z;X;Y;Z;X;Y;Z;", fix="give a RepoIMU .csv")
-    body, first = cur.rest()
-    data, lines = parse_block(body, first, delimiter=";", ncols=NCOLS, usecols=range(NCOLS),
-                              file=path)
-    if data.shape[0] == 0:
-        raise FormatError("the file has a header but no data rows", file=path, line=2,
-                          fix="give a RepoIMU file with samples")
+    data, lines = parse_rows(cur, delimiter=";", ncols=NCOLS, usecols=range(NCOLS), file=path,
+                             header_line=2, fix="give a RepoIMU file with samples")
     check_times(data[:, 0], file=path, lines=lines)
     return data, lines
 

@@ -219,6 +219,19 @@ def parse_block(body: str, first_line: int, *, delimiter: str, ncols: int, useco
     return data, lines
 
 
+def parse_rows(cur: Cursor, *, delimiter: str, ncols: int, usecols, file, header_line: int,
+               fix: str, comment: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`parse_block` of everything after the header that ``cur`` has read, refusing a
+    file with a header but no data rows (``fix`` says what to give instead)."""
+    body, first = cur.rest()
+    data, lines = parse_block(body, first, delimiter=delimiter, ncols=ncols, usecols=usecols,
+                              file=file, comment=comment)
+    if data.shape[0] == 0:
+        raise FormatError("the file has a header but no data rows", file=file,
+                          line=header_line, fix=fix)
+    return data, lines
+
+
 def _rows(body: str, first_line: int, comment: str | None) -> tuple[str, np.ndarray]:
     """The non-blank, non-comment rows of ``body`` and their line numbers."""
     rows = [(i, ln) for i, ln in enumerate(body.split("\n"), first_line)
@@ -486,12 +499,8 @@ def read_table(path, *, rate: float | None = None, quat_order: str | None = None
     check_unique(sensors, file=path, line=hline)
     usecols = ([t_col] if t_col is not None else []) + [c for g in found.groups.values()
                                                         for c in g]
-    body, first = cur.rest()
-    data, lines = parse_block(body, first, delimiter=d, ncols=len(cols), usecols=usecols,
-                              file=path, comment="#")
-    if data.shape[0] == 0:
-        raise FormatError("the file has a header but no data rows", file=path, line=hline,
-                          fix="record some samples")
+    data, lines = parse_rows(cur, delimiter=d, ncols=len(cols), usecols=usecols, file=path,
+                             header_line=hline, fix="record some samples", comment="#")
     rate = rate if rate is not None else _number(head, "rate", path)
     if t_col is not None:
         unit = time_unit or (head["time_unit"].value if "time_unit" in head else None)

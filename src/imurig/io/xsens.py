@@ -43,7 +43,7 @@ from ..validate import (
 from .table import (
     Cursor,
     comment_header,
-    parse_block,
+    parse_rows,
     read_text,
     sniff_delimiter,
     sorted_union,
@@ -178,12 +178,8 @@ def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
         if got is not None and all(filled(c) for c in got):
             vectors[v] = got
     usecols = ocols + list(extra.values()) + [c for g in vectors.values() for c in g]
-    body, first = cur.rest()
-    data, lines = parse_block(body, first, delimiter=d, ncols=len(cols), usecols=usecols,
-                              file=path)
-    if data.shape[0] == 0:
-        raise FormatError("the file has a header but no data rows", file=path, line=hline,
-                          fix="export a recording with samples")
+    data, lines = parse_rows(cur, delimiter=d, ncols=len(cols), usecols=usecols, file=path,
+                             header_line=hline, fix="export a recording with samples")
     sensor = head["deviceid"].value.upper() if head.get("deviceid") and \
         head["deviceid"].value else sensor_id_of(path)[0]
     k = len(ocols)

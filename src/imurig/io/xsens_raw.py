@@ -21,7 +21,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..raw import RawRecording
-from .table import parse_block, sorted_union
+from .table import parse_rows, sorted_union
 from .xsens import expand, open_export, sensor_id_of, time_base
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
@@ -61,12 +61,8 @@ def read_xsens_raw_file(path, *, rate: float | None = None) -> dict:
              if (c := next((i for i, n in enumerate(cols) if n.lower() == name.lower()),
                            None)) is not None}
     use = groups["acc"] + groups["gyr"] + (groups["mag"] or []) + list(extra.values())
-    body, first = cur.rest()
-    data, lines = parse_block(body, first, delimiter=d, ncols=len(cols), usecols=use,
-                              file=path)
-    if data.shape[0] == 0:
-        raise FormatError("the file has a header but no data rows", file=path, line=hline,
-                          fix="export a recording with samples")
+    data, lines = parse_rows(cur, delimiter=d, ncols=len(cols), usecols=use, file=path,
+                             header_line=hline, fix="export a recording with samples")
     k = 6 + (3 if groups["mag"] else 0)
     col = {name: data[:, k + i] for i, name in enumerate(extra)}
     index, kind, rate, rate_source = time_base(col, rate, head, path, lines, meta)

@@ -92,15 +92,20 @@ def send_json(sock, port, t, sensors, q):
         ("127.0.0.1", port))
 
 
+def udp_to_vmc(rec, port: int, vmc, *, tpose: str, duration: float) -> subprocess.Popen:
+    """`imurig live` from UDP on ``port`` to the VMC receiver, stderr piped (text)."""
+    return subprocess.Popen(
+        [sys.executable, "-m", "imurig", "live", "--source", f"udp://127.0.0.1:{port}",
+         "--sensors", ",".join(rec.sensors), "--frame", "enu", "--heading", str(HEADING),
+         "--tpose", tpose, "--vmc", f"127.0.0.1:{vmc.port}", "--duration", str(duration)],
+        stderr=subprocess.PIPE, text=True)
+
+
 def test_udp_to_vmc_matches_offline_and_truth_with_no_frame_missing(scene, tmp_path):
     rec, truth = scene
     port = free_port()
     vmc = VmcReceiver()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "imurig", "live", "--source", f"udp://127.0.0.1:{port}",
-         "--sensors", ",".join(rec.sensors), "--frame", "enu", "--heading", str(HEADING),
-         "--tpose", "first", "--vmc", f"127.0.0.1:{vmc.port}", "--duration", "8"],
-        stderr=subprocess.PIPE, text=True)
+    proc = udp_to_vmc(rec, port, vmc, tpose="first", duration=8)
     try:
         line = proc.stderr.readline()
         assert "listening" in line, line
@@ -294,11 +299,7 @@ def test_http_post_captures_the_tpose(scene):
     rec, _ = scene
     port = free_port()
     vmc = VmcReceiver()
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "imurig", "live", "--source", f"udp://127.0.0.1:{port}",
-         "--sensors", ",".join(rec.sensors), "--frame", "enu", "--heading", str(HEADING),
-         "--tpose", "manual", "--vmc", f"127.0.0.1:{vmc.port}", "--duration", "20"],
-        stderr=subprocess.PIPE, text=True)
+    proc = udp_to_vmc(rec, port, vmc, tpose="manual", duration=20)
     try:
         line = proc.stderr.readline()
         control = re.search(r"control (http://\S+)", line).group(1)

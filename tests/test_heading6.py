@@ -218,6 +218,9 @@ def test_yaw_reset_recovers_a_drift_during_the_session():
     without = motion_error_deg(heading6.retarget(rec2, rig, off, tpose=T_WIN), D2, last)
     off2 = heading6.reset_yaw(rec2, off, end)
     assert off2.kinds == ["two-pose", "reset"]
+    rows, latest = off2.table().splitlines(), off2.table(last=True).splitlines()
+    assert len(rows) == 1 + 2 * len(BONES) and latest == rows[:1] + rows[-len(BONES):]
+    assert all(" reset " in ln for ln in latest[1:])
     change = np.rad2deg(np.angle(np.exp(1j * (off2.yaw[1] - off2.yaw[0]))))
     np.testing.assert_allclose(change, drift, atol=1e-6)
     assert [off2.details[1][s]["change_deg"] for s in BONES] == pytest.approx(drift, abs=1e-3)

@@ -215,10 +215,11 @@ class HeadingOffsets:
                             for j, s in enumerate(self.sensors)}})
         return {"frame": self.frame, "estimates": out}
 
-    def table(self) -> str:
-        """A text table of the estimates, one line per sensor and estimate."""
+    def table(self, last: bool = False) -> str:
+        """A text table of the estimates, one line per sensor and estimate (``last``: only
+        the latest estimate)."""
         lines = ["time_s  kind      sensor            yaw_deg  sigma_deg  note"]
-        for k in range(len(self.times)):
+        for k in range(len(self.times) - 1 if last else 0, len(self.times)):
             for j, s in enumerate(self.sensors):
                 d = self.details[k].get(s, {})
                 sig = self.sigma[k, j]

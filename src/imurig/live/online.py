@@ -339,9 +339,6 @@ class LiveHeading6:
         self.resets += 1
         return self.offsets
 
-    def table(self, last: bool = True) -> str:
-        """The offsets as text (:meth:`HeadingOffsets.table`), only the latest estimate when
-        ``last``."""
-        lines = self.offsets.table().splitlines()
-        n = len(self.sensors)
-        return "\n".join([lines[0]] + lines[-n:]) if last else "\n".join(lines)
+    def table(self) -> str:
+        """The latest estimate of the offsets as text (:meth:`HeadingOffsets.table`)."""
+        return self.offsets.table(last=True)

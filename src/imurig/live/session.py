@@ -30,7 +30,7 @@ import numpy as np
 from ..errors import ImuRigError
 from .online import LiveHeading6, OnlineMapper
 from .sinks import VmcSink, WebSocketSink, normalised_humanoid
-from .sources import CONTROL_IDS, SQUAT, TPOSE, RawSample, Source
+from .sources import CONTROL_IDS, REQUEST_IDS, SQUAT, RawSample, Source
 
 
 class RawFusion:
@@ -282,7 +282,7 @@ class Session:
         start = 0
         for i in range(1, len(samples) + 1):  # group consecutive samples sharing a time
             if i < len(samples) and samples[i][0] == samples[start][0] \
-                    and samples[i][1] != TPOSE and samples[i][1] not in CONTROL_IDS \
+                    and samples[i][1] not in REQUEST_IDS \
                     and samples[start][1] not in CONTROL_IDS:
                 continue
             group = samples[start:i]
@@ -301,7 +301,7 @@ class Session:
                 self._heading_step(group, captures)
             if all(m.mapper is not None for m in self.mappers):
                 self._tpose_pending = False
-                if any(s[1] != TPOSE for s in group):  # a request alone has no sample time
+                if any(s[1] not in REQUEST_IDS for s in group):  # a request has no sample time
                     self._emit(group)
                     emitted += 1
         return emitted
@@ -312,7 +312,7 @@ class Session:
         h = self.heading6
         if h is None:
             return
-        times = [s[0] for s in group if s[1] != TPOSE and s[1] not in CONTROL_IDS]
+        times = [s[0] for s in group if s[1] not in REQUEST_IDS]
         if times:  # a request alone carries its arrival time, not a sample time
             for cols, m in zip(self._cols, self.mappers, strict=True):
                 self._state[cols] = m.q

@@ -51,6 +51,7 @@ SQUAT = "__squat__"  # ... of a squat capture (two-pose heading procedure)
 RESET = "__reset__"  # ... of a heading (yaw) reset at a repeated T-pose
 REQUESTS = {"tpose": TPOSE, "squat": SQUAT, "reset": RESET}  # packet word -> pseudo id
 CONTROL_IDS = frozenset((SQUAT, RESET))  # handled by the session, not the mapper
+REQUEST_IDS = frozenset(REQUESTS.values())  # no sample: its time is the arrival time
 
 
 class PacketError(ValueError):

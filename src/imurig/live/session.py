@@ -387,12 +387,7 @@ class Session:
         rates = " ".join(f"{s}:{r:.0f}" for s, r in zip(m.sensors, rate, strict=True))
         lat = np.array(self.latency) * 1e3 if self.latency else np.array([np.nan])
         silent = m.silent(now)
-        h = self.heading6
-        state = ("waiting for T-pose" if m.mapper is None else
-                 "waiting for squat" if h is not None and h.offsets is None else
-                 "calibrated (T-pose + squat" + (f", {h.resets} reset{'s' * (h.resets > 1)}"
-                                                 if h.resets else "") + ")"
-                 if h is not None else "calibrated")
+        state = self._state_text(m)
         return (f"{state} | sensors {seen}/{len(m.sensors)} | Hz {rates} | frames {self.frames}"
                 + (f" | fused {len(self.raw.sensors)} raw at {self.raw.rate:g} Hz"
                    if self.raw.sensors else "")
@@ -433,6 +428,18 @@ class Session:
             if out is not None:
                 self._print_messages(out)
                 out.write("\r" + self.status()[:200] + "\n")
+
+    def _state_text(self, m: OnlineMapper) -> str:
+        """Where the calibration stands, for the status line."""
+        h = self.heading6
+        if m.mapper is None:
+            return "waiting for T-pose"
+        if h is None:
+            return "calibrated"
+        if h.offsets is None:
+            return "waiting for squat"
+        resets = f", {h.resets} reset{'s' * (h.resets > 1)}" if h.resets else ""
+        return f"calibrated (T-pose + squat{resets})"
 
     def _print_messages(self, out) -> None:
         """Messages not printed yet, each below the status line (which stays as it was)."""

@@ -102,6 +102,17 @@ def _raw(values, sid: str, *, text: bool = False) -> RawSample:
     return RawSample(acc, gyr, mag)
 
 
+RAW_CELLS = (7, 8, 10, 11)  # id + 6 or 9 signal values, optionally + t
+
+
+def _raw_sample(cells, now: float, *, text: bool = False) -> tuple:
+    """The sample of ``id, ax, ay, az, gx, gy, gz[, mx, my, mz][, t]`` (OSC arguments or
+    serial cells; ``len(cells)`` in :data:`RAW_CELLS`)."""
+    n = 10 if len(cells) >= 10 else 7
+    t = _time(cells[n]) if len(cells) == n + 1 else now
+    return (t, cells[0], _raw(cells[1:n], cells[0], text=text), now)
+
+
 def _raw_json(obj: dict, sid: str) -> RawSample:
     extra = set(obj) - {"acc", "gyr", "mag"}
     if extra or "acc" not in obj or "gyr" not in obj:
@@ -170,11 +181,9 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
                 continue
             p = m.params
             if m.address == "/imurig/raw":
-                if len(p) not in (7, 8, 10, 11) or not isinstance(p[0], str):
+                if len(p) not in RAW_CELLS or not isinstance(p[0], str):
                     raise PacketError("/imurig/raw needs s f f f f f f [f f f] [f]")
-                n = 10 if len(p) >= 10 else 7  # id + 9 or id + 6 signal values
-                t = _time(p[n]) if len(p) == n + 1 else now
-                out.append((t, p[0], _raw(p[1:n], p[0]), now))
+                out.append(_raw_sample(p, now))
                 continue
             if m.address != "/imurig/sensor":
                 raise PacketError(f"unknown OSC address {m.address!r}")
@@ -196,10 +205,8 @@ def parse_line(line: str, now: float) -> list[tuple]:
     if len(cells) == 1 and cells[0] in REQUESTS:
         return [(now, REQUESTS[cells[0]], None, now)]
     try:
-        if len(cells) in (7, 8, 10, 11):  # raw: id + 6 or 9 signal values [+ t]
-            n = 10 if len(cells) >= 10 else 7
-            t = _time(cells[n]) if len(cells) == n + 1 else now
-            return [(t, cells[0], _raw(cells[1:n], cells[0], text=True), now)]
+        if len(cells) in RAW_CELLS:
+            return [_raw_sample(cells, now, text=True)]
         if len(cells) not in (5, 6):
             raise PacketError("serial line needs id,w,x,y,z[,t] or "
                               "id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]")

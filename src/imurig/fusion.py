@@ -579,10 +579,9 @@ def estimate_time_offset(times_imu, gyr, times_ref, q_ref, *, max_offset_s: floa
                           f"({lags[i]:+.3f} s): the true one may lie outside ±{max_offset_s} s",
                           fix="give a larger max_offset_s")
     off = float(lags[i])
-    if 0 < i < lags.size - 1:
-        c0, c1, c2 = scores[i - 1:i + 2]
-        curv = c0 - 2 * c1 + c2
-        if curv < 0:
-            off += float(0.5 * (c0 - c2) / curv * step_s)
+    c0, c1, c2 = scores[i - 1:i + 2]  # the peak is inside the search (checked above)
+    curv = c0 - 2 * c1 + c2
+    if curv < 0:
+        off += float(0.5 * (c0 - c2) / curv * step_s)
     return TimeOffset(offset_s=off, score=float(scores[i]), lags_s=lags, scores=scores,
                       n_samples=int(sum(s[2].size for s in series)))

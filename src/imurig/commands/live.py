@@ -169,8 +169,8 @@ def run(args) -> int:
         raise ImuRigError(f"--squat {args.squat!r} is not a squat capture mode",
                           expected="manual (s + Enter, POST /squat) or still:N",
                           fix="write --squat, --squat manual or --squat still:1.5")
-    rig = load_rig(args.rig if args.rig else "a") if args.rig or args.view is not None \
-        else None
+    rig_spec = args.rig or ("a" if args.view is not None else None)  # the viewer needs one
+    rig = load_rig(rig_spec) if rig_spec else None
     heading = args.heading
     if heading is None:  # with --squat the facing before the squat is provisional
         heading = 0.0 if args.squat and "hips" not in bones.values() else "pelvis:+x"

@@ -9,6 +9,7 @@ from pathlib import Path
 from ..errors import ImuRigError
 from .raw_args import (
     add_heading6_flags,
+    add_mag_flags,
     add_unit_flags,
     check_heading6_args,
     heading6_of,
@@ -52,8 +53,9 @@ def register(sub) -> None:
     raw = r.add_argument_group("raw accelerometer/gyroscope input (fused with vqf)")
     raw.add_argument("--fuse", action="store_true", default=None,
                      help="fuse raw signals even when the file has orientations too")
-    raw.add_argument("--mag", action=argparse.BooleanOptionalAction, default=None,
-                     help="use the magnetometer (default: when present)")
+    add_mag_flags(raw, "9-axis: use the magnetometer (default: when present)",
+                  "6-axis: ignore the magnetometer (each sensor has its own heading zero: "
+                  "add --second-pose)")
     add_unit_flags(raw, "when the file does not say")
     add_heading6_flags(r.add_argument_group(
         "heading without a magnetometer (6-axis sensors: T-pose + second pose)"))

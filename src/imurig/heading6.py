@@ -126,6 +126,17 @@ def best_yaw(q, up) -> float:
     return float(_wrap(2.0 * np.arctan2(s, c)))
 
 
+def yaw_onto(q, reference, up) -> tuple[float, float, np.ndarray]:
+    """The yaw ``ψ`` about ``up`` that best turns ``reference`` (4,) onto the samples ``q``
+    (n, 4) of one sensor: :func:`best_yaw` of ``A = q ⊗ reference*`` (= ``Z(ψ) ⊗ tilt``).
+    Returns ``ψ`` (radians), the tilt left (radians, the angle of ``Z(ψ)* ⊗ mean(A)``: the
+    pose mismatch) and each sample's own twist angle (n,)."""
+    A = Q.mul(q, Q.conj(reference)[None])
+    psi = best_yaw(A, up)
+    tilt = float(Q.angle(Q.mul(Q.conj(yaw_quat(up, psi)), Q.mean(A, axis=0))))
+    return psi, tilt, twist_angle(A, up)
+
+
 def _wrap(a):
     return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
 
@@ -371,12 +382,9 @@ def reset_yaw(rec: Recording, offsets: HeadingOffsets, window) -> HeadingOffsets
         if qs.shape[0] == 0:
             details[s] = {"reason": "no valid sample in the reset window: offset kept"}
             continue
-        A = Q.mul(qs, Q.conj(offsets.reference[j])[None])        # (n, 4) = Z(ψ) ⊗ tilt
-        yaw[j] = best_yaw(A, up)
-        per = twist_angle(A, up)
+        yaw[j], mismatch, per = yaw_onto(qs, offsets.reference[j], up)
         sigma[j] = _circ_std(per - yaw[j])
         obs[j] = True
-        mismatch = Q.angle(Q.mul(Q.conj(yaw_quat(up, yaw[j])), Q.mean(A, axis=0)))
         details[s] = {"pose_mismatch_deg": round(float(np.rad2deg(mismatch)), 3),
                       "change_deg": round(float(np.rad2deg(_wrap(yaw[j] - last[j]))), 3)}
     one = HeadingOffsets(sensors=offsets.sensors, frame=offsets.frame,

@@ -39,7 +39,7 @@ from . import frames as fr
 from . import quat as Q
 from .animation import Animation
 from .errors import MappingError
-from .heading6 import best_yaw, yaw_quat
+from .heading6 import yaw_onto, yaw_quat
 from .recording import Recording, resolve_bones
 from .skeleton import Skeleton
 
@@ -163,9 +163,7 @@ def align_headings(q0_GS: np.ndarray, q_GS: np.ndarray, up: np.ndarray, names=No
             raise MappingError(f"sensor {names[k] if names else k} has no valid sample in "
                                "the alignment window", file=source,
                                fix="choose another --align window")
-        A = Q.mul(qs, Q.conj(q0_GS[k])[None])  # Z(ψ) ⊗ (tilt between the poses)
-        psi[k] = best_yaw(A, up)
-        tilt[k] = Q.angle(Q.mul(Q.conj(yaw_quat(up, psi[k])), Q.mean(A, axis=0)))
+        psi[k], tilt[k], _ = yaw_onto(qs, q0_GS[k], up)
     return Q.mul(yaw_quat(up, psi), q0_GS), psi, tilt
 
 

@@ -203,32 +203,34 @@ def estimate_gyro_bias(gyr, acc, period: float, *, min_rest_s: float = 0.5):
 # units
 
 
-def check_units(raw_si: RawRecording) -> None:
-    """Refuse magnitudes the stated units cannot mean (``raw_si`` already in SI units):
-    the median accelerometer norm must be 6..14 m/s² (a body at rest or moving reads about
-    g on average) and the gyroscope below 50 rad/s (no MEMS gyroscope measures more)."""
+def check_units(raw_si: RawRecording, stated: dict | None = None) -> None:
+    """Refuse magnitudes the stated units cannot mean (``raw_si`` already in SI units,
+    ``stated`` the units the samples came in, for the message): the median accelerometer
+    norm must be 6..14 m/s² (a body at rest or moving reads about g on average) and the
+    gyroscope below 50 rad/s (no MEMS gyroscope measures more)."""
+    stated = stated or {}
     src = raw_si.source
     acc = np.linalg.norm(raw_si.acc, axis=-1)
     acc = acc[np.isfinite(acc)]
     if acc.size:
         med = float(np.median(acc))
-        stated = raw_si.meta.get("_stated_units", {}).get("acc", "m/s2")
+        unit = stated.get("acc", "m/s2")
         if not 6.0 <= med <= 14.0:
-            as_read = med / unit_factor("acc", stated)  # the file's own numbers
+            as_read = med / unit_factor("acc", unit)  # the file's own numbers
             guess = next((u for u, lo in (("m/s2", 6.0), ("g", 0.6), ("mg", 600.0))
-                          if lo <= as_read <= lo * 14 / 6 and u != stated), None)
+                          if lo <= as_read <= lo * 14 / 6 and u != unit), None)
             hint = (f"the values look like {guess}: pass --acc-unit {guess}" if guess else
                     "check the accelerometer columns and their unit")
             raise ImuRigError(f"the accelerometer's median magnitude is {med:.4g} m/s² "
-                              f"(stated unit {stated}); a body-worn sensor reads about "
+                              f"(stated unit {unit}); a body-worn sensor reads about "
                               f"{G0:.2f} m/s²", file=src, expected="about 9.8 m/s² (1 g)",
                               fix=hint)
     gyr = np.linalg.norm(raw_si.gyr, axis=-1)
     gyr = gyr[np.isfinite(gyr)]
     if gyr.size and float(np.max(gyr)) > 50.0:
-        stated = raw_si.meta.get("_stated_units", {}).get("gyr", "rad/s")
         raise ImuRigError(f"the gyroscope reaches {np.max(gyr):.4g} rad/s (stated unit "
-                          f"{stated}); no body-worn gyroscope measures that", file=src,
+                          f"{stated.get('gyr', 'rad/s')}); no body-worn gyroscope measures "
+                          "that", file=src,
                           expected="below 35 rad/s (2000 °/s)",
                           fix="the values are probably deg/s: pass --gyr-unit deg/s")
 
@@ -236,9 +238,7 @@ def check_units(raw_si: RawRecording) -> None:
 def check_stated_units(raw: RawRecording) -> None:
     """:func:`check_units` on ``raw`` in its stated units (converted to SI here), e.g. the
     first second of a live sensor's samples."""
-    si = raw.to_si()
-    si.meta["_stated_units"] = dict(raw.units)
-    check_units(si)
+    check_units(raw.to_si(), stated=raw.units)
 
 
 def earth_to(q_ES, frame: str) -> np.ndarray:
@@ -294,19 +294,16 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     magnetic north (9D) or arbitrary (6D).
     """
     vqf = _vqf()
-    stated = dict(raw.units)
     si = raw.to_si()
-    si.meta["_stated_units"] = stated
-    check_units(si)
-    si.meta.pop("_stated_units", None)
+    check_units(si, stated=raw.units)
     use_mag = _mag_choice(si, mag)
     tb = time_base(si.times, source=raw.source)
     N, S = si.n_frames, len(si.sensors)
     out = np.full((N, S, 4), np.nan)
     rep: dict = {"filter": OFFLINE if offline else ONLINE, "earth_frame": fr.get(frame).name,
                  "period_s": tb.period, "rate_hz": 1.0 / tb.period, "resampled": not tb.uniform,
-                 "units_in": stated, "mode": {}, "gyro_bias_deg_s": {}, "rest_window_s": {},
-                 "mag_disturbed_fraction": {}, "bridged_samples": {}}
+                 "units_in": dict(raw.units), "mode": {}, "gyro_bias_deg_s": {},
+                 "rest_window_s": {}, "mag_disturbed_fraction": {}, "bridged_samples": {}}
     if not tb.uniform:
         rep["timestamp_deviation_s"] = tb.max_deviation
     valid = si.valid

@@ -114,3 +114,20 @@ def test_between_vectors():
 def test_normalize_rejects_zero():
     with pytest.raises(ValueError):
         Q.normalize(np.zeros(4))
+
+
+def test_body_rates_match_scipy():
+    """A constant body rate ω: q_{i+1} = q_i ⊗ exp(ω dt), composed with scipy, comes back as
+    ω in the moving frame, for one step and for per-step intervals."""
+    rng = np.random.default_rng(5)
+    w = rng.normal(size=3)
+    dt = np.full(20, 0.01) * rng.uniform(0.5, 1.5, 20)
+    r = [Rotation.random(random_state=rng)]
+    for d in dt:
+        r.append(r[-1] * Rotation.from_rotvec(w * d))
+    q = np.stack([x.as_quat(scalar_first=True) for x in r])
+    np.testing.assert_allclose(Q.body_rates(q, dt), np.tile(w, (20, 1)), atol=1e-9)
+    q1 = np.stack([(r[0] * Rotation.from_rotvec(w * 0.02 * k)).as_quat(scalar_first=True)
+                   for k in range(5)])
+    np.testing.assert_allclose(Q.body_rates(q1[:, None], 0.02)[:, 0], np.tile(w, (4, 1)),
+                               atol=1e-9)

@@ -490,14 +490,10 @@ class TimeOffset:
 def _reference_rates(times, q, masked):
     """Body angular rate (M-1, 3) rad/s of ``q`` (M, 4) between consecutive rows, at the
     midpoint times; pairs with a NaN or ``masked`` row are dropped."""
-    ok = np.all(np.isfinite(q), axis=-1)
-    pair = ok[:-1] & ok[1:] & ~masked[:-1] & ~masked[1:]
-    dt = np.diff(times)
-    w = np.full((times.size - 1, 3), np.nan)
-    i = np.nonzero(pair)[0]
-    w[i] = Q.to_rotvec(Q.mul(Q.conj(q[i]), q[i + 1])) / dt[i, None]
-    tm = 0.5 * (times[:-1] + times[1:])
-    return tm[i], w[i]
+    ok = np.all(np.isfinite(q), axis=-1) & ~masked
+    i = np.nonzero(ok[:-1] & ok[1:])[0]
+    w = Q.body_rates(np.where(ok[:, None], q, Q.IDENTITY), np.diff(times))  # bad rows: dropped
+    return 0.5 * (times[i] + times[i + 1]), w[i]
 
 
 def estimate_time_offset(times_imu, gyr, times_ref, q_ref, *, max_offset_s: float = 0.2,

@@ -201,6 +201,15 @@ def to_rotvec(q) -> np.ndarray:
     return k * q[..., 1:]
 
 
+def body_rates(q, dt) -> np.ndarray:
+    """Mean angular velocity ``(N-1, ...3)`` between consecutive orientations ``q_AB``
+    ``(N, ..., 4)`` along axis 0, in the moving frame B: ``log(q_i* ⊗ q_i+1) / dt``, ``dt``
+    a step (s) or the steps ``(N-1,)``."""
+    q = asquat(q)
+    dt = np.asarray(dt, float)
+    return to_rotvec(mul(conj(q[:-1]), q[1:])) / dt.reshape(dt.shape + (1,) * (q.ndim - 1))
+
+
 def angle(q) -> np.ndarray:
     """Rotation angle in radians, in ``[0, π]``, of each unit quaternion."""
     q = asquat(q)

@@ -176,7 +176,7 @@ def reference_gaps(times, q_ref, *, jump_rad_s: float = 1.0, max_gap_s: float = 
 
     out = np.zeros((N, S), bool)
     for s in range(S):
-        rate = Q.to_rotvec(Q.mul(Q.conj(q[:-1, s]), q[1:, s])) / dt      # (N-1, 3) body rate
+        rate = Q.body_rates(q[:, s], dt)                                 # (N-1, 3)
         step = np.linalg.norm(np.diff(rate, axis=0), axis=-1)            # (N-2,)
         jumps = np.nonzero(np.nan_to_num(step, nan=0.0) > jump_rad_s)[0] + 1
         for a, b in zip(jumps[:-1], jumps[1:], strict=True):

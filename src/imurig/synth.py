@@ -493,8 +493,13 @@ def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
     q = add_drift(q, truth.times, drift_deg_per_min, rng[1])
     q = add_noise(q, noise_deg, rng[2])
     q = Q.continuous(q, axis=0)
-    missing = dropout_mask(q.shape[:2], dropout_rate, dropout_burst, rng[3])
+    dropped = dropout_mask(q.shape[:2], dropout_rate, dropout_burst, rng[3])
+    # a clip frame with NaN (a broken motion line) is a missing sample too, and counted so
+    missing = dropped | ~np.all(np.isfinite(q), axis=-1)
     q = np.where(missing[..., None], np.nan, q)
+    broken = int(np.sum(~np.all(np.isfinite(truth.local), axis=(1, 2))))
+    if broken:
+        notes.append(f"{broken} frame(s) of the clip hold NaN: their samples are missing")
     meta = {"synthetic": True, "clip": anim.skeleton.source.get("path", anim.skeleton.name),
             "clip_offset_s": offset, "tpose_still_s": still, "heading_deg": heading_deg,
             "mounting": mounting, "seed": seed, "noise_deg": noise_deg,

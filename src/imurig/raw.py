@@ -28,6 +28,7 @@ import numpy as np
 
 from .errors import FormatError, ImuRigError
 from .recording import Timeline
+from .validate import regular_file
 
 G0 = 9.80665  #: standard gravity, m/s² per g
 
@@ -208,6 +209,7 @@ def raw_kind(path) -> str | None:
     if p.is_dir():
         txt = sorted(f for f in p.iterdir() if f.suffix.lower() == ".txt")
         return "xsens" if txt and any(raw_kind(f) == "xsens" for f in txt[:1]) else None
+    regular_file(p)  # a FIFO or a device would block or never end below
     if p.suffix.lower() in _HDF5:
         return "broad"
     head = _head(p)
@@ -247,7 +249,7 @@ def read_raw(paths, *, acc_unit: str | None = None, gyr_unit: str | None = None,
     if not items:
         raise ImuRigError("no raw file given", fix="name a raw recording")
     for p in items:
-        if not Path(p).exists() and not any(c in str(p) for c in "*?["):
+        if regular_file(p, folder_ok=True) is None and not any(c in str(p) for c in "*?["):
             raise FormatError("file not found", file=p, fix="check the path")
     kinds = {raw_kind(p) if Path(p).exists() else "xsens" for p in items}
     if None in kinds:

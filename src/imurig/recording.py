@@ -188,6 +188,9 @@ RECORDING_EXTENSIONS = (".csv", ".tsv", ".txt", ".sto")
 
 def _sniff(path: Path) -> str:
     """The first few kilobytes of a file as text, for choosing its reader."""
+    from .validate import regular_file
+
+    regular_file(path)  # opening a FIFO would wait forever
     try:
         with open(path, "rb") as f:
             raw = f.read(8192)

@@ -19,6 +19,8 @@ What a reader noticed goes into ``Recording.meta``: ``warnings`` (list of str, a
 
 from __future__ import annotations
 
+import os
+import stat
 import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -52,6 +54,25 @@ def warn(meta: dict, message: str) -> None:
     """Record ``message`` in ``meta["warnings"]`` and emit it as an :class:`ImuRigWarning`."""
     meta.setdefault("warnings", []).append(message)
     warnings.warn(message, ImuRigWarning, stacklevel=3)
+
+
+def regular_file(path, *, folder_ok: bool = False):
+    """Refuse, before anything opens it, an input that is not a regular file: reading a FIFO
+    waits forever for a writer, a device such as ``/dev/zero`` never ends, a socket cannot be
+    read. A folder is refused too unless ``folder_ok``. Returns the path's ``os.stat``
+    (following links), or None when it does not exist (the caller says "not found")."""
+    try:
+        st = os.stat(path)
+    except (OSError, ValueError):
+        return None
+    if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
+        return st
+    what = ("a folder" if stat.S_ISDIR(st.st_mode) else
+            "a FIFO (named pipe)" if stat.S_ISFIFO(st.st_mode) else
+            "a socket" if stat.S_ISSOCK(st.st_mode) else "a device")
+    raise FormatError(f"is {what}, not a regular file", file=path,
+                      expected="a regular file" + (" or a folder" if folder_ok else ""),
+                      fix="save the data to a file first and give that file")
 
 
 @contextmanager

@@ -35,6 +35,7 @@ import numpy as np
 from .. import quat as Q
 from ..errors import FormatError, ImuRigError
 from ..raw import RawRecording
+from ..validate import regular_file
 
 REQUIRED = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement")
 
@@ -61,42 +62,131 @@ class BroadTrial:
     name: str
 
 
+#: Most samples a trial may have: 2·10⁷ (19 hours at BROAD's 286 Hz) need about 2.3 GB for
+#: the five datasets as float64, before the fusion's own arrays. A larger declared shape is
+#: refused before anything is read, so a file cannot make imurig allocate from its header.
+MAX_SAMPLES = 20_000_000
+_WIDTH = {"imu_gyr": 3, "imu_acc": 3, "imu_mag": 3, "opt_quat": 4, "movement": None}
+_FIX = "give an unmodified BROAD data_hdf5/*.hdf5 trial"
+# what h5py raises for a file it cannot make sense of (corrupt headers, unsupported types)
+_H5_ERRORS = (OSError, RuntimeError, ValueError, TypeError, KeyError, IndexError,
+              AttributeError, NotImplementedError, OverflowError)
+
+
+def _dataset(h5py, f, key: str, path: Path):
+    """The dataset ``/key`` of ``f`` checked before it is read: a real dataset (not a group,
+    a dangling link or a null dataspace), a numeric or boolean type, the shape (N, width)
+    (N for ``movement``) and at most :data:`MAX_SAMPLES` rows."""
+    where = f"dataset /{key}"
+    try:
+        obj = f.get(key)
+    except _H5_ERRORS as e:
+        raise FormatError(f"{where} cannot be opened ({e})", file=path, fix=_FIX) from None
+    if obj is None:
+        raise FormatError(f"{where} is a link that leads nowhere", file=path, fix=_FIX)
+    if not isinstance(obj, h5py.Dataset):
+        raise FormatError(f"{where} is a {type(obj).__name__.lower()}, not a dataset",
+                          file=path, expected="an array of numbers", fix=_FIX)
+    shape, dt = obj.shape, obj.dtype
+    if shape is None:
+        raise FormatError(f"{where} has no dataspace (null)", file=path, fix=_FIX)
+    if dt.kind not in "fiub" or dt.subdtype is not None or dt.names:
+        raise FormatError(f"{where} holds {dt} values, not numbers", file=path,
+                          expected="float64 (bool for movement)", fix=_FIX)
+    width = _WIDTH[key]
+    want = "(N,)" if width is None else f"(N, {width})"
+    ok = (len(shape) == 1 or (len(shape) == 2 and shape[1] == 1)) if width is None else \
+        (len(shape) == 2 and shape[1] == width)
+    if not ok:
+        raise FormatError(f"{where} has shape {shape}, expected {want}", file=path, fix=_FIX)
+    if shape[0] == 0:
+        raise FormatError(f"{where} is empty", file=path, expected=f"{want} with N > 0",
+                          fix=_FIX)
+    if shape[0] > MAX_SAMPLES:
+        need = shape[0] * 14 * 8 / 1e9
+        raise FormatError(f"{where} declares {shape[0]} samples, more than imurig reads "
+                          f"({MAX_SAMPLES}); the trial would need about {need:.3g} GB",
+                          file=path, fix="cut the trial into parts of at most "
+                                         f"{MAX_SAMPLES} samples")
+    return obj
+
+
+def _rate(f, path: Path) -> float:
+    """The ``sampling_rate`` attribute as a positive finite number of Hz."""
+    try:
+        if "sampling_rate" not in f.attrs:
+            raise FormatError("no sampling_rate attribute", file=path,
+                              expected="a root attribute sampling_rate (Hz)", fix=_FIX)
+        v = np.asarray(f.attrs["sampling_rate"])
+    except _H5_ERRORS as e:
+        raise FormatError(f"the sampling_rate attribute cannot be read ({e})", file=path,
+                          fix=_FIX) from None
+    if v.dtype.kind not in "fiu" or v.size != 1:
+        raise FormatError(f"sampling_rate is {v.dtype} of shape {v.shape}, not one number",
+                          file=path, expected="one positive number (Hz)", fix=_FIX)
+    rate = float(v.reshape(-1)[0])
+    if not (np.isfinite(rate) and 0 < rate <= 1e6):
+        raise FormatError(f"sampling_rate {rate!r} is not a positive number of Hz", file=path,
+                          expected="0 < sampling_rate <= 1e6", fix=_FIX)
+    return rate
+
+
+def _info(f) -> str:
+    """The ``info`` attribute as text ("" when absent or not text: it is only shown)."""
+    try:
+        info = f.attrs.get("info", "")
+    except _H5_ERRORS:
+        return ""
+    if isinstance(info, bytes):
+        return info.decode("utf-8", errors="replace")
+    return info if isinstance(info, str) else ""
+
+
 def load_broad(path, sensor: str = "imu") -> BroadTrial:
-    """Read a BROAD ``.hdf5`` trial (module docstring); ``sensor`` names the IMU."""
+    """Read a BROAD ``.hdf5`` trial (module docstring); ``sensor`` names the IMU.
+
+    Every dataset's kind, type and shape is checked before it is read (:func:`_dataset`), so
+    a malformed file ends in a :class:`FormatError` naming the dataset, never in a
+    traceback or an allocation sized by the file's header."""
     h5py = _h5py()
     path = Path(path)
-    if not path.exists():
+    if regular_file(path) is None:
         raise FormatError("file not found", file=path, fix="check the path")
     try:
         f = h5py.File(path, "r")
-    except OSError as e:
+    except _H5_ERRORS as e:
         raise FormatError(f"not an HDF5 file ({e})", file=path,
                           fix="give a BROAD data_hdf5/*.hdf5 trial") from None
     with f:
-        lack = [k for k in REQUIRED if k not in f]
+        try:
+            lack = [k for k in REQUIRED if k not in f]
+        except _H5_ERRORS as e:
+            raise FormatError(f"the root group cannot be listed ({e})", file=path,
+                              fix=_FIX) from None
         if lack:
             raise FormatError("not a BROAD trial: dataset(s) " + ", ".join(lack) + " missing",
                               file=path, expected="root datasets " + ", ".join(REQUIRED),
                               fix="give a BROAD data_hdf5/*.hdf5 trial")
-        if "sampling_rate" not in f.attrs:
-            raise FormatError("no sampling_rate attribute", file=path,
-                              fix="give a BROAD data_hdf5/*.hdf5 trial")
-        rate = float(np.asarray(f.attrs["sampling_rate"]).reshape(-1)[0])
-        data = {k: np.asarray(f[k], dtype=np.float64) for k in REQUIRED}
-        info = f.attrs.get("info", "")
-        info = info.decode() if isinstance(info, bytes) else str(info)
-    N = data["imu_gyr"].shape[0]
-    for k in REQUIRED:
-        want = (N,) if k == "movement" else (N, 4 if k == "opt_quat" else 3)
-        got = data[k].reshape(N, -1) if k != "movement" else data[k].reshape(-1)
-        if got.shape != want:
-            raise FormatError(f"dataset {k} has shape {data[k].shape}, expected {want}",
-                              file=path, fix="give an unmodified BROAD trial")
-        data[k] = got
-    if not (np.isfinite(rate) and rate > 0):
-        raise FormatError(f"sampling_rate {rate!r} is not a positive number", file=path,
-                          fix="give an unmodified BROAD trial")
-    raw = RawRecording(times=np.arange(N) / rate, sensors=[sensor],
+        sets = {k: _dataset(h5py, f, k, path) for k in REQUIRED}
+        lengths = {k: d.shape[0] for k, d in sets.items()}
+        if len(set(lengths.values())) > 1:
+            raise FormatError("the datasets differ in length: " + ", ".join(
+                f"/{k} {n}" for k, n in lengths.items()), file=path,
+                expected="the same number of samples N in every dataset", fix=_FIX)
+        rate = _rate(f, path)
+        data = {}
+        for k, d in sets.items():
+            try:
+                data[k] = np.asarray(d[()], dtype=np.float64)
+            except _H5_ERRORS as e:
+                raise FormatError(f"dataset /{k} cannot be read ({e})", file=path,
+                                  fix=_FIX) from None
+            if data[k].shape != d.shape:  # the header lied about the data
+                raise FormatError(f"dataset /{k} read as {data[k].shape}, declared {d.shape}",
+                                  file=path, fix=_FIX)
+        info = _info(f)
+    data["movement"] = data["movement"].reshape(-1)
+    raw = RawRecording(times=np.arange(data["movement"].size) / rate, sensors=[sensor],
                        acc=data["imu_acc"][:, None], gyr=data["imu_gyr"][:, None],
                        mag=data["imu_mag"][:, None],
                        units={"acc": "m/s2", "gyr": "rad/s", "mag": "uT"},

@@ -37,7 +37,15 @@ import numpy as np
 from .. import frames as fr
 from ..errors import FormatError, ImuRigError
 from ..recording import Recording
-from ..validate import DEFAULT, Policy, check_times, check_unique, clean_quaternions, warn
+from ..validate import (
+    DEFAULT,
+    Policy,
+    check_times,
+    check_unique,
+    clean_quaternions,
+    regular_file,
+    warn,
+)
 
 DELIMITERS = ("\t", ",", ";", "|", " ")
 DELIMITER_NAMES = {"\t": "tab", ",": "comma", ";": "semicolon", "|": "bar", " ": "space"}
@@ -51,6 +59,7 @@ def read_text(path, meta: dict) -> str:
     """The file's text with ``\\n`` line ends. Raises :class:`FormatError` for unreadable or
     binary files; a file that is not UTF-8 is read as Latin-1 with a warning in ``meta``."""
     path = Path(path)
+    regular_file(path)
     try:
         raw = path.read_bytes()
     except FileNotFoundError:

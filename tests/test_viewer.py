@@ -33,7 +33,7 @@ from imurig.mapping import retarget
 from imurig.rigs import builtin_rig
 from imurig.synth import arm_circles, virtual_recording
 from imurig.viewer.scene import SceneOptions, build_scene, read_errors
-from imurig.viewer.server import NODE_MODULES_ENV, Site, ViewerServer, project_root
+from imurig.viewer.server import Site, ViewerServer, find_three
 
 from .conftest import AXES_BY_HAND, shared
 
@@ -46,7 +46,8 @@ ARM_FRAME = 111                        # 3.7 s: the right arm raised mid-way rou
 
 
 def node_modules() -> Path:
-    return Path(os.environ.get(NODE_MODULES_ENV) or project_root() / "node_modules")
+    """Where the browser-driving tool (playwright-core) is: the page's three.js is imurig's."""
+    return Path(os.environ.get("IMURIG_NODE_MODULES") or REPO / "node_modules")
 
 
 def chromium() -> str | None:
@@ -56,8 +57,6 @@ def chromium() -> str | None:
 
 def need_browser():
     nm = node_modules()
-    if not (nm / "three" / "build" / "three.module.js").is_file():
-        pytest.skip(f"three.js not installed in {nm} (run `npm install` in {project_root()})")
     if not (nm / "playwright-core" / "package.json").is_file():
         pytest.skip(f"playwright-core not installed in {nm} (run `npm install`)")
     if not shutil.which("node"):
@@ -121,7 +120,7 @@ def robot(recording, tmp_path_factory):
     tmp = tmp_path_factory.mktemp("robot")
     anim = retarget(rec, rig, heading=HEADING)
     glb = anim.save(tmp / "robot.glb")
-    site = Site(node_modules() / "three")
+    site = Site(find_three())
     config = build_scene(site, [str(glb)], SceneOptions(recording=str(rec_path),
                                                          heading=str(HEADING)))
     n = len(FRAMES)
@@ -252,7 +251,7 @@ def pair(recording, tmp_path_factory):
                         "rightHand": {"rms_deg": 8.0, "p95_deg": 12.0, "max_deg": 30.0},
                         "hips": {"rms_deg": 0.1, "p95_deg": 0.2, "max_deg": 0.3}}}
     (tmp / "eval.json").write_text(json.dumps(errors))
-    site = Site(node_modules() / "three")
+    site = Site(find_three())
     build_scene(site, [str(csv), str(bvh)],
                 SceneOptions(rig="b", recording=str(rec_path), heading=str(HEADING),
                              errors=str(tmp / "eval.json"), layout="overlay"))
@@ -315,9 +314,6 @@ def imurig(*args, **kw):
 
 
 def test_view_prints_the_url_and_serves_the_page(tmp_path, recording):
-    nm = node_modules()
-    if not (nm / "three" / "build" / "three.module.js").is_file():
-        pytest.skip(f"three.js not installed in {nm} (run `npm install`)")
     rec, rec_path = recording
     bvh = retarget(rec, builtin_rig("a"), heading=HEADING).save(tmp_path / "a.bvh")
     p = subprocess.Popen([sys.executable, "-m", "imurig", "view", str(bvh), "--recording",
@@ -336,7 +332,7 @@ def test_view_prints_the_url_and_serves_the_page(tmp_path, recording):
         assert str(tmp_path) not in json.dumps(cfg)  # no local paths leak into the page
         body = urllib.request.urlopen(url + cfg["models"][0]["url"][1:], timeout=10).read()
         assert body == bvh.read_bytes()
-        js = urllib.request.urlopen(url + "three/build/three.module.js", timeout=10).read()
+        js = urllib.request.urlopen(url + "three/three.js", timeout=10).read()
         assert b"REVISION" in js or len(js) > 10000
     finally:
         p.terminate()

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import http.client
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -19,21 +17,18 @@ SECRET = b"TOP-SECRET-CONTENT"
 
 @pytest.fixture()
 def tree(tmp_path):
-    """A fake node_modules/three, files to allow, and secrets beside and outside them."""
-    three = tmp_path / "nm" / "three"
+    """A fake three.js bundle folder, files to allow, and secrets beside and outside them."""
+    three = tmp_path / "three"
     (three / "build").mkdir(parents=True)
-    (three / "examples" / "jsm" / "loaders").mkdir(parents=True)
-    (three / "src").mkdir()
-    (three / "build" / "three.module.js").write_text("export const REVISION = 'x';\n")
-    (three / "examples" / "jsm" / "loaders" / "GLTFLoader.js").write_text("export {};\n")
-    (three / "src" / "Three.js").write_bytes(SECRET)            # in three, not a served folder
-    (three / "package.json").write_bytes(SECRET)                # not .js
-    (three / "build" / ".hidden.js").write_bytes(SECRET)        # hidden name
+    (three / "three.js").write_text("export const REVISION = 'x';\n")
+    (three / "build" / "three.module.js").write_bytes(SECRET)  # in a sub-folder: never served
+    (three / "LICENSE").write_bytes(SECRET)                     # not .js
+    (three / ".hidden.js").write_bytes(SECRET)                  # hidden name
     (tmp_path / "secret.js").write_bytes(SECRET)                # outside everything
     (tmp_path / "secret.txt").write_bytes(SECRET)
-    os.symlink(tmp_path / "secret.js", three / "build" / "evil.js")   # symlink escaping
-    os.symlink(three / "build" / "three.module.js", three / "build" / "alias.js")  # inside
-    os.symlink(tmp_path, three / "examples" / "jsm" / "up")        # directory symlink out
+    os.symlink(tmp_path / "secret.js", three / "evil.js")       # symlink escaping
+    os.symlink(three / "three.js", three / "alias.js")          # symlink staying inside
+    os.symlink(tmp_path, three / "up")                          # directory symlink out
     data = tmp_path / "data"
     data.mkdir()
     (data / "char.glb").write_bytes(b"glTF-allowed")
@@ -56,17 +51,20 @@ def traversal_paths(root: Path, url: str) -> list[str]:
         "/three/build/..%2f..%2f..%2fsecret.js",
         "/three/build/%252e%252e/%252e%252e/%252e%252e/secret.js",
         "/three/build/..\\..\\..\\secret.js",
-        "/three/build/three.module.js%00.png",
-        "/three/build/evil.js",
-        "/three/examples/jsm/up/secret.js",
-        "/three/build/.hidden.js",
-        "/three/src/Three.js",
-        "/three/package.json",
+        "/three/three.js%00.png",
+        "/three/evil.js",
+        "/three/up/secret.js",
+        "/three/.hidden.js",
+        "/three/build/three.module.js",
+        "/three/LICENSE",
+        "/three/..%2fsecret.js",
+        "/three/%2e%2e/secret.js",
+        "/three/../secret.js",
         "/three/build/",
         "/three/build",
         "/three/",
         "/three",
-        "/three//build/three.module.js",
+        "/three//three.js",
         "/f/",
         "/f",
         f"/f/{token}/../neighbour.glb",
@@ -98,11 +96,10 @@ def test_resolve_allows_exactly_the_page_the_files_and_three(tree):
     root, site, url = tree
     assert Path(site.resolve(url).path).read_bytes() == b"glTF-allowed"
     assert site.resolve(url + "?v=1").path == site.resolve(url).path
-    mod = site.resolve("/three/build/three.module.js")
-    assert mod.path.endswith("three.module.js") and mod.content_type.startswith("text/javascript")
+    mod = site.resolve("/three/three.js")
+    assert mod.path.endswith("three.js") and mod.content_type.startswith("text/javascript")
     # a symlink that stays inside three's folder is fine (it resolves to an allowed file)
-    assert site.resolve("/three/build/alias.js").path == mod.path
-    assert site.resolve("/three/examples/jsm/loaders/GLTFLoader.js") is not None
+    assert site.resolve("/three/alias.js").path == mod.path
     for page in ("/", "/index.html", "/viewer.js", "/viewer.css"):
         assert Path(site.resolve(page).path).is_file(), page
     assert site.resolve("/config.json").data == b'{"models":[]}'
@@ -145,14 +142,12 @@ def test_http_traversal_gets_404_and_no_other_file_is_opened(tree, monkeypatch):
         assert status == 200 and b"importmap" in body
         csp = r.getheader("Content-Security-Policy")
         assert "default-src 'none'" in csp and "'unsafe-inline'" not in csp
-        assert _request(srv.port, "/three/build/three.module.js")[0] == 200
-        assert _request(srv.port, "/three/build/three.module.js", method="HEAD")[0] == 200
-    three = os.path.realpath(root / "nm" / "three")
+        assert _request(srv.port, "/three/three.js")[0] == 200
+        assert _request(srv.port, "/three/three.js", method="HEAD")[0] == 200
+    three = os.path.realpath(root / "three")
     allowed = site.allowed_paths()
     for p in opened:
-        inside_three = any(os.path.commonpath([p, os.path.join(three, *d)]) ==
-                           os.path.join(three, *d) for d in S.THREE_DIRS)
-        assert p in allowed or inside_three, p
+        assert p in allowed or os.path.dirname(p) == three, p
     assert not any("secret" in p or "neighbour" in p or ".hidden" in p for p in opened)
     assert any(p.endswith("char.glb") for p in opened)
 
@@ -172,9 +167,9 @@ def test_other_hosts_and_methods_are_refused(tree):
 def test_directories_are_never_listed(tree):
     root, site, _ = tree
     with S.ViewerServer(site) as srv:
-        for p in ("/three/build/", "/three/examples/jsm/", "/f/", "/three/examples/jsm/up/"):
+        for p in ("/three/", "/three/build/", "/f/", "/three/up/"):
             status, body, _ = _request(srv.port, p)
-            assert status == 404 and b"three.module.js" not in body and b"secret" not in body
+            assert status == 404 and b"three.js" not in body and b"secret" not in body
 
 
 def test_a_missing_file_or_directory_cannot_be_allowed(tree):
@@ -185,18 +180,13 @@ def test_a_missing_file_or_directory_cannot_be_allowed(tree):
         site.add_file(root / "nothing.glb")
 
 
-def test_missing_three_says_how_to_install(tmp_path, monkeypatch):
-    monkeypatch.setenv(S.NODE_MODULES_ENV, str(tmp_path))
+def test_a_missing_three_bundle_says_how_to_get_it(tmp_path):
     with pytest.raises(ImuRigError) as e:
-        S.find_three()
-    assert "npm install" in str(e.value) and str(tmp_path) in str(e.value)
+        S.find_three(tmp_path)
+    assert "reinstall" in str(e.value) and "npm run build" in str(e.value)
+    assert str(tmp_path) in str(e.value)
 
 
-def test_view_without_three_exits_2_with_the_install_command(tmp_path):
-    env = dict(os.environ, **{S.NODE_MODULES_ENV: str(tmp_path / "none")})
-    bvh = tmp_path / "x.bvh"
-    bvh.write_text("HIERARCHY\n")
-    r = subprocess.run([sys.executable, "-m", "imurig", "view", str(bvh), "--no-browser"],
-                       capture_output=True, text=True, env=env, timeout=60)
-    assert r.returncode == 2
-    assert "npm install" in r.stderr and "Traceback" not in r.stderr
+def test_the_package_ships_its_three_bundle():
+    assert S.find_three() == S.THREE_DIR.resolve()
+    assert (S.THREE_DIR / "LICENSE").read_text().startswith("The MIT License")

@@ -14,7 +14,7 @@ EXAMPLE = """example:
 FILE is a .glb/.vrm/.gltf character (mesh, skin and animation), a .bvh (drawn as a skeleton)
 or an animation .csv from `imurig retarget` (needs --rig). With --recording the sensors are
 drawn as boxes in their measured orientation (--heading/--map/--tpose as for retarget). The
-page needs three.js from the project's node_modules (`npm install` in the project folder)."""
+page's three.js ships with imurig: no network and no Node are needed."""
 
 
 def add_scene_arguments(p: argparse.ArgumentParser) -> None:

@@ -6,20 +6,21 @@ It sends exactly four kinds of thing and answers 404 to everything else:
 * ``/config.json``, the scene description built in memory (:mod:`imurig.viewer.scene`);
 * each file named on the command line (or made in memory for it) under an opaque URL
   ``/f/<random token>``: the URL carries no part of a path, so nothing else can be asked for;
-* three.js, from ``node_modules/three/build/`` and ``node_modules/three/examples/jsm/`` under
-  ``/three/``: ``.js`` files only, every path segment checked (no ``..``, no empty, hidden or
-  encoded segment), the resolved real path required to stay inside those folders (a symlink
-  pointing out is refused) and to be a regular file.
+* three.js under ``/three/``: the ``.js`` files of the bundle folder (:data:`THREE_DIR`, built
+  from ``package.json`` by ``npm run build`` and shipped in the wheel), one plain name each (no
+  ``..``, no sub-folder, no hidden or encoded name), the resolved real path required to stay in
+  that folder (a symlink pointing out is refused) and to be a regular file.
 
-No directory is ever listed. Requests whose ``Host`` is not this server's own address are
-refused (a web page elsewhere cannot reach the user's files through DNS rebinding).
+No directory is ever listed. Requests whose ``Host`` is not this server's own loopback address,
+or whose ``Origin`` is another site's, are refused (a web page elsewhere cannot reach the user's
+files through DNS rebinding). Connections are served by :class:`imurig.loopback.
+LoopbackHTTPServer`: a bounded pool with socket timeouts, so slow clients cannot exhaust it.
 """
 
 from __future__ import annotations
 
 import base64
 import hashlib
-import http.server
 import json
 import os
 import re
@@ -30,15 +31,16 @@ from pathlib import Path
 from urllib.parse import unquote
 
 from ..errors import ImuRigError
+from ..loopback import GuardedHandler, LoopbackHTTPServer, loopback_origins
 
 PAGE_DIR = Path(__file__).resolve().parent
 PAGE_FILES = {"/": "index.html", "/index.html": "index.html", "/viewer.js": "viewer.js",
               "/viewer.css": "viewer.css"}
 THREE_PREFIX = "/three/"
-THREE_DIRS = (("build",), ("examples", "jsm"))
+THREE_DIR = PAGE_DIR / "three"   # three.js and the addons the page imports, one built module
+THREE_BUNDLE = "three.js"
 FILE_PREFIX = "/f/"
 CONFIG_PATH = "/config.json"
-NODE_MODULES_ENV = "IMURIG_NODE_MODULES"
 _SEGMENT = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]*$")
 _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=utf-8",
           ".css": "text/css; charset=utf-8", ".json": "application/json",
@@ -48,32 +50,17 @@ _TYPES = {".html": "text/html; charset=utf-8", ".js": "text/javascript; charset=
 _IMPORTMAP = re.compile(r'<script type="importmap">(.*?)</script>', re.S)
 
 
-def project_root() -> Path:
-    """The source tree this package was installed from (editable install): ``src/..``."""
-    return PAGE_DIR.parents[2]
-
-
-def find_three(node_modules: str | os.PathLike | None = None) -> Path:
-    """The ``three`` package folder: in ``node_modules`` if given, else in the folder named by
-    ``$IMURIG_NODE_MODULES``, else in the project's ``node_modules``. Raises
-    :class:`ImuRigError` (exit code 2) saying how to install it when it is missing."""
-    given = node_modules or os.environ.get(NODE_MODULES_ENV)
-    nm = Path(given) if given else project_root() / "node_modules"
-    three = nm / "three"
-    if (three / "build" / "three.module.js").is_file() and \
-            (three / "examples" / "jsm" / "loaders" / "GLTFLoader.js").is_file():
-        return three.resolve()
-    root = project_root()
-    where = f"${NODE_MODULES_ENV} = {given}" if given else str(nm)
-    if (root / "package.json").is_file():
-        fix = f"run `npm install` in the project folder {root}"
-    else:
-        fix = ("run `npm install three` in a folder and set " + NODE_MODULES_ENV +
-               " to its node_modules")
-    raise ImuRigError(f"the viewer's JavaScript dependencies are missing: no three.js in "
-                      f"{where}", expected="node_modules/three (declared in package.json)",
-                      fix=fix + f" (or point {NODE_MODULES_ENV} at a node_modules folder that "
-                                "has three)")
+def find_three(folder: str | os.PathLike | None = None) -> Path:
+    """The folder of the viewer's three.js bundle: ``folder`` if given, else the one in this
+    package. Raises :class:`ImuRigError` (exit code 2) saying how to get it when it is missing
+    (an install that lost its package data, or a checkout whose bundle was deleted)."""
+    where = Path(folder) if folder else THREE_DIR
+    if (where / THREE_BUNDLE).is_file():
+        return where.resolve()
+    raise ImuRigError(f"the viewer's three.js bundle is missing: no {THREE_BUNDLE} in {where}",
+                      expected=f"{THREE_DIR / THREE_BUNDLE} (built from package.json)",
+                      fix="reinstall imurig (pip install --force-reinstall imurig); in a "
+                          "source checkout run `npm install && npm run build`")
 
 
 @dataclass(frozen=True)
@@ -92,14 +79,13 @@ def content_type(name: str) -> str:
 class Site:
     """The URL space: every path the server answers, and nothing else.
 
-    ``three_root`` is the ``node_modules/three`` folder. :meth:`resolve` is the one place where
+    ``three_root`` is the three.js bundle's folder. :meth:`resolve` is the one place where
     a requested path becomes something to send; it returns ``None`` (404) for everything that is
     not the page, the config, an allowed file's token or a three.js module.
     """
 
     def __init__(self, three_root: str | os.PathLike, page_dir: str | os.PathLike = PAGE_DIR):
         self.three_root = os.path.realpath(three_root)
-        self._three_dirs = [os.path.join(self.three_root, *d) for d in THREE_DIRS]
         self.page_dir = os.path.realpath(page_dir)
         self._files: dict[str, Resource] = {}
         self._config = b"{}"
@@ -154,16 +140,11 @@ class Site:
             return self._three(path[len(THREE_PREFIX):])
         return None
 
-    def _three(self, rel: str) -> Resource | None:
-        parts = rel.split("/")
-        if not parts[-1].endswith(".js") or \
-                not all(_SEGMENT.match(p) and p not in (".", "..") for p in parts):
-            return None
-        if not any(tuple(parts[:len(d)]) == d and len(parts) > len(d) for d in THREE_DIRS):
-            return None
-        real = os.path.realpath(os.path.join(self.three_root, *parts))
-        inside = any(os.path.commonpath([real, d]) == d for d in self._three_dirs)
-        if not inside or not os.path.isfile(real):
+    def _three(self, name: str) -> Resource | None:
+        if not name.endswith(".js") or not _SEGMENT.match(name):
+            return None  # one plain name: no sub-folder, no "..", nothing hidden
+        real = os.path.realpath(os.path.join(self.three_root, name))
+        if os.path.dirname(real) != self.three_root or not os.path.isfile(real):
             return None
         return Resource(_TYPES[".js"], path=real)
 
@@ -182,7 +163,7 @@ class Site:
                 "frame-ancestors 'none'")
 
 
-class _Handler(http.server.BaseHTTPRequestHandler):
+class _Handler(GuardedHandler):
     server_version = "imurig-viewer"
     sys_version = ""
     protocol_version = "HTTP/1.1"
@@ -190,11 +171,6 @@ class _Handler(http.server.BaseHTTPRequestHandler):
     def log_message(self, format, *args):  # noqa: A002 - quiet unless asked
         if getattr(self.server, "verbose", False):
             super().log_message(format, *args)
-
-    def _host_ok(self) -> bool:
-        host = (self.headers.get("Host") or "").strip().lower()
-        port = self.server.server_address[1]
-        return host in (f"127.0.0.1:{port}", f"localhost:{port}")
 
     def _send(self, code: int, body: bytes, ctype: str = "text/plain; charset=utf-8",
               head: bool = False, extra: dict | None = None) -> None:
@@ -212,7 +188,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
             self.wfile.write(body)
 
     def _serve(self, head: bool) -> None:
-        if not self._host_ok():
+        if not self.origin_allowed():
             self._send(403, b"forbidden\n", head=head)
             return
         site: Site = self.server.site
@@ -240,6 +216,7 @@ class _Handler(http.server.BaseHTTPRequestHandler):
         self._serve(head=True)
 
     def _refuse(self):
+        self.close_connection = True  # an unread body must not be taken for the next request
         self._send(405, b"method not allowed\n", extra={"Allow": "GET, HEAD"})
 
     do_POST = do_PUT = do_DELETE = do_PATCH = do_OPTIONS = _refuse  # noqa: N815
@@ -249,12 +226,13 @@ class ViewerServer:
     """The page's server on ``127.0.0.1:port`` (0 = a free port), in a background thread.
 
     Use as a context manager or call :meth:`start` / :meth:`close`; :attr:`url` is the page.
+    A port that is not one, or cannot be listened on, is an ImuRigError naming ``flag``.
     """
 
-    def __init__(self, site: Site, port: int = 0, verbose: bool = False):
+    def __init__(self, site: Site, port: int = 0, verbose: bool = False, flag: str = "--port"):
         self.site = site
-        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", port), _Handler)
-        self.httpd.daemon_threads = True
+        self.httpd = LoopbackHTTPServer(port, _Handler, flag)
+        self.httpd.origins = loopback_origins(self.httpd.server_address[1])
         self.httpd.site = site
         self.httpd.verbose = verbose
         self._thread: threading.Thread | None = None

@@ -1,0 +1,38 @@
+// Builds the viewer's three.js bundle from the versions pinned in package-lock.json:
+// `npm run build` writes src/imurig/viewer/three/three.js (three.js and the addons the page
+// imports, one ES module) and three's LICENSE beside it, so that an installed wheel serves
+// the viewer with no node_modules. The specifiers come from the page's import map (every
+// entry that points at /three/three.js), so the map is the one list of what the page imports.
+// `node web/build.mjs OUTDIR` writes to another folder (tests/test_package_bundle.py rebuilds
+// there and compares bytes with the checked-in files).
+import { build } from "esbuild";
+import { copyFileSync, mkdirSync, readFileSync } from "node:fs";
+import { dirname, join, resolve } from "node:path";
+import { fileURLToPath } from "node:url";
+
+const root = resolve(dirname(fileURLToPath(import.meta.url)), "..");
+const out = resolve(process.argv[2] || join(root, "src", "imurig", "viewer", "three"));
+const html = readFileSync(join(root, "src", "imurig", "viewer", "index.html"), "utf8");
+const map = JSON.parse(/<script type="importmap">(.*?)<\/script>/s.exec(html)[1]).imports;
+const specifiers = Object.keys(map).filter((s) => map[s] === "/three/three.js").sort();
+if (!specifiers.includes("three")) throw new Error("the import map does not map 'three'");
+const three = JSON.parse(readFileSync(join(root, "node_modules", "three", "package.json")));
+
+mkdirSync(out, { recursive: true });
+await build({
+  stdin: {
+    contents: specifiers.map((s) => `export * from ${JSON.stringify(s)};`).join("\n"),
+    resolveDir: root,
+    sourcefile: "three-entry.js",
+  },
+  bundle: true,
+  format: "esm",
+  minify: true,
+  legalComments: "eof",
+  target: "es2020",
+  banner: { js: `// three.js ${three.version} (MIT, see LICENSE beside this file) and its addons ` +
+                `${specifiers.filter((s) => s !== "three").join(", ")}; built by web/build.mjs` },
+  outfile: join(out, "three.js"),
+  logLevel: "error",
+});
+copyFileSync(join(root, "node_modules", "three", "LICENSE"), join(out, "LICENSE"));

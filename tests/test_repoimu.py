@@ -4,11 +4,11 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from imurig.animation import sample_rotations
 from imurig.errors import FormatError, ImuRigError
 from imurig.fusion import estimate_constant_rotations, estimate_time_offset, fuse
 from imurig.io.repoimu import load_repoimu, read_repoimu, reference_gaps, sensor_name
 from imurig.raw import raw_kind, read_raw
-from imurig.synth import sample_rotations
 
 from .conftest import shared
 

@@ -223,7 +223,7 @@ def test_clip_slice_and_resample():
     sl = synth.clip_slice(clip, 0.5, 1.0, 30.0)
     assert sl.n_frames == 31 and sl.times[0] == 0.0
     np.testing.assert_allclose(sl.local, clip.local[30:91:2], atol=1e-12)
-    mid = synth.resample(clip, [1 / 120.0])
+    mid = clip.at([1 / 120.0])
     expect = (R(clip.local[0]) * Rotation.from_rotvec(
         0.5 * (R(clip.local[0]).inv() * R(clip.local[1])).as_rotvec())).as_quat(
         scalar_first=True)

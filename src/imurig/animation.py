@@ -12,6 +12,22 @@ from . import quat as Q
 from .errors import ImuRigError
 from .skeleton import Skeleton
 
+MAX_RESAMPLED_FRAMES = 50_000_000  # a day at 500 Hz: beyond it the time stamps are wrong
+
+
+def sample_rotations(times_src, q_src, times_dst) -> np.ndarray:
+    """Rotations ``q_src`` (N, ..., 4) at ``times_src`` (N,) slerped to ``times_dst`` (M,);
+    times outside the source range take the first or last sample. Returns (M, ..., 4)."""
+    t = np.asarray(times_src, float)
+    u_t = np.asarray(times_dst, float)
+    q = Q.asquat(q_src)
+    if t.size == 1:
+        return np.repeat(q, u_t.size, axis=0)
+    i = np.clip(np.searchsorted(t, u_t, side="right") - 1, 0, t.size - 2)
+    u = np.clip((u_t - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
+    u = u.reshape(u.shape + (1,) * (q.ndim - 2))
+    return Q.slerp(q[i], q[i + 1], u)
+
 
 @dataclass
 class Animation:
@@ -49,6 +65,34 @@ class Animation:
         if self.n_frames < 2:
             return 30.0
         return float((self.n_frames - 1) / (self.times[-1] - self.times[0]))
+
+    def at(self, times) -> Animation:
+        """The motion at ``times`` (M,): local rotations slerped, the root translation
+        interpolated linearly (both held at the ends). A new :class:`Animation`, same
+        skeleton."""
+        times = np.asarray(times, dtype=np.float64)
+        local = sample_rotations(self.times, self.local, times)
+        rt = np.stack([np.interp(times, self.times, self.root_translation[:, k])
+                       for k in range(3)], axis=-1)
+        return Animation(skeleton=self.skeleton, times=times, local=local, root_translation=rt,
+                         report=dict(self.report))
+
+    def resample(self, rate: float) -> Animation:
+        """The motion on a uniform grid of ``rate`` Hz from the first time stamp to the last
+        (for fixed-rate formats such as BVH when the time stamps have gaps or jitter)."""
+        rate = float(rate)
+        if not (np.isfinite(rate) and rate > 0):
+            raise ImuRigError(f"the resampling rate must be a positive number of Hz, got {rate}",
+                              fix="give a rate such as --resample 60")
+        if self.n_frames < 2:
+            return self.at(self.times)
+        span = float(self.times[-1] - self.times[0])
+        n = int(np.floor(span * rate + 1e-6)) + 1
+        if not np.isfinite(span) or n > MAX_RESAMPLED_FRAMES:
+            raise ImuRigError(f"resampling {span:.4g} s at {rate:g} Hz would make {n:.3g} frames",
+                              expected=f"at most {MAX_RESAMPLED_FRAMES} frames",
+                              fix="check the recording's time stamps, or give a lower rate")
+        return self.at(self.times[0] + np.arange(n) / rate)
 
     def world(self) -> np.ndarray:
         """World rotations ``q_WJ`` (N, J, 4)."""

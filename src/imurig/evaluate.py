@@ -37,8 +37,9 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from .animation import sample_rotations
 from .errors import ImuRigError
-from .synth import REFERENCE_FRAME, facing_yaw, sample_rotations, world_deltas
+from .synth import REFERENCE_FRAME, facing_yaw, world_deltas
 
 ALIGN_MODES = ("full", "yaw", "none")
 _Z = np.array([0.0, 0.0, 1.0])

@@ -46,7 +46,15 @@ import numpy as np
 from . import frames as fr
 from . import quat as Q
 from .errors import ImuRigError
-from .raw import G0, SI, RawRecording, parse_unit, unit_factor
+from .raw import (
+    G0,
+    IMPOSSIBLE,
+    SI,
+    RawRecording,
+    mask_impossible,
+    parse_unit,
+    unit_factor,
+)
 from .recording import Recording
 
 OFFLINE = "vqf.offlineVQF"
@@ -294,7 +302,7 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     magnetic north (9D) or arbitrary (6D).
     """
     vqf = _vqf()
-    si = raw.to_si()
+    si = mask_impossible(raw).to_si()
     check_units(si, stated=raw.units)
     use_mag = _mag_choice(si, mag)
     tb = time_base(si.times, source=raw.source)
@@ -346,7 +354,7 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     q = Q.continuous(Q.normalize(np.where(np.isfinite(out), out, 1.0)), axis=0)
     q = np.where(valid[..., None], q, np.nan)
     q = earth_to(q, frame)
-    meta = {k: v for k, v in raw.meta.items() if not k.startswith("_")}
+    meta = {k: v for k, v in si.meta.items() if not k.startswith("_")}
     meta["fusion"] = rep
     meta["heading_zero"] = {s: ("magnetic north" if rep["mode"][s] == "9D" else
                                 "arbitrary (6-axis): use imurig.heading6")
@@ -358,6 +366,13 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
 
 # --------------------------------------------------------------------------------------------
 # live fusion
+
+
+def _readable(x, kind: str) -> np.ndarray:
+    """(n,) True where every axis of the SI samples ``x`` (n, 3) is finite and within the
+    bound of :data:`imurig.raw.IMPOSSIBLE`."""
+    with np.errstate(invalid="ignore"):
+        return np.all(np.isfinite(x) & (np.abs(x) <= IMPOSSIBLE[kind]), axis=-1)
 
 
 @dataclass
@@ -393,6 +408,8 @@ class OnlineFusion:
             self._f[kind] = 1.0 if f is None else f
         self._filters: dict[str, object] = {}
         self._nine: set[str] = set()
+        self.rejected: dict[str, int] = {}  # sensor -> samples not fed (update_batch)
+        self._fed: set[str] = set()  # sensors whose filter has had a readable sample
         earth_to(Q.identity(1), self.frame)  # checks the frame
 
     def _filter(self, sensor: str):
@@ -410,22 +427,45 @@ class OnlineFusion:
                                  None if mag is None else np.reshape(mag, (1, 3)))[0]
 
     def update_batch(self, sensor: str, gyr, acc, mag=None) -> np.ndarray:
-        """Feed ``n`` consecutive samples ((n, 3) each); returns ``q_GS`` (n, 4)."""
+        """Feed ``n`` consecutive samples ((n, 3) each); returns ``q_GS`` (n, 4).
+
+        A sample no sensor can read (non-finite, or beyond :data:`imurig.raw.IMPOSSIBLE`) is
+        not fed to the filter: its orientation is the filter's last one (the pose holds), and
+        it is counted in ``rejected[sensor]``; a broken or all-zero magnetometer sample is
+        dropped from that sample only. One such packet can never turn the filter's state."""
         f = self._filter(sensor)
-        g = np.ascontiguousarray(np.asarray(gyr, float) * self._f["gyr"])
-        a = np.ascontiguousarray(np.asarray(acc, float) * self._f["acc"])
+        seen = sensor in self._fed
+        with np.errstate(invalid="ignore", over="ignore"):
+            g = np.ascontiguousarray(np.asarray(gyr, float) * self._f["gyr"])
+            a = np.ascontiguousarray(np.asarray(acc, float) * self._f["acc"])
         m = None
         if mag is not None and self.mag is not False:
-            m = np.ascontiguousarray(np.asarray(mag, float) * self._f["mag"])
-            if not np.all(np.isfinite(m)):
-                m = None
+            with np.errstate(invalid="ignore", over="ignore"):
+                m = np.ascontiguousarray(np.asarray(mag, float) * self._f["mag"])
         elif self.mag is True:
             raise ImuRigError(f"sensor {sensor!r} sent no magnetometer sample but 9-axis "
                               "fusion was asked", fix="send mag values or use mag=None/False")
-        res = f.updateBatch(g, a, m)
-        if m is not None:
-            self._nine.add(sensor)
-        q = res["quat9D"] if sensor in self._nine else res["quat6D"]
+        ok = _readable(g, "gyr") & _readable(a, "acc")
+        self._fed.update([sensor] if ok.any() else [])
+        ok_m = None if m is None else _readable(m, "mag") & np.any(m != 0.0, axis=-1)
+        if ok.all() and (ok_m is None or ok_m.all()):
+            res = f.updateBatch(g, a, m)
+            if m is not None:
+                self._nine.add(sensor)
+            q = res["quat9D"] if sensor in self._nine else res["quat6D"]
+            return earth_to(q, self.frame)
+        q = np.empty((g.shape[0], 4))
+        for i in range(g.shape[0]):
+            if ok[i]:
+                mi = m[i:i + 1] if ok_m is not None and ok_m[i] else None
+                f.updateBatch(g[i:i + 1], a[i:i + 1], mi)
+                if mi is not None:
+                    self._nine.add(sensor)
+            else:
+                self.rejected[sensor] = self.rejected.get(sensor, 0) + 1
+            # before its first readable sample a filter knows no orientation
+            q[i] = (np.nan if not (ok[:i + 1].any() or seen) else
+                    f.getQuat9D() if sensor in self._nine else f.getQuat6D())
         return earth_to(q, self.frame)
 
     def rest_detected(self, sensor: str) -> bool:

@@ -16,7 +16,9 @@ field's direction and its norm relative to a reference.
 
 :func:`read_raw` reads any raw file imurig knows (the native raw CSV of
 :mod:`imurig.io.raw_csv`, Xsens exports with ``Acc_*``/``Gyr_*`` columns, RepoIMU CSV, BROAD
-HDF5) and :func:`is_raw` says whether a file holds raw signals rather than orientations.
+HDF5) and :func:`is_raw` says whether a file holds raw signals rather than orientations;
+:func:`mask_impossible` masks, with a warning, values no sensor can read (every raw reader's
+output and every fusion input passes through it).
 """
 
 from __future__ import annotations
@@ -182,6 +184,100 @@ class RawRecording(Timeline):
 
 
 # --------------------------------------------------------------------------------------------
+# values no sensor can read
+
+#: Largest magnitude (per axis, SI units) a sample may have. Far beyond any body-worn sensor,
+#: so that only broken values (a flipped byte, 1e300, inf) trip them and no real motion does:
+#: MEMS accelerometers span ±16 g and impact ones ±400 g (1000 g = 9807 m/s²); the widest MEMS
+#: gyroscopes ±4000 °/s (200 rad/s ≈ 11 500 °/s); the earth's field is 25-65 µT and
+#: magnetometers saturate near ±5 000 µT. Arbitrary magnetometer units (normalised to about
+#: 1) share the µT bound, far above their range.
+IMPOSSIBLE = {"acc": 1000 * G0, "gyr": 200.0, "mag": 1.0e4}
+_NAMES = {"acc": "accelerometer", "gyr": "gyroscope", "mag": "magnetometer"}
+_SMALLER = {"acc": "mg", "gyr": "deg/s", "mag": "nT"}  # the unit too-large values usually are
+MAX_IMPOSSIBLE_FRACTION = 0.1  # more than this many broken samples: the sensor is refused
+
+
+def mask_impossible(raw: RawRecording) -> RawRecording:
+    """``raw`` with the samples no sensor can read masked as missing, each sensor's finding
+    told in a warning (``meta["warnings"]``) naming the file, sensor, first sample and fix.
+
+    * an accelerometer or gyroscope value that is infinite or beyond :data:`IMPOSSIBLE`
+      masks that instant's accelerometer and gyroscope samples (the filter bridges it, the
+      orientation there comes out missing instead of plausible and wrong);
+    * such a magnetometer value, or a field of exactly zero (a sensor that sent no reading:
+      the earth's field is never zero), masks the magnetometer sample;
+    * a magnetometer that reads the very same vector at every sample while the gyroscope
+      turns is stuck: all its samples are masked, so the sensor is fused 6-axis.
+
+    More than :data:`MAX_IMPOSSIBLE_FRACTION` of a sensor's samples broken is refused with a
+    :class:`FormatError`: the columns or their units are wrong, not a few samples.
+    """
+    from .validate import warn
+
+    acc, gyr, mag = raw.acc.copy(), raw.gyr.copy(), raw.mag.copy()
+    meta = dict(raw.meta)
+    changed = False
+    N = raw.times.shape[0]
+    where = f"{raw.source}: " if raw.source else ""
+    for k, s in enumerate(raw.sensors):
+        bad = {}
+        for kind, v in (("acc", acc), ("gyr", gyr), ("mag", mag)):
+            f = unit_factor(kind, raw.units[kind]) or 1.0
+            with np.errstate(invalid="ignore", over="ignore"):
+                bad[kind] = np.any(np.isinf(v[:, k]) | (np.abs(v[:, k]) * f > IMPOSSIBLE[kind]),
+                                   axis=-1)
+        motion = bad["acc"] | bad["gyr"]
+        field_ok = np.all(np.isfinite(mag[:, k]), axis=-1)
+        zero = field_ok & np.all(mag[:, k] == 0.0, axis=-1)
+        for mask, signals in ((motion, ("acc", "gyr")), (bad["mag"], ("mag",))):
+            n = int(mask.sum())
+            if not n:
+                continue
+            i = int(np.argmax(mask))
+            kind = signals[0] if bad[signals[0]][i] else signals[-1]
+            value = np.asarray(raw.acc if kind == "acc" else raw.gyr if kind == "gyr"
+                               else raw.mag)[i, k]
+            if n > MAX_IMPOSSIBLE_FRACTION * N:
+                raise FormatError(f"sensor {s!r}: {n} of {N} samples hold {_NAMES[kind]} "
+                                  f"values no sensor reads (first at sample {i}, t = "
+                                  f"{raw.times[i]:.6g} s: {value.tolist()} {raw.units[kind]})",
+                                  file=raw.source,
+                                  expected=f"|value| <= {IMPOSSIBLE[kind]:g} {SI[kind]}",
+                                  fix=f"check the sensor's {_NAMES[kind]} columns and their "
+                                      f"unit: if the values are {_SMALLER[kind]}, pass "
+                                      f"--{kind}-unit {_SMALLER[kind]}")
+            warn(meta, f"{where}sensor {s!r}: {n} sample(s) with {_NAMES[kind]} values "
+                       f"no sensor reads (first at sample {i}, t = {raw.times[i]:.6g} s: "
+                       f"{value.tolist()} {raw.units[kind]}) masked as missing; fix: check "
+                       f"the file's {_NAMES[kind]} columns")
+            for sig in signals:
+                (acc if sig == "acc" else gyr if sig == "gyr" else mag)[mask, k] = np.nan
+            changed = True
+        field_ok &= ~bad["mag"]
+        stuck = False
+        if field_ok.sum() > 1:
+            m = mag[field_ok, k]
+            turning = np.nanmax(np.abs(gyr[:, k]) * (unit_factor("gyr", raw.units["gyr"])
+                                                      or 1.0), initial=0.0) > 0.5
+            stuck = bool(np.all(m == m[0]) and turning and not zero[field_ok].all())
+        if zero.any() or stuck:
+            gone = field_ok if stuck else zero
+            what = ("reads the same vector at every sample while the gyroscope turns "
+                    "(stuck)" if stuck else
+                    f"reads exactly zero in {int(zero.sum())} of {int(field_ok.sum())} samples")
+            warn(meta, f"{where}sensor {s!r}: the magnetometer {what}: those samples "
+                       "are masked" + (" and the sensor is fused 6-axis"
+                                       if gone.sum() == field_ok.sum() else "")
+                       + "; fix: check the magnetometer, or fuse with --no-mag")
+            mag[gone, k] = np.nan
+            changed = True
+    if not changed:
+        return raw
+    return replace(raw, acc=acc, gyr=gyr, mag=mag, meta=meta)
+
+
+# --------------------------------------------------------------------------------------------
 # reading any raw file
 
 _HDF5 = (".hdf5", ".h5", ".hdf")
@@ -269,8 +365,8 @@ def read_raw(paths, *, acc_unit: str | None = None, gyr_unit: str | None = None,
             raise FormatError("a native raw CSV holds all sensors: give one file",
                               file=items[1], fix="pass one .csv")
         from .io.raw_csv import read_raw_csv
-        raw = read_raw_csv(items[0], acc_unit=acc_unit, gyr_unit=gyr_unit, mag_unit=mag_unit)
-        return raw
+        return mask_impossible(read_raw_csv(items[0], acc_unit=acc_unit, gyr_unit=gyr_unit,
+                                            mag_unit=mag_unit))
     if kind == "xsens":
         from .io.xsens_raw import read_xsens_raw
         raw = read_xsens_raw(items if len(items) > 1 else items[0], rate=rate)
@@ -283,4 +379,4 @@ def read_raw(paths, *, acc_unit: str | None = None, gyr_unit: str | None = None,
                               fix="pass one .hdf5")
         from .io.broad import read_broad
         raw = read_broad(items[0])
-    return raw.with_units(acc=acc_unit, gyr=gyr_unit, mag=mag_unit)
+    return mask_impossible(raw.with_units(acc=acc_unit, gyr=gyr_unit, mag=mag_unit))

@@ -294,33 +294,6 @@ def is_tpose(anim, frame: int = 0, tol_deg: float = 1e-9) -> tuple[bool, float]:
     return ang <= tol_deg, ang
 
 
-def sample_rotations(times_src, q_src, times_dst) -> np.ndarray:
-    """Rotations ``q_src`` (N, ..., 4) at ``times_src`` (N,) slerped to ``times_dst`` (M,);
-    times outside the source range take the first or last sample. Returns (M, ..., 4)."""
-    t = np.asarray(times_src, float)
-    u_t = np.asarray(times_dst, float)
-    q = Q.asquat(q_src)
-    if t.size == 1:
-        return np.repeat(q, u_t.size, axis=0)
-    i = np.clip(np.searchsorted(t, u_t, side="right") - 1, 0, t.size - 2)
-    u = np.clip((u_t - t[i]) / (t[i + 1] - t[i]), 0.0, 1.0)
-    u = u.reshape(u.shape + (1,) * (q.ndim - 2))
-    return Q.slerp(q[i], q[i + 1], u)
-
-
-def resample(anim, times):
-    """``anim`` at ``times`` (M,): local rotations slerped, root translation interpolated
-    linearly (clamped at the ends). Returns a new :class:`Animation` on the same skeleton."""
-    from .animation import Animation
-
-    times = np.asarray(times, float)
-    local = sample_rotations(anim.times, anim.local, times)
-    rt = np.stack([np.interp(times, anim.times, anim.root_translation[:, k])
-                   for k in range(3)], axis=-1)
-    return Animation(skeleton=anim.skeleton, times=times, local=local, root_translation=rt,
-                     report=dict(anim.report))
-
-
 def clip_slice(anim, start: float = 0.0, duration: float | None = None,
                rate: float | None = None):
     """The part of ``anim`` from ``start`` seconds lasting ``duration`` (default: to the end),
@@ -334,7 +307,7 @@ def clip_slice(anim, start: float = 0.0, duration: float | None = None,
                        local=anim.local[sel], root_translation=anim.root_translation[sel],
                        report=dict(anim.report))
     times = t0 + np.arange(0.0, t1 - t0 + 1e-9, 1.0 / rate)
-    out = resample(anim, times)
+    out = anim.at(times)
     out.times = out.times - t0
     return out
 

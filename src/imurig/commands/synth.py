@@ -77,15 +77,6 @@ def _load_clip(path: Path, animation: str):
     return load_clip(path, animation=which)
 
 
-def _write_csv(rec, out: Path, comments: dict) -> None:
-    from ..io.csv import write_recording_csv
-
-    write_recording_csv(rec, out)
-    lines = out.read_text(encoding="utf-8").split("\n", 1)
-    extra = "".join(f"# {k}: {v}\n" for k, v in comments.items())
-    out.write_text(lines[0] + "\n" + extra + lines[1], encoding="utf-8", newline="\n")
-
-
 def run(args) -> int:
     from .. import synth
 
@@ -145,7 +136,9 @@ def run(args) -> int:
         print(f"note: {note}", file=sys.stderr)
     comments = {f"synth_{k}": v for k, v in rec.meta.items() if k != "synthetic"}
     if args.format == "csv":
-        _write_csv(rec, out, comments)
+        from ..io.csv import write_recording_csv
+
+        write_recording_csv(rec, out, comments=comments)
         where = str(out)
     else:
         paths = synth.write_xsens_txt(rec, out, stem=clip_path.stem)

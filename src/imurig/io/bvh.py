@@ -18,6 +18,7 @@ lines are kept and noted in ``report["frame_count"]``.
 from __future__ import annotations
 
 import io
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,13 +27,17 @@ import numpy as np
 from .. import euler
 from .. import quat as Q
 from ..animation import Animation
-from ..errors import FormatError, RigError
+from ..errors import FormatError, ImuRigError, RigError
 from ..skeleton import Skeleton
+from ..validate import ImuRigWarning, regular_file
+from .atomic import atomic_open
 
 _CHANNELS = {f"{a}{kind}": (kind, i) for i, a in enumerate("xyz")
              for kind in ("position", "rotation")}
 _CHANNEL_LIST = "Xposition Yposition Zposition Xrotation Yrotation Zrotation"
 _TRANSLATION_TOL = 1e-3
+FRAME_TIME_MIN, FRAME_TIME_MAX = 1e-6, 3600.0  # seconds: 1 MHz .. one frame an hour
+JITTER = 0.05  # a step more than 5 % off the median step is a gap or jitter
 
 
 @dataclass
@@ -51,11 +56,37 @@ def _err(path, line, message, expected=None, fix=None) -> FormatError:
 
 def _floats(tokens, path, line, what):
     try:
-        return [float(t) for t in tokens]
+        vals = [float(t) for t in tokens]
     except ValueError:
         raise _err(path, line, f"non-numeric value in {what}: {' '.join(tokens)!r}",
                    expected=f"{what} followed by numbers",
                    fix="repair or re-export the file") from None
+    if not all(np.isfinite(vals)):
+        raise _err(path, line, f"non-finite value in {what}: {' '.join(tokens)!r}",
+                   expected=f"{what} followed by finite numbers",
+                   fix="repair or re-export the file")
+    return vals
+
+
+def _open_text(path: Path) -> io.StringIO:
+    """The file's text (UTF-8, a byte-order mark and CR/CRLF line ends allowed) as a stream;
+    a FIFO or device is refused before it is opened, bytes that are not UTF-8 name their
+    line."""
+    if regular_file(path) is None:
+        raise _err(path, None, "file not found", fix="check the path")
+    try:
+        raw = path.read_bytes()
+    except OSError as e:
+        raise _err(path, None, f"cannot read the file: {e.strerror}",
+                   fix="check the path and its permissions") from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = raw.count(b"\n", 0, e.start) + 1
+        raise _err(path, line, f"bytes that are not UTF-8 text (0x{raw[e.start]:02x})",
+                   expected="a UTF-8 (or ASCII) text file",
+                   fix="re-export the file, or convert it to UTF-8 (iconv -t utf-8)") from None
+    return io.StringIO(text, newline=None)
 
 
 def _read_header(f, path) -> _Header:
@@ -195,8 +226,7 @@ def _skeleton(h: _Header, path: Path, frame: str) -> Skeleton:
 def read_bvh_skeleton(path, *, frame: str = "bvh") -> Skeleton:
     """The hierarchy of a BVH file as a :class:`Skeleton` (motion data is not read)."""
     path = Path(path)
-    with open(path, encoding="utf-8", errors="replace") as f:
-        return _skeleton(_read_header(f, path), path, frame)
+    return _skeleton(_read_header(_open_text(path), path), path, frame)
 
 
 def _header_value(f, h: _Header, path, key: str) -> str:
@@ -263,17 +293,21 @@ def read_bvh(path, *, frame: str = "bvh") -> Animation:
     ``arange(N) · Frame Time``. Raises :class:`FormatError` with file and line on bad input.
     """
     path = Path(path)
-    with open(path, encoding="utf-8", errors="replace") as f:
-        h = _read_header(f, path)
-        n_declared = _number(_header_value(f, h, path, "Frames"), int, h, path)
-        frames_line = h.line
-        dt = _number(_header_value(f, h, path, "Frame Time"), float, h, path)
-        if not dt > 0:
-            raise _err(path, h.line, f"Frame Time must be positive, got {dt}",
-                       expected="Frame Time: seconds per frame, e.g. 0.0333333",
-                       fix="repair the Frame Time line")
-        first_line = h.line + 1
-        text = f.read()
+    f = _open_text(path)
+    h = _read_header(f, path)
+    n_declared = _number(_header_value(f, h, path, "Frames"), int, h, path)
+    frames_line = h.line
+    if n_declared < 0:
+        raise _err(path, h.line, f"Frames must not be negative, got {n_declared}",
+                   expected="Frames: the number of motion lines", fix="repair the Frames line")
+    dt = _number(_header_value(f, h, path, "Frame Time"), float, h, path)
+    if not FRAME_TIME_MIN <= dt <= FRAME_TIME_MAX:  # also refuses nan
+        raise _err(path, h.line, f"Frame Time {dt:g} s is not a usable frame time",
+                   expected=f"Frame Time: seconds per frame between {FRAME_TIME_MIN:g} and "
+                            f"{FRAME_TIME_MAX:g}, e.g. 0.0333333",
+                   fix="repair the Frame Time line")
+    first_line = h.line + 1
+    text = f.read()
     skel = _skeleton(h, path, frame)
     n_ch = sum(len(c) for c in h.channels)
     data = _parse_motion(text, first_line, n_ch, path)
@@ -296,7 +330,24 @@ def _parse_motion(text: str, first_line: int, n_ch: int, path) -> np.ndarray:
         raise _diagnose(text, first_line, n_ch, path) from None
     if data.shape[1] != n_ch:
         raise _diagnose(text, first_line, n_ch, path)
+    bad = ~np.isfinite(data)
+    if np.any(bad):
+        k = int(np.argmax(bad.any(axis=1)))
+        line = first_line + _data_line_index(text, k)
+        raise _err(path, line, f"non-finite value on motion line {line}",
+                   expected="finite numbers (degrees, lengths)", fix="repair or remove that line")
     return data
+
+
+def _data_line_index(text: str, k: int) -> int:
+    """Index among all lines of ``text`` of its ``k``-th non-blank line (the row numpy read)."""
+    seen = -1
+    for i, raw in enumerate(text.splitlines()):
+        if raw.strip():
+            seen += 1
+            if seen == k:
+                return i
+    return 0
 
 
 def _animation(skel: Skeleton, h: _Header, data: np.ndarray, dt: float, report) -> Animation:
@@ -390,14 +441,56 @@ def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
                                     degrees=True)
     N = anim.n_frames
     motion = np.concatenate((root_pos * scale, angles.reshape(N, -1)), axis=1)
+    dt = frame_time(anim.times, path)
 
     header = _hierarchy_lines(sk, dfs, offsets * scale, rest_world, order, scale, decimals)
     path = Path(path)
-    with open(path, "w", encoding="utf-8", newline="\n") as f:
+    with atomic_open(path) as f:
         f.write("\n".join(header) + "\n")
-        f.write(f"MOTION\nFrames: {N}\nFrame Time: {1.0 / anim.fps:.10g}\n")
+        f.write(f"MOTION\nFrames: {N}\nFrame Time: {dt:.10g}\n")
         np.savetxt(f, motion, fmt=f"%.{decimals}f", delimiter=" ")
     return path
+
+
+def frame_time(times, path=None) -> float:
+    """The one frame time BVH stores for ``times`` (N,): the median step (the nominal rate,
+    which a gap or a stray time stamp does not move, unlike the mean). Warns
+    (:class:`~imurig.validate.ImuRigWarning`) naming the largest step when any step is off
+    the median by more than ``JITTER`` of it, because a fixed-rate file then plays the motion
+    after it at the wrong time; refuses non-finite, non-increasing or absurd time stamps."""
+    t = np.asarray(times, dtype=np.float64)
+    if t.size < 2:
+        return 1.0 / 30.0
+    if not np.all(np.isfinite(t)):
+        k = int(np.argmax(~np.isfinite(t)))
+        raise ImuRigError(f"cannot write BVH: time stamp of frame {k} is {t[k]}", file=path,
+                          expected="finite times in seconds",
+                          fix="repair the recording's time column")
+    steps = np.diff(t)
+    if np.any(steps <= 0):
+        k = int(np.argmax(steps <= 0))
+        raise ImuRigError(f"cannot write BVH: time does not increase at frame {k + 1} "
+                          f"({t[k]:.10g} then {t[k + 1]:.10g})", file=path,
+                          expected="strictly increasing times",
+                          fix="sort the recording by time and remove duplicate rows")
+    dt = float(np.median(steps))
+    if not FRAME_TIME_MIN <= dt <= FRAME_TIME_MAX:
+        raise ImuRigError(f"cannot write BVH: the median time step is {dt:.4g} s", file=path,
+                          expected=f"a frame time between {FRAME_TIME_MIN:g} and "
+                                   f"{FRAME_TIME_MAX:g} s",
+                          fix="check the recording's time unit (seconds), or resample it "
+                              "(imurig retarget --resample 60)")
+    off = np.abs(steps - dt)
+    if off.max() > JITTER * dt:
+        k = int(np.argmax(off))
+        rate = 1.0 / dt
+        warnings.warn(
+            f"irregular time base: the largest step is {steps[k]:.4g} s (at {t[k]:.4g} s), "
+            f"the median {dt:.4g} s; BVH stores one frame time, so it is written as "
+            f"{dt:.6g} s ({rate:.4g} Hz) and the motion after each gap plays early; "
+            f"fix: resample onto a uniform grid (imurig retarget --resample {rate:.4g}, or "
+            f"Animation.resample({rate:.4g}))", ImuRigWarning, stacklevel=3)
+    return dt
 
 
 def _hierarchy_lines(sk: Skeleton, dfs, offsets, rest_world, order, scale, decimals):

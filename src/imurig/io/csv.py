@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..recording import Recording
+from .atomic import atomic_open
 
 _COMPONENTS = ("w", "x", "y", "z")
 
@@ -40,16 +41,18 @@ def read_recording_csv(path) -> Recording:
     return read_table(path, strict=True)
 
 
-def write_recording_csv(rec: Recording, path) -> Path:
-    """Write a :class:`Recording` in the native CSV layout (NaN as empty cells)."""
+def write_recording_csv(rec: Recording, path, *, comments: dict | None = None) -> Path:
+    """Write a :class:`Recording` in the native CSV layout (NaN as empty cells), atomically;
+    ``comments`` become ``# key: value`` lines after the frame line."""
     path = Path(path)
     cols = ["time"] + [f"{s}.{k}" for s in rec.sensors for k in _COMPONENTS]
     data = np.concatenate((rec.times[:, None], rec.q_GS.reshape(rec.n_frames, -1)), axis=1)
     buf = io.StringIO()
     np.savetxt(buf, data, delimiter=",", fmt="%.9g")
     body = buf.getvalue().replace("nan", "")
-    with open(path, "w", encoding="utf-8", newline="\n") as f:
+    with atomic_open(path) as f:
         f.write(f"# frame: {rec.frame}\n")
+        f.write("".join(f"# {k}: {v}\n" for k, v in (comments or {}).items()))
         f.write(",".join(cols) + "\n")
         f.write(body)
     return path
@@ -64,8 +67,8 @@ def write_animation_csv(anim, path) -> Path:
     cols += [f"{n}.{k}" for n in sk.names for k in _COMPONENTS]
     data = np.concatenate((anim.times[:, None], anim.root_translation,
                            anim.local.reshape(anim.n_frames, -1)), axis=1)
-    with open(path, "w", encoding="utf-8", newline="\n") as f:
-        f.write(f"# frame: {sk.frame}\n# rig: {sk.name}\n")
+    with atomic_open(path) as f:
+        f.write(f"# frame: {sk.frame}\n# rig: {sk.name}\n# frames: {anim.n_frames}\n")
         f.write("# rotations: local q_PJ (w,x,y,z) of each joint relative to its parent\n")
         f.write(",".join(cols) + "\n")
         np.savetxt(f, data, delimiter=",", fmt="%.9g")
@@ -75,11 +78,12 @@ def write_animation_csv(anim, path) -> Path:
 def read_animation_csv(path, skeleton):
     """Read :func:`write_animation_csv` output back onto ``skeleton`` (same joint names)."""
     from ..animation import Animation
+    from ..validate import check_times
     from .table import Cursor, comment_header, parse_block, read_text
 
     path = Path(path)
     cur = Cursor(read_text(path, {}))
-    _, header = comment_header(cur, prefixes=("#",))
+    meta, header = comment_header(cur, prefixes=("#",))
     if header is None:
         raise FormatError("no header line found", file=path,
                           expected="time,<root>.px,<root>.py,<root>.pz,<joint>.w,...",
@@ -93,7 +97,26 @@ def read_animation_csv(path, skeleton):
         raise FormatError(f"column {e.args[0]!r} missing", file=path, line=hline,
                           fix="read the file onto the rig it was written for") from None
     body, first = cur.rest()
-    data, _ = parse_block(body, first, delimiter=",", ncols=len(cols),
-                          usecols=range(len(cols)), file=path)
-    return Animation(skeleton=skeleton, times=data[:, 0], local=data[:, idx],
+    data, lines = parse_block(body, first, delimiter=",", ncols=len(cols),
+                              usecols=range(len(cols)), file=path)
+    declared = meta.get("frames")
+    if declared is not None and declared.value != str(data.shape[0]):
+        raise FormatError(f"'# frames: {declared.value}' but {data.shape[0]} rows follow",
+                          file=path, line=declared.line,
+                          expected=f"{declared.value} data rows",
+                          fix="the file is truncated or was edited: write it again")
+    bad = ~np.all(np.isfinite(data), axis=1)
+    if np.any(bad):
+        raise FormatError("an empty or non-finite cell", file=path,
+                          line=int(lines[np.argmax(bad)]), expected="a number in every cell",
+                          fix="read a file written by imurig (write_animation_csv)")
+    check_times(data[:, 0], file=path, lines=lines)
+    local = data[:, idx]
+    off = np.abs(np.linalg.norm(local, axis=-1) - 1.0).max(axis=1, initial=0.0)
+    if np.any(off > 1e-3):
+        raise FormatError("a rotation is not a unit quaternion", file=path,
+                          line=int(lines[np.argmax(off > 1e-3)]),
+                          expected="w,x,y,z of norm 1 for every joint",
+                          fix="read a file written by imurig (write_animation_csv)")
+    return Animation(skeleton=skeleton, times=data[:, 0], local=local,
                      root_translation=data[:, 1:4])

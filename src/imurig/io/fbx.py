@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import ImuRigError
+from .atomic import atomic_path
 
 TIMEOUT_S = 600
 
@@ -96,6 +97,6 @@ def write_fbx(anim, path, *, name: str = "imurig") -> Path:
             tail = "\n".join((r.stdout + r.stderr).strip().splitlines()[-8:])
             raise ImuRigError(f"Blender could not write the FBX (exit {r.returncode}):\n{tail}",
                               file=path, fix="write .glb instead, or check the Blender install")
-        path.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(out, path)
+        with atomic_path(path) as tmp_out:
+            shutil.copyfile(out, tmp_out)
     return path

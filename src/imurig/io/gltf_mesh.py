@@ -22,6 +22,7 @@ import pygltflib as gl
 from .. import quat as Q
 from ..errors import FormatError
 from ..skeleton import Skeleton
+from .atomic import write_bytes, write_text
 
 _COMPONENT = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _CODE = {np.dtype(v).newbyteorder("<"): k for k, v in _COMPONENT.items()}
@@ -260,7 +261,7 @@ def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
     if path.suffix.lower() == ".gltf":
         g.buffers[0].uri = ("data:application/octet-stream;base64,"
                             + base64.b64encode(bytes(blob)).decode("ascii"))
-        path.write_text(g.gltf_to_json(), encoding="utf-8")
+        write_text(path, g.gltf_to_json())
         return
     g.buffers[0].uri = None
     js = g.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
@@ -269,7 +270,7 @@ def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
     chunks = struct.pack("<II", len(js), _JSON_CHUNK) + js
     if bin_:
         chunks += struct.pack("<II", len(bin_), _BIN_CHUNK) + bin_
-    path.write_bytes(struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
+    write_bytes(path, struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
 
 
 def xyzw(q: np.ndarray) -> np.ndarray:

@@ -39,6 +39,7 @@ from .. import frames as fr
 from ..errors import FormatError, ImuRigError, MappingError
 from ..recording import Recording
 from ..validate import check_times, check_unique, clean_quaternions, warn
+from .atomic import atomic_open
 from .table import Cursor, parse_block, read_text
 
 _SIDED = {"femur": "UpperLeg", "tibia": "LowerLeg", "calcn": "Foot", "toes": "Toes",
@@ -200,7 +201,7 @@ def write_sto(rec: Recording, path, *, labels: str = "bodies") -> Path:
     S = len(rec.sensors)
     fmt = "%.10g" + "\t%.16g,%.16g,%.16g,%.16g" * S
     data = np.concatenate((rec.times[:, None], rec.q_GS.reshape(rec.n_frames, 4 * S)), axis=1)
-    with open(path, "w", encoding="utf-8", newline="\n") as f:
+    with atomic_open(path) as f:
         f.write(f"DataRate={rate:.6f}\nDataType=Quaternion\nversion=3\nOpenSimVersion=4.1\n"
                 f"imurig_frame={rec.frame}\nendheader\n")
         f.write("\t".join(["time", *names]) + "\n")

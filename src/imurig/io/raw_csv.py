@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import FormatError
 from ..raw import SIGNALS, RawRecording, parse_unit
 from ..validate import check_times, check_unique
+from .atomic import atomic_open
 from .table import (
     TIME_UNITS,
     Cursor,
@@ -159,7 +160,7 @@ def write_raw_csv(raw: RawRecording, path) -> Path:
     buf = io.StringIO()
     np.savetxt(buf, data, delimiter=",", fmt="%.10g")
     body = buf.getvalue().replace("nan", "")
-    with open(path, "w", encoding="utf-8", newline="\n") as f:
+    with atomic_open(path) as f:
         for kind in SIGNALS:
             f.write(f"# {kind}_unit: {raw.units[kind]}\n")
         f.write(",".join(cols) + "\n")

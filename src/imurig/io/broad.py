@@ -75,15 +75,23 @@ _H5_ERRORS = (OSError, RuntimeError, ValueError, TypeError, KeyError, IndexError
 
 def _dataset(h5py, f, key: str, path: Path):
     """The dataset ``/key`` of ``f`` checked before it is read: a real dataset (not a group,
-    a dangling link or a null dataspace), a numeric or boolean type, the shape (N, width)
+    a link, a virtual or externally stored dataset, or a null dataspace), a numeric or boolean type, the shape (N, width)
     (N for ``movement``) and at most :data:`MAX_SAMPLES` rows."""
     where = f"dataset /{key}"
     try:
+        link = f.get(key, getlink=True)
+        # only a member stored in this file: an external or soft link, a virtual dataset or
+        # external raw storage would make the file read another one (anything on the disk)
+        if not isinstance(link, h5py.HardLink):
+            raise FormatError(f"{where} is a {type(link).__name__} to another place",
+                              file=path, expected="a dataset stored in the file itself",
+                              fix=_FIX)
         obj = f.get(key)
+        if isinstance(obj, h5py.Dataset) and (obj.is_virtual or obj.external):
+            raise FormatError(f"{where} takes its data from other files", file=path,
+                              expected="a dataset stored in the file itself", fix=_FIX)
     except _H5_ERRORS as e:
         raise FormatError(f"{where} cannot be opened ({e})", file=path, fix=_FIX) from None
-    if obj is None:
-        raise FormatError(f"{where} is a link that leads nowhere", file=path, fix=_FIX)
     if not isinstance(obj, h5py.Dataset):
         raise FormatError(f"{where} is a {type(obj).__name__.lower()}, not a dataset",
                           file=path, expected="an array of numbers", fix=_FIX)

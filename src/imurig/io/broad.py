@@ -75,8 +75,9 @@ _H5_ERRORS = (OSError, RuntimeError, ValueError, TypeError, KeyError, IndexError
 
 def _dataset(h5py, f, key: str, path: Path):
     """The dataset ``/key`` of ``f`` checked before it is read: a real dataset (not a group,
-    a link, a virtual or externally stored dataset, or a null dataspace), a numeric or boolean type, the shape (N, width)
-    (N for ``movement``) and at most :data:`MAX_SAMPLES` rows."""
+    a link, a virtual or externally stored dataset, or a null dataspace), a numeric or
+    boolean type, the shape (N, width) (N for ``movement``) and at most
+    :data:`MAX_SAMPLES` rows."""
     where = f"dataset /{key}"
     try:
         link = f.get(key, getlink=True)

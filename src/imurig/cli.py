@@ -17,8 +17,8 @@ import traceback
 from .errors import ImuRigError
 
 # in the order `imurig --help` lists them; a name whose module is absent is skipped
-COMMANDS = ("retarget", "demo", "info", "synth", "evaluate", "view", "render", "live", "fuse",
-            "bench")
+COMMANDS = ("retarget", "demo", "samples", "info", "synth", "evaluate", "view", "render", "live",
+            "fuse", "bench")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import threading
 
 EXAMPLE = """example:
   imurig view arm.glb --recording imurig-demo/arm_circles.csv --heading 63
@@ -48,6 +49,8 @@ def register(sub) -> None:
     add_scene_arguments(v)
     v.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
     v.add_argument("--no-browser", action="store_true", help="print the URL, open no browser")
+    v.add_argument("--duration", type=float, metavar="SECONDS",
+                   help="stop serving after this many seconds (default: until Ctrl+C)")
     v.set_defaults(func=run)
 
 
@@ -80,7 +83,11 @@ def run(args) -> int:
         if not webbrowser.open(server.url):
             print("no browser found: open the URL above", file=sys.stderr)
     try:
-        server.serve_forever()
+        if args.duration is None:
+            server.serve_forever()
+        else:
+            server.start()
+            threading.Event().wait(max(args.duration, 0.0))
     except KeyboardInterrupt:
         pass
     finally:

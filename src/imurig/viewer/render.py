@@ -70,11 +70,12 @@ class Chromium:
         self._from_chrome, from_chrome_w = os.pipe()
         args = [executable, *CHROMIUM_FLAGS, f"--user-data-dir={self.profile}",
                 "--remote-debugging-pipe", f"--window-size={width},{height}", "about:blank"]
-        # the protocol lives on the child's fds 3 (commands in) and 4 (answers out)
+        # the protocol lives on the child's fds 3 (commands in) and 4 (answers out); bash,
+        # not sh: dash refuses redirections of descriptors above 9 ("Bad fd number")
         script = (f'exec "$0" "$@" 3<&{to_chrome_r} 4>&{from_chrome_w} '
                   f"{to_chrome_r}<&- {from_chrome_w}>&-")
         try:
-            self.proc = subprocess.Popen(["/bin/sh", "-c", script, *args],
+            self.proc = subprocess.Popen(["/bin/bash", "-c", script, *args],
                                          pass_fds=(to_chrome_r, from_chrome_w),
                                          stdin=subprocess.DEVNULL, stdout=self.log,
                                          stderr=self.log)

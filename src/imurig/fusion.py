@@ -78,6 +78,13 @@ def _vqf():
 # time base
 
 
+#: Largest sample grid the filter runs on, as a multiple of the samples plus a constant:
+#: dropped samples and pauses of a few minutes fit, a gap of days (or a broken time stamp)
+#: is refused instead of allocating a grid over it.
+MAX_GRID_FACTOR = 4
+MAX_GRID_EXTRA = 1_000_000
+
+
 @dataclass(frozen=True)
 class TimeBase:
     """How a recording's timestamps are sampled: ``period`` (s), whether they lie on a
@@ -105,8 +112,19 @@ def time_base(times, *, source=None) -> TimeBase:
     dev = float(np.max(np.abs(t - (t[0] + mean * np.arange(n)))))
     if dev <= 0.5 * mean:
         return TimeBase(period=float(mean), uniform=True, grid=t, max_deviation=dev)
-    period = float(np.median(np.diff(t)))
-    k = int(np.floor((t[-1] - t[0]) / period + 1e-9))
+    dt = np.diff(t)
+    period = float(np.median(dt))
+    k = int(min(np.floor((t[-1] - t[0]) / period + 1e-9), 2 ** 62))
+    if k + 1 > MAX_GRID_FACTOR * n + MAX_GRID_EXTRA:
+        # a long gap would make the filter run over (and allocate) a grid mostly of nothing
+        i = int(np.argmax(dt))
+        raise ImuRigError(f"the samples jump from t = {t[i]:.6g} s to {t[i + 1]:.6g} s "
+                          f"(a gap of {dt[i]:.6g} s after sample {i}): fusing across it at "
+                          f"{1 / period:.6g} Hz would run the filter over {k + 1} samples "
+                          f"for {n} recorded", file=source,
+                          expected=f"gaps that add at most {MAX_GRID_EXTRA} samples or "
+                                   f"{MAX_GRID_FACTOR - 1}x the recording",
+                          fix="split the recording at the gap and fuse each part")
     grid = t[0] + period * np.arange(k + 1)
     return TimeBase(period=period, uniform=False, grid=grid, max_deviation=dev)
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import ImuRigError
+from ..io.atomic import atomic_path
 
 CHROMIUM_ENV = "IMURIG_CHROMIUM"
 CHROMIUM_NAMES = ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable")
@@ -327,14 +328,14 @@ def render(site_url: str, spec: RenderSpec, *, chromium: str | None = None,
             if log and len(frames) > 1 and (k + 1) % 50 == 0:
                 log(f"  {k + 1}/{len(frames)} frames")
         errors = browser.console_errors()
-    out.parent.mkdir(parents=True, exist_ok=True)
     fps = spec.fps or (20.0 if ext == ".gif" else 30.0)
-    if writer == "png":
-        out.write_bytes(shots[0])
-    elif writer == "pillow":
-        _gif_pillow(shots, out, fps)
-    else:
-        _ffmpeg(shots, out, fps)
+    with atomic_path(out) as part:  # a temporary name ending in out's own: same format
+        if writer == "png":
+            part.write_bytes(shots[0])
+        elif writer == "pillow":
+            _gif_pillow(shots, part, fps)
+        else:
+            _ffmpeg(shots, part, fps, out)
     return {"output": str(out), "frames": frames, "size": [w, h], "writer": writer,
             "console_errors": errors}
 
@@ -353,7 +354,7 @@ def _gif_pillow(shots: list[bytes], out: Path, fps: float) -> None:
                 loop=0, optimize=False, disposal=1)
 
 
-def _ffmpeg(shots: list[bytes], out: Path, fps: float) -> None:
+def _ffmpeg(shots: list[bytes], out: Path, fps: float, shown: Path) -> None:
     with tempfile.TemporaryDirectory(prefix="imurig-render-") as tmp:
         for i, s in enumerate(shots):
             Path(tmp, f"f{i:05d}.png").write_bytes(s)
@@ -368,7 +369,7 @@ def _ffmpeg(shots: list[bytes], out: Path, fps: float) -> None:
         r = subprocess.run(["ffmpeg", "-y", "-loglevel", "error", *args, str(out)],
                            capture_output=True, text=True)
         if r.returncode != 0:
-            raise ImuRigError(f"ffmpeg failed writing {out.name}: {r.stderr.strip()[-400:]}",
+            raise ImuRigError(f"ffmpeg failed: {r.stderr.strip()[-400:]}", file=shown,
                               fix="check the ffmpeg installation (it needs libx264 for .mp4)")
 
 

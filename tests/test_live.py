@@ -303,13 +303,15 @@ def test_http_post_captures_the_tpose(scene):
     try:
         line = proc.stderr.readline()
         control = re.search(r"control (http://\S+)", line).group(1)
+        token = re.search(r"token (\S+)\)", line).group(1)
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for i in range(20):  # no T-pose yet: nothing goes out
             send_json(sock, port, rec.times[i], rec.sensors, rec.q_GS[i])
             time.sleep(0.005)
         time.sleep(0.3)
         assert not vmc.frames
-        req = urllib.request.Request(control + "/tpose", method="POST")
+        req = urllib.request.Request(control + "/tpose", method="POST",
+                                     headers={"X-Imurig-Token": token})
         assert urllib.request.urlopen(req, timeout=5).status == 202
         for i in range(20, 40):
             send_json(sock, port, rec.times[i], rec.sensors, rec.q_GS[i])

@@ -178,8 +178,9 @@ def test_http_squat_and_reset_and_refusals(scenario):
 
     def post(path):
         try:
-            r = urllib.request.urlopen(urllib.request.Request(control.url + path,
-                                                              method="POST"), timeout=5)
+            r = urllib.request.urlopen(urllib.request.Request(
+                control.url + path, method="POST", headers={"X-Imurig-Token": control.token}),
+                timeout=5)
             return r.status, r.read().decode()
         except urllib.error.HTTPError as e:
             return e.code, e.read().decode()
@@ -325,7 +326,8 @@ def test_cli_squat_over_http_and_bad_mode(scenario, tmp_path):
         for i in range(N_T, SQ_LAST + 1):
             send(i)
         time.sleep(0.2)
-        req = urllib.request.Request(control + "/squat", method="POST")
+        req = urllib.request.Request(control + "/squat", method="POST", data=b"{}",
+                                     headers={"Content-Type": "application/json"})
         assert urllib.request.urlopen(req, timeout=5).status == 202
         send(SQ_LAST, t=rec.times[SQ_LAST] + 0.5 / RATE)  # still squatting
         while "calibrated" not in status() and time.monotonic() < deadline:

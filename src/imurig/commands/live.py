@@ -11,6 +11,7 @@ from .raw_args import add_mag_flags, add_unit_flags, units_of
 EXAMPLE = """example:
   imurig live --source udp://127.0.0.1:9000 --map suit.toml --vmc 127.0.0.1:39539
   imurig live --source replay:walk.csv --rig character.glb --record session.csv
+  imurig live --source replay:walk.csv --view 8080 --ws-port 8081   # page on :8080
   imurig live --source osc://127.0.0.1:9001 --sensors hips,rightUpperArm --tpose still:2
   imurig live --source udp://127.0.0.1:9000 --sensors hips,rightUpperArm --frame enu \\
       --rate 100 --acc-unit g --gyr-unit deg/s --mag --vmc --record take1.csv
@@ -26,8 +27,9 @@ are fused live with the causal VQF filter into the --frame earth frame; --rate i
 required (it is not estimated; a rate the packets' time stamps contradict by more than
 10 % stops the session), units as --acc-unit/--gyr-unit/--mag-unit (default m/s2, rad/s,
 uT), --mag/--no-mag as in imurig fuse. --record keeps the fused orientations.
-Type t + Enter in the terminal, or POST /tpose to the control URL printed at start, to
-capture the T-pose (see docs/live.md).
+Type t + Enter in the terminal, or POST /tpose to the control URL printed at start with the
+session's token (curl -X POST -H 'X-Imurig-Token: TOKEN' URL/tpose), to capture the T-pose
+(docs/live.md; its "Security" section says who may use the local ports).
 6-axis sensors (--no-mag, or sensors without a magnetometer) each have their own heading
 zero; --squat adds the two-pose heading procedure: after the T-pose, squat (knees forward,
 hips back, arms out in the T, heels up) and hold, then s + Enter, POST /squat, OSC
@@ -61,12 +63,16 @@ def register(sub) -> None:
     p.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", metavar="HOST:PORT",
                    help="send VMC (default 127.0.0.1:39539)")
     p.add_argument("--view", nargs="?", const=0, type=int, metavar="PORT",
-                   help="stream frames to the browser viewer over a WebSocket")
+                   help="serve the live viewer page on 127.0.0.1:PORT (default: a free port) "
+                        "and stream the frames to it, e.g. --view 8080")
+    p.add_argument("--ws-port", type=int, default=0, metavar="PORT",
+                   help="with --view: the port of the frames' WebSocket (default: a free "
+                        "one), e.g. --ws-port 8081")
     p.add_argument("--record", metavar="OUT", help="append every sample (and mapped frame)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--control-port", type=int, default=0, metavar="PORT",
-                   help="HTTP control on 127.0.0.1 (POST /tpose, /squat, /reset, GET /status; "
-                        "default: free)")
+                   help="HTTP control on 127.0.0.1 (POST /tpose, /squat, /reset with the "
+                        "printed token, GET /status; default: a free port), e.g. 8770")
     p.add_argument("--host", action="store_true",
                    help="allow listening on a non-loopback address given in --source")
     raw = p.add_argument_group("raw input (accelerometer/gyroscope[/magnetometer] packets, "
@@ -108,13 +114,15 @@ def _bones(args, source):
     return bones, frame or "xsens-nwu"
 
 
-def start_viewer(session, rig_spec: str | None, tmp: str):
-    """Serve the viewer page for the session's rig, driven by its WebSocket stream."""
+def start_viewer(session, rig_spec: str | None, tmp: str, port: int = 0):
+    """Serve the viewer page for the session's rig on ``port``, driven by its WebSocket
+    stream, which then accepts the page's origin."""
     from pathlib import Path
 
     import numpy as np
 
     from ..animation import Animation
+    from ..loopback import loopback_origins
     from ..viewer.scene import SceneOptions, build_scene
     from ..viewer.server import Site, ViewerServer, find_three
 
@@ -129,7 +137,9 @@ def start_viewer(session, rig_spec: str | None, tmp: str):
     config["live"] = {"ws": session.ws.url}
     site.connect.append(session.ws.url)
     site.set_config(config)
-    return ViewerServer(site).start()
+    viewer = ViewerServer(site, port=port, flag="--view").start()
+    session.ws.origins |= loopback_origins(viewer.port)
+    return viewer
 
 
 def _seconds(mode: str, flag: str) -> float | None:
@@ -151,11 +161,16 @@ def _seconds(mode: str, flag: str) -> float | None:
 def run(args) -> int:
     import tempfile
 
+    from ..live.control import ControlServer
     from ..live.session import Session
     from ..live.sinks import VMC_PORT, parse_hostport
     from ..live.sources import open_source
+    from ..loopback import check_port, loopback_origins
     from ..rigs import load_rig
 
+    for flag, port in (("--control-port", args.control_port), ("--view", args.view or 0),
+                       ("--ws-port", args.ws_port)):
+        check_port(port, flag)  # before anything opens: a bad value costs nothing
     units = units_of(args)
     source = open_source(args.source, host_allowed=args.host, sensor_map=args.map,
                          mag=args.mag, units=units, rate=args.rate)
@@ -177,38 +192,44 @@ def run(args) -> int:
     session = Session(source, bones, frame, rig=rig,
                       heading=heading,
                       vmc=parse_hostport(args.vmc, VMC_PORT) if args.vmc else None,
-                      view_port=args.view, record=args.record, still_seconds=still,
+                      view_port=None if args.view is None else args.ws_port,
+                      record=args.record, still_seconds=still,
                       tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag,
                       squat=bool(args.squat), squat_still=squat_still)
-    viewer = None
+    viewer = control = None
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
-    if session.ws is not None:
-        viewer = start_viewer(session, args.rig, tmp.name)
-    from ..live.control import ControlServer
+    try:  # a port in use (--view, --control-port) closes what was opened before it
+        if session.ws is not None:
+            viewer = start_viewer(session, args.rig, tmp.name, args.view)
+        control = ControlServer(session, args.control_port,
+                                origins=loopback_origins(viewer.port) if viewer else ())
+        where = getattr(source, "address", None)
+        print(f"imurig live: {args.source}"
+              + (f" listening on {where[0]}:{where[1]}" if where else "")
+              + (f"; VMC to {session.vmc.address[0]}:{session.vmc.address[1]}"
+                 if session.vmc else "")
+              + (f"; viewer {viewer.url}" if viewer else "")
+              + (f"; recording to {args.record}" if args.record else "")
+              + f"; control {control.url} (POST /tpose"
+              + (", /squat, /reset" if session.heading6 else "")
+              + f"; token {control.token})", file=sys.stderr)
+        if sys.stdin is not None and sys.stdin.isatty():
+            actions = {"t": session.request_tpose, "s": session.request_squat,
+                       "r": session.request_reset}
 
-    control = ControlServer(session, args.control_port)
-    where = getattr(source, "address", None)
-    print(f"imurig live: {args.source}" + (f" listening on {where[0]}:{where[1]}" if where else "")
-          + (f"; VMC to {session.vmc.address[0]}:{session.vmc.address[1]}" if session.vmc else "")
-          + (f"; viewer {viewer.url}" if viewer else "")
-          + (f"; recording to {args.record}" if args.record else "")
-          + f"; control {control.url} (POST /tpose"
-          + (", /squat, /reset" if session.heading6 else "") + ")", file=sys.stderr)
-    if sys.stdin is not None and sys.stdin.isatty():
-        actions = {"t": session.request_tpose, "s": session.request_squat,
-                   "r": session.request_reset}
-
-        def keys():
-            for line in sys.stdin:
-                act = actions.get(line.strip().lower())
-                if act is not None:
-                    act()  # a refused squat or reset says why on the terminal
-        threading.Thread(target=keys, daemon=True).start()
-    try:
+            def keys():
+                for line in sys.stdin:
+                    act = actions.get(line.strip().lower())
+                    if act is not None:
+                        act()  # a refused squat or reset says why on the terminal
+            threading.Thread(target=keys, daemon=True).start()
         session.run(duration=args.duration)
     finally:
-        control.close()
+        if control is not None:
+            control.close()
         if viewer is not None:
             viewer.close()
+        if session.ws is not None:
+            session.ws.close()  # when run() was never reached; closing twice is harmless
         tmp.cleanup()
     return 0

@@ -47,7 +47,8 @@ def register(sub) -> None:
     v = sub.add_parser("view", help="see the animation on the character in a browser",
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
     add_scene_arguments(v)
-    v.add_argument("--port", type=int, default=0, help="port on 127.0.0.1 (default: a free one)")
+    v.add_argument("--port", type=int, default=0,
+                   help="port on 127.0.0.1 (default: a free one), e.g. --port 8080")
     v.add_argument("--no-browser", action="store_true", help="print the URL, open no browser")
     v.add_argument("--duration", type=float, metavar="SECONDS",
                    help="stop serving after this many seconds (default: until Ctrl+C)")
@@ -65,17 +66,14 @@ def scene_options(args):
 
 
 def run(args) -> int:
-    from ..errors import ImuRigError
+    from ..loopback import check_port
     from ..viewer.scene import build_scene
     from ..viewer.server import Site, ViewerServer, find_three
 
+    check_port(args.port, "--port")  # before the scene is built
     site = Site(find_three())
     build_scene(site, args.files, scene_options(args))
-    try:
-        server = ViewerServer(site, port=args.port)
-    except OSError as e:
-        raise ImuRigError(f"cannot listen on 127.0.0.1:{args.port}: {e.strerror or e}",
-                          fix="choose another --port, or leave it out for a free one") from None
+    server = ViewerServer(site, port=args.port, flag="--port")
     print(f"imurig viewer: {server.url}  (Ctrl+C to stop)", flush=True)
     if not args.no_browser:
         import webbrowser

@@ -18,6 +18,7 @@ import threading
 import numpy as np
 
 from ..errors import ImuRigError
+from ..loopback import check_port, host_ok, listen_error, origin_ok
 from ..rigs import builtin_rig
 from ..skeleton import Skeleton
 
@@ -97,16 +98,31 @@ class VmcSink:
 
 class WebSocketSink:
     """Broadcasts ``{"t": s, "bones": {joint name: [x, y, z, w]}}`` (local rotations of the
-    session's rig, glTF order) to every connected browser; a slow client is skipped."""
+    session's rig, glTF order) to every connected browser; a slow client is skipped.
 
-    def __init__(self, names: list[str], host: str = "127.0.0.1", port: int = 0):
+    Only loopback may connect: the opening handshake needs ``Host`` = a loopback name with this
+    port and no ``Origin`` (a non-browser client) or one of :attr:`origins` (the live viewer
+    page's, added once it is served); a foreign or ``null`` Origin is answered 403, so no web
+    page elsewhere can read the motion stream."""
+
+    def __init__(self, names: list[str], host: str = "127.0.0.1", port: int = 0,
+                 flag: str = "--ws-port"):
         import websockets.asyncio.server as ws_server
 
+        check_port(port, flag)
         self.names = names
         self.clients: set = set()
+        self.origins: set[str] = set()
         self.last: str | None = None  # sent to a viewer as soon as it connects
         self.loop = asyncio.new_event_loop()
         ready = threading.Event()
+        failed: list[OSError] = []
+
+        def guard(conn, request):
+            if host_ok(request.headers.get_all("Host"), self.port) and \
+                    origin_ok(request.headers.get_all("Origin"), self.origins):
+                return None
+            return conn.respond(403, "forbidden: only 127.0.0.1 and the live viewer page\n")
 
         async def handler(conn):
             if self.last is not None:
@@ -118,7 +134,13 @@ class WebSocketSink:
                 self.clients.discard(conn)
 
         async def main():
-            self.server = await ws_server.serve(handler, host, port)
+            try:
+                self.server = await ws_server.serve(handler, host, port, process_request=guard,
+                                                    max_size=4096, open_timeout=10)
+            except OSError as e:
+                failed.append(e)
+                ready.set()
+                return
             self.port = self.server.sockets[0].getsockname()[1]
             ready.set()
             await self.server.wait_closed()
@@ -126,7 +148,10 @@ class WebSocketSink:
         self.thread = threading.Thread(target=self.loop.run_until_complete, args=(main(),),
                                        daemon=True)
         self.thread.start()
-        ready.wait(5)
+        ready.wait(30)
+        if failed:
+            self.thread.join(timeout=5)
+            raise listen_error(port, flag, failed[0])
         self.url = f"ws://{host}:{self.port}"
 
     def send(self, t: float, local: np.ndarray) -> None:

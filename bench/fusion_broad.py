@@ -80,8 +80,7 @@ def broad_trial(path: Path) -> dict:
 def heading_drift(q, q_ref, mask, Ts) -> float:
     """Slope (°/min) of the signed heading error over the ``mask`` samples (least squares)."""
     e = Q.mul(q, Q.conj(q_ref))
-    h = np.rad2deg(2 * np.arctan2(e[:, 3], e[:, 0]))
-    h = (h + 180) % 360 - 180
+    h = np.rad2deg(Q.twist_angle(e, np.array([0.0, 0.0, 1.0])))
     ok = mask & np.isfinite(h)
     t = np.arange(len(h))[ok] * Ts / 60.0
     return float(np.polyfit(t, h[ok], 1)[0])

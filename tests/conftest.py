@@ -1,21 +1,80 @@
-"""Shared test helpers: where ../shared is, and seeded random rotations."""
+"""Shared test helpers: where ../shared is (and how many tests it skipped), the command line
+in a subprocess, seeds, optional dependencies, and the frames' axes written by hand."""
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import subprocess
+import sys
+import zlib
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+#: ../shared, the third-party assets and real data; IMURIG_SHARED points elsewhere (a test of
+#: the skip count points it at a folder that does not exist)
+SHARED = Path(os.environ.get("IMURIG_SHARED", REPO.parent / "shared"))
+#: every skip for a missing asset says this, so that the summary can count them
+ASSETS_REASON = "tests read third-party assets from ../shared"
+
+
+def missing_assets(path: Path):
+    """Skip the test: ``path`` (under ../shared) is not there."""
+    pytest.skip(f"{path} not present ({ASSETS_REASON})")
 
 
 def shared(*parts: str) -> Path:
     """Path inside ../shared, or skip the test with the reason when it is not there."""
     p = SHARED.joinpath(*parts)
     if not p.exists():
-        pytest.skip(f"{p} not present (tests read third-party assets from ../shared)")
+        missing_assets(p)
     return p
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "needs_assets(*parts): the test reads ../shared/PARTS "
+                                       "(default ../shared itself) and is skipped without it")
+
+
+def pytest_runtest_setup(item):
+    for mark in item.iter_markers("needs_assets"):
+        shared(*mark.args)
+
+
+def pytest_terminal_summary(terminalreporter):
+    """Say how many tests did not run for want of ../shared: a green run without the assets
+    tests far less than one with them."""
+    skipped = terminalreporter.stats.get("skipped", [])
+    n = sum(1 for r in skipped
+            if isinstance(r.longrepr, tuple) and ASSETS_REASON in str(r.longrepr[-1]))
+    if n:
+        terminalreporter.write_line(f"needs_assets: {n} test(s) skipped, {SHARED} not present "
+                                    "(the third-party assets and real data)", yellow=True)
+
+
+def seed(*key) -> int:
+    """A deterministic seed from any printable key (``hash()`` of a str changes per run)."""
+    return zlib.crc32(repr(key).encode())
+
+
+def needs(module: str):
+    """A skip mark for tests of an optional dependency that is not installed."""
+    return pytest.mark.skipif(importlib.util.find_spec(module) is None,
+                              reason=f"optional dependency {module} not installed")
+
+
+def imurig_cli(*args, cwd=None, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
+    """``python -m imurig ARGS`` as a user runs it: exit code and text output captured."""
+    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)], cwd=cwd,
+                          capture_output=True, text=True, timeout=timeout, **kw)
+
+
+@pytest.fixture(scope="session")
+def run_cli():
+    """:func:`imurig_cli`: ``run_cli("info", path)`` -> CompletedProcess."""
+    return imurig_cli
 
 
 # Rows: the frame's x, y, z axes in the reference frame (x forward/north, y left/west, z up),

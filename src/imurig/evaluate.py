@@ -127,9 +127,8 @@ class Evaluation:
 
 
 def _yaw_deg(q) -> float:
-    """Twist of ``q`` about R's up (z), degrees in (-180, 180]."""
-    q = Q.positive_w(np.asarray(q, float))
-    return float(np.rad2deg(2.0 * np.arctan2(q[3], q[0])))
+    """Twist of ``q`` about R's up (z), degrees in [-180, 180)."""
+    return float(np.rad2deg(Q.twist_angle(q, np.array([0.0, 0.0, 1.0]))))
 
 
 def _kabsch(Bm: np.ndarray, mode: str) -> np.ndarray:

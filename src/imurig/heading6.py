@@ -78,8 +78,10 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from . import vec as V
 from .errors import MappingError
 from .recording import Recording
+from .window import indices as window_indices
 
 #: The squat (module docstring): +1 rotation about the performer's left axis, -1 about the
 #: right axis, None no rotation to speak of.
@@ -98,47 +100,12 @@ MIN_ROTATION_DEG = 15.0
 
 
 # --------------------------------------------------------------------------------------------
-# yaw algebra
+# yaw algebra: in :mod:`imurig.quat` and :mod:`imurig.vec`, named here for the procedure's API
 
-
-def yaw_quat(up, psi) -> np.ndarray:
-    """``Z(ψ)`` (..., 4): rotations by ``psi`` (radians, (...)) about the unit ``up`` (3,)."""
-    psi = np.asarray(psi, float)
-    return Q.from_axis_angle(np.broadcast_to(np.asarray(up, float), psi.shape + (3,)), psi)
-
-
-def twist_angle(q, up) -> np.ndarray:
-    """Angle (radians, in (-π, π]) of the twist of ``q`` (..., 4) about ``up`` (3,): the yaw
-    ``ψ`` maximising ``|⟨Z(ψ), q⟩|``, i.e. the least-squares heading part of ``q``."""
-    q = Q.asquat(q)
-    a = 2.0 * np.arctan2(q[..., 1:] @ np.asarray(up, float), q[..., 0])
-    return _wrap(a)
-
-
-def best_yaw(q, up) -> float:
-    """The yaw ``ψ`` (radians) maximising ``Σ ⟨Z(ψ), q_i⟩²`` over samples ``q`` (n, 4): the
-    principal eigenvector ``(c, s)`` of ``Σ [w_i, v_i·up]ᵀ [w_i, v_i·up]``, ``ψ = 2 atan2(s, c)``
-    (closed form, sign-invariant)."""
-    q = Q.asquat(q)
-    p = np.stack((q[:, 0], q[:, 1:] @ np.asarray(up, float)), axis=-1)
-    _, vec = np.linalg.eigh(p.T @ p)
-    c, s = vec[:, -1]
-    return float(_wrap(2.0 * np.arctan2(s, c)))
-
-
-def yaw_onto(q, reference, up) -> tuple[float, float, np.ndarray]:
-    """The yaw ``ψ`` about ``up`` that best turns ``reference`` (4,) onto the samples ``q``
-    (n, 4) of one sensor: :func:`best_yaw` of ``A = q ⊗ reference*`` (= ``Z(ψ) ⊗ tilt``).
-    Returns ``ψ`` (radians), the tilt left (radians, the angle of ``Z(ψ)* ⊗ mean(A)``: the
-    pose mismatch) and each sample's own twist angle (n,)."""
-    A = Q.mul(q, Q.conj(reference)[None])
-    psi = best_yaw(A, up)
-    tilt = float(Q.angle(Q.mul(Q.conj(yaw_quat(up, psi)), Q.mean(A, axis=0))))
-    return psi, tilt, twist_angle(A, up)
-
-
-def _wrap(a):
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+yaw_quat = Q.yaw_about
+twist_angle = Q.twist_angle
+best_yaw = Q.best_yaw
+yaw_onto = Q.yaw_onto
 
 
 def _circ_std(a) -> float:
@@ -148,11 +115,6 @@ def _circ_std(a) -> float:
         return 0.0
     R = np.abs(np.mean(np.exp(1j * a)))
     return float(np.sqrt(max(-2.0 * np.log(max(R, 1e-300)), 0.0)))
-
-
-def _signed_angle(a, b, up) -> np.ndarray:
-    """Signed angle about ``up`` from vectors ``a`` to ``b`` (..., 3)."""
-    return np.arctan2(np.cross(a, b) @ up, np.sum(a * b, axis=-1))
 
 
 # --------------------------------------------------------------------------------------------
@@ -207,7 +169,7 @@ class HeadingOffsets:
             return self.yaw[k]
         if blend == "linear":
             y = np.unwrap(self.yaw, axis=0)
-            return _wrap(np.stack([np.interp(t, self.times, y[:, s])
+            return Q.wrap_angle(np.stack([np.interp(t, self.times, y[:, s])
                                    for s in range(y.shape[1])], axis=-1))
         raise MappingError(f"unknown blend {blend!r}", expected="step or linear",
                            fix="use blend='step' (live) or 'linear' (files)")
@@ -244,13 +206,6 @@ class HeadingOffsets:
                              + (f"{np.rad2deg(sig):9.2f}" if np.isfinite(sig) else "        -")
                              + f"  {note}")
         return "\n".join(lines)
-
-
-def _window(times: np.ndarray, spec, what: str) -> np.ndarray:
-    """Indices of a time (nearest sample) or a window ``(t0, t1)`` / ``"t0:t1"``."""
-    from .mapping import time_window
-
-    return time_window(times, spec, what)
 
 
 def _window_quats(rec: Recording, win: np.ndarray, what: str):
@@ -297,8 +252,8 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
     bones = dict(rec.bones if bones is None else bones)
     F = fr.get(rec.frame)
     up, left = F.up, F.left
-    w1 = _window(rec.times, tpose, "T-pose")
-    w2 = _window(rec.times, second, "second-pose")
+    w1 = window_indices(rec.times, tpose, "T-pose")
+    w2 = window_indices(rec.times, second, "second-pose")
     s1, m1 = _window_quats(rec, w1, "T-pose")
     s2, m2 = _window_quats(rec, w2, "second-pose")
     S = len(rec.sensors)
@@ -307,7 +262,7 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
     observed = np.zeros(S, bool)
     details: dict[str, dict] = {}
     r = Q.to_rotvec(Q.mul(m2, Q.conj(m1)))                     # (S, 3) measured axis × angle
-    h = r - (r @ up)[:, None] * up
+    h = V.horizontal(r, up)
     hmag = np.linalg.norm(h, axis=-1)
     for j, s in enumerate(rec.sensors):
         b = bones.get(s)
@@ -323,11 +278,11 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
                            f"(< {min_rotation_deg:g}°)")
             continue
         e = sign * left
-        yaw[j] = _signed_angle(e, h[j], up)
+        yaw[j] = V.signed_angle(e, h[j], up)
         # per-sample estimates over the second window, each against the T-pose mean
         rj = Q.to_rotvec(Q.mul(s2[j], Q.conj(m1[j])[None]))
-        hj = rj - (rj @ up)[:, None] * up
-        psi_j = _signed_angle(np.broadcast_to(e, hj.shape), hj, up)
+        hj = V.horizontal(rj, up)
+        psi_j = V.signed_angle(np.broadcast_to(e, hj.shape), hj, up)
         sig2 = _circ_std(psi_j - yaw[j])
         sig1 = float(np.sqrt(np.mean(Q.angle(Q.mul(s1[j], Q.conj(m1[j])[None])) ** 2)))
         sigma[j] = np.hypot(sig2, sig1 / hmag[j])
@@ -355,7 +310,7 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
                                "heading", file=rec.source,
                                fix="check the second-pose window and the sensor-to-bone "
                                    "map; squat deeper (see docs/fusion.md)")
-    ref = Q.mul(Q.conj(yaw_quat(up, yaw)), m1)
+    ref = Q.mul(Q.conj(Q.yaw_about(up, yaw)), m1)
     return HeadingOffsets(sensors=list(rec.sensors), frame=F.name,
                           times=np.array([float(rec.times[w1[0]])]), yaw=yaw[None],
                           sigma=sigma[None], observed=observed[None], reference=ref,
@@ -371,7 +326,7 @@ def reset_yaw(rec: Recording, offsets: HeadingOffsets, window) -> HeadingOffsets
         raise MappingError("the offsets were estimated on other sensors or another frame",
                            file=rec.source, fix="reset with the recording they came from")
     up = F.up
-    win = _window(rec.times, window, "reset")
+    win = window_indices(rec.times, window, "reset")
     q = rec.q_GS[win]
     ok = np.all(np.isfinite(q), axis=-1)
     last = offsets.yaw[-1].copy()
@@ -382,11 +337,11 @@ def reset_yaw(rec: Recording, offsets: HeadingOffsets, window) -> HeadingOffsets
         if qs.shape[0] == 0:
             details[s] = {"reason": "no valid sample in the reset window: offset kept"}
             continue
-        yaw[j], mismatch, per = yaw_onto(qs, offsets.reference[j], up)
+        yaw[j], mismatch, per = Q.yaw_onto(qs, offsets.reference[j], up)
         sigma[j] = _circ_std(per - yaw[j])
         obs[j] = True
         details[s] = {"pose_mismatch_deg": round(float(np.rad2deg(mismatch)), 3),
-                      "change_deg": round(float(np.rad2deg(_wrap(yaw[j] - last[j]))), 3)}
+                      "change_deg": round(float(np.rad2deg(Q.wrap_angle(yaw[j] - last[j]))), 3)}
     one = HeadingOffsets(sensors=offsets.sensors, frame=offsets.frame,
                          times=np.array([float(rec.times[win[0]])]), yaw=yaw[None],
                          sigma=sigma[None], observed=obs[None], reference=offsets.reference,
@@ -411,7 +366,7 @@ def apply_offsets(rec: Recording, offsets: HeadingOffsets, *, blend: str = "step
         raise MappingError(f"offsets in frame {offsets.frame}, recording in {rec.frame}",
                            file=rec.source, fix="estimate the offsets on this recording")
     psi = offsets.yaw_at(rec.times, blend)[:, cols]
-    q = Q.mul(Q.conj(yaw_quat(F.up, psi)), rec.q_GS)
+    q = Q.mul(Q.conj(Q.yaw_about(F.up, psi)), rec.q_GS)
     meta = dict(rec.meta)
     meta["heading6"] = offsets.summary()
     meta["heading6"]["blend"] = blend

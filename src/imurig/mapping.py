@@ -37,9 +37,10 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from . import vec as V
+from . import window
 from .animation import Animation
 from .errors import MappingError
-from .heading6 import yaw_onto, yaw_quat
 from .recording import Recording, resolve_bones
 from .skeleton import Skeleton
 
@@ -92,60 +93,6 @@ class Heading:
         return cls(bone=bone, sensor_axis=tuple(axis / np.linalg.norm(axis)))
 
 
-def _fill_missing(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Hold the last valid sample (the first valid one before any); returns (filled, held)."""
-    valid = np.all(np.isfinite(q), axis=-1)  # (N, S)
-    if valid.all():  # nothing to hold: no copy (hour-long recordings)
-        return q, ~valid
-    N = q.shape[0]
-    idx = np.where(valid, np.arange(N)[:, None], -1)
-    last = np.maximum.accumulate(idx, axis=0)
-    first = np.argmax(valid, axis=0)
-    src = np.where(last < 0, first[None, :], last)
-    filled = np.take_along_axis(q, src[..., None], axis=0)
-    return filled, ~valid
-
-
-def time_window(times: np.ndarray, spec, what: str = "T-pose") -> np.ndarray:
-    """Frame indices of a time (nearest sample) or a window ``(t0, t1)`` / ``"t0:t1"``."""
-    if isinstance(spec, str):
-        a, sep, b = spec.partition(":")
-        try:
-            spec = (float(a), float(b)) if sep else float(a)
-        except ValueError:
-            raise MappingError(f"cannot read the {what} time {spec!r}",
-                               expected="a time in seconds (1.5) or a window (0:2)",
-                               fix="write e.g. 0:1") from None
-    if np.ndim(spec) == 0:
-        return np.array([int(np.argmin(np.abs(times - float(spec))))])
-    t0, t1 = map(float, spec)
-    sel = np.nonzero((times >= t0) & (times <= t1))[0]
-    if sel.size == 0:
-        raise MappingError(f"no samples in the {what} window {t0}:{t1} s",
-                           expected=f"times between {times[0]:.3f} and {times[-1]:.3f} s",
-                           fix=f"choose the {what} window inside the recording")
-    return sel
-
-
-def _tpose_index(times: np.ndarray, tpose) -> np.ndarray:
-    """Frame indices of the T-pose window from None (first sample), a time or (t0, t1)."""
-    return np.array([0]) if tpose is None else time_window(times, tpose, "T-pose")
-
-
-def _reference(q, held, times, tpose, names, source):
-    """T-pose orientations ``q_GS(t0)`` (S, 4): one sample, or the mean of a window's valid
-    samples; returns them with the window's frame indices."""
-    win = _tpose_index(times, tpose)
-    if np.any(held[win].all(axis=0)):
-        bad = np.array(names)[held[win].all(axis=0)]
-        raise MappingError("no valid sample in the T-pose window for " + ", ".join(bad),
-                           file=source, fix="choose another --tpose time")
-    if win.size == 1:
-        return q[win[0]], win
-    return np.stack([Q.mean(q[win][~held[win][:, k], k], axis=0)
-                     for k in range(q.shape[1])]), win
-
-
 def align_headings(q0_GS: np.ndarray, q_GS: np.ndarray, up: np.ndarray, names=None,
                    source=None):
     """Turn each calibration orientation about ``up`` onto a recording's (module docstring).
@@ -163,8 +110,8 @@ def align_headings(q0_GS: np.ndarray, q_GS: np.ndarray, up: np.ndarray, names=No
             raise MappingError(f"sensor {names[k] if names else k} has no valid sample in "
                                "the alignment window", file=source,
                                fix="choose another --align window")
-        psi[k], tilt[k], _ = yaw_onto(qs, q0_GS[k], up)
-    return Q.mul(yaw_quat(up, psi), q0_GS), psi, tilt
+        psi[k], tilt[k], _ = Q.yaw_onto(qs, q0_GS[k], up)
+    return Q.mul(Q.yaw_about(up, psi), q0_GS), psi, tilt
 
 
 def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
@@ -188,7 +135,7 @@ def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
                     "in degrees with --heading DEG")
         s = sensor_bones.index(heading.bone)
         facing_G = Q.rotate(q0_GS[s], np.asarray(heading.sensor_axis))
-        horiz = facing_G - np.dot(facing_G, FG.up) * FG.up
+        horiz = V.horizontal(facing_G, FG.up)
         if np.linalg.norm(horiz) < 0.5:
             tilt = np.rad2deg(np.arccos(np.clip(np.linalg.norm(horiz), 0, 1)))
             raise MappingError(
@@ -198,19 +145,11 @@ def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
                 fix="name the axis that points forward, or give --heading DEG")
         facing_G = horiz / np.linalg.norm(horiz)
         how = f"{heading.bone} sensor axis {np.round(heading.sensor_axis, 3).tolist()}"
-    C = fr.matrix(W, G)
-    f_W = C @ facing_G
-    up = FW.up
-    f_W = f_W - np.dot(f_W, up) * up
-    tgt = forward_W - np.dot(forward_W, up) * up
-    f_W /= np.linalg.norm(f_W)
-    tgt /= np.linalg.norm(tgt)
-    # signed angle about up; cross product taken in W's components, so for a left-handed W the
-    # sign is consistent with quat.from_axis_angle applied to the same components
-    ang = np.arctan2(np.dot(np.cross(f_W, tgt), up), np.dot(f_W, tgt))
-    H = Q.from_axis_angle(up, ang)
-    az = np.rad2deg(np.arctan2(-np.dot(np.cross(FG.forward, facing_G), FG.up),
-                               np.dot(FG.forward, facing_G))) % 360
+    C_WG = fr.matrix(W, G)
+    # in W's components, so for a left-handed W the sign is the one from_axis_angle applies
+    H = Q.from_axis_angle(FW.up, V.yaw_between(C_WG @ facing_G, forward_W, FW.up))
+    # compass azimuth: clockwise seen from above
+    az = np.rad2deg(-V.signed_angle(FG.forward, facing_G, FG.up)) % 360
     return H, {"heading_from": how, "facing_azimuth_deg": round(float(az), 3),
                "character_forward": np.round(forward_W, 4).tolist()}
 
@@ -429,7 +368,7 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         bones.update(resolve_bones(recording.sensors, sensor_map))
     cols, joints, names, bone_list, report = assign_sensors(recording.sensors, bones, sk,
                                                             recording.source)
-    q, held = _fill_missing(recording.q_GS[:, cols])
+    q, held = window.fill_missing(recording.q_GS[:, cols])
     never = ~np.any(~held, axis=0)
     if np.any(never):
         raise MappingError("sensor(s) " + ", ".join(np.array(names)[never]) + " have no "
@@ -441,7 +380,8 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     elif isinstance(tpose, tuple) and tpose and isinstance(tpose[0], Recording):
         calib, tpose = tpose[0], tpose[1]
     if calib is recording:
-        q0, win = _reference(q, held, recording.times, tpose, names, recording.source)
+        q0, win = window.tpose_reference(q, ~held, recording.times, tpose, names,
+                                         recording.source)
     else:
         missing = [s for s in names if s not in calib.sensors]
         if missing:
@@ -450,11 +390,11 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
                                                       "same sensors")
         cq = calib.q_GS[:, [calib.sensors.index(s) for s in names]]
         cq = fr.convert_quat(cq, calib.frame, recording.frame)
-        cq, cheld = _fill_missing(cq)
-        q0, win = _reference(cq, cheld, calib.times, tpose, names, calib.source)
+        cq, cheld = window.fill_missing(cq)
+        q0, win = window.tpose_reference(cq, ~cheld, calib.times, tpose, names, calib.source)
         report["tpose_recording"] = calib.source
     if align is not None:
-        awin = time_window(recording.times, align, "alignment")
+        awin = window.indices(recording.times, align, "alignment")
         qa = np.where(held[awin][..., None], np.nan, q[awin])
         q0, psi, tilt = align_headings(q0, qa, fr.get(recording.frame).up, names,
                                        recording.source)

@@ -273,8 +273,43 @@ def mean(q, axis: int = 0, weights=None) -> np.ndarray:
 
 
 def yaw_about(axis_up, angle_rad) -> np.ndarray:
-    """Rotation by ``angle_rad`` about the unit ``axis_up`` (a heading change)."""
+    """``Z(ψ)`` (..., 4): rotations by ``angle_rad`` (radians, (...)) about the unit
+    ``axis_up`` (3,) (heading changes)."""
     return from_axis_angle(axis_up, angle_rad)
+
+
+def wrap_angle(a) -> np.ndarray:
+    """Angles (radians) into ``[-π, π)``."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def twist_angle(q, axis_up) -> np.ndarray:
+    """Angle (radians, in [-π, π)) of the twist of ``q`` (..., 4) about the unit ``axis_up``
+    (3,): the yaw ``ψ`` maximising ``|⟨Z(ψ), q⟩|``, i.e. the least-squares heading part."""
+    q = asquat(q)
+    return wrap_angle(2.0 * np.arctan2(q[..., 1:] @ np.asarray(axis_up, float), q[..., 0]))
+
+
+def best_yaw(q, axis_up) -> float:
+    """The yaw ``ψ`` (radians) maximising ``Σ ⟨Z(ψ), q_i⟩²`` over samples ``q`` (n, 4): the
+    principal eigenvector ``(c, s)`` of ``Σ [w_i, v_i·up]ᵀ [w_i, v_i·up]``, ``ψ = 2 atan2(s, c)``
+    (closed form, sign-invariant)."""
+    q = asquat(q)
+    p = np.stack((q[:, 0], q[:, 1:] @ np.asarray(axis_up, float)), axis=-1)
+    _, vec = np.linalg.eigh(p.T @ p)
+    c, s = vec[:, -1]
+    return float(wrap_angle(2.0 * np.arctan2(s, c)))
+
+
+def yaw_onto(q, reference, axis_up) -> tuple[float, float, np.ndarray]:
+    """The yaw ``ψ`` about ``axis_up`` that best turns ``reference`` (4,) onto the samples
+    ``q`` (n, 4) of one sensor: :func:`best_yaw` of ``A = q ⊗ reference*`` (= ``Z(ψ) ⊗ tilt``).
+    Returns ``ψ`` (radians), the tilt left (radians, the angle of ``Z(ψ)* ⊗ mean(A)``: the
+    pose mismatch) and each sample's own twist angle (n,)."""
+    A = mul(q, conj(reference)[None])
+    psi = best_yaw(A, axis_up)
+    tilt = float(angle(mul(conj(yaw_about(axis_up, psi)), mean(A, axis=0))))
+    return psi, tilt, twist_angle(A, axis_up)
 
 
 def between_vectors(a, b) -> np.ndarray:

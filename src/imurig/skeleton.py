@@ -18,6 +18,7 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from . import vec as V
 from .errors import RigError
 
 
@@ -165,7 +166,7 @@ class Skeleton:
                        ("leftShoulder", "rightShoulder")):
             if lb in self.humanoid and rb in self.humanoid:
                 d = pos[self.humanoid[lb]] - pos[self.humanoid[rb]]
-                d = d - np.dot(d, F.up) * F.up
+                d = V.horizontal(d, F.up)
                 if np.linalg.norm(d) > 1e-9:
                     left = d / np.linalg.norm(d)
                     break

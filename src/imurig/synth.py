@@ -48,6 +48,7 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from . import vec as V
 from .errors import ImuRigError
 from .recording import Recording
 
@@ -150,10 +151,7 @@ def expected_world_delta(truth_R: np.ndarray, frame: str, facing: np.ndarray) ->
     rig's facing."""
     F = fr.get(frame)
     D_W = fr.convert_quat_by(truth_R, F.C_FR)
-    f = facing - np.dot(facing, F.up) * F.up
-    f /= np.linalg.norm(f)
-    ang = np.arctan2(np.dot(np.cross(F.forward, f), F.up), np.dot(F.forward, f))
-    Y = Q.from_axis_angle(F.up, ang)
+    Y = Q.from_axis_angle(F.up, V.yaw_between(F.forward, facing, F.up))
     return Q.mul(Q.mul(Y, D_W), Q.conj(Y))
 
 
@@ -261,7 +259,8 @@ def facing_yaw(skeleton) -> np.ndarray:
     """``Y_f`` (4,) in R: the yaw about up taking R's forward (+x) onto the skeleton's own
     forward (:meth:`Skeleton.facing`, converted from its frame into R)."""
     f = fr.convert_vectors(skeleton.facing(), skeleton.frame, REFERENCE_FRAME)
-    return Q.from_axis_angle(np.array([0.0, 0.0, 1.0]), np.arctan2(f[1], f[0]))
+    up = np.array([0.0, 0.0, 1.0])
+    return Q.from_axis_angle(up, V.yaw_between(np.array([1.0, 0.0, 0.0]), f, up))
 
 
 def world_deltas(anim, bones, *, yaw=None) -> np.ndarray:

@@ -34,6 +34,7 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from . import vec as V
 from .skeleton import Skeleton
 
 #: A torso segment within this angle of up is taken as the character's natural posture.
@@ -70,12 +71,9 @@ def canonical_axes(sk: Skeleton, positions: np.ndarray) -> dict[str, np.ndarray]
 
 def _yaw_onto(d: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     """Rotation about ``up`` turning the horizontal part of ``d`` onto that of ``target``."""
-    dh = d - np.dot(d, up) * up
-    th = target - np.dot(target, up) * up
-    if np.linalg.norm(dh) < 1e-6 or np.linalg.norm(th) < 1e-6:
+    if min(np.linalg.norm(V.horizontal(d, up)), np.linalg.norm(V.horizontal(target, up))) < 1e-6:
         return Q.identity()
-    ang = np.arctan2(np.dot(np.cross(dh, th), up), np.dot(dh, th))
-    return Q.from_axis_angle(up, ang)
+    return Q.from_axis_angle(up, V.yaw_between(d, target, up))
 
 
 def tpose_world(sk: Skeleton, reference_local: np.ndarray | None = None

@@ -30,6 +30,7 @@ import numpy as np
 
 from . import frames as fr
 from . import quat as Q
+from . import vec as V
 from .errors import FormatError
 
 
@@ -253,10 +254,10 @@ def check_earth_frame(q_GS: np.ndarray, frame: str, sensor: str, *, file, meta: 
                            f"away from the {stated} frame {frame}'s up: the earth frame is "
                            "probably wrong (pass --frame)")
             continue
-        h = m - np.dot(m, F.up) * F.up
+        h = V.horizontal(m, F.up)
         if np.linalg.norm(h) <= 1e-6 * size:
             continue
-        ang = np.degrees(np.arctan2(np.dot(np.cross(F.forward, h), F.up), np.dot(F.forward, h)))
+        ang = np.degrees(V.signed_angle(F.forward, h, F.up))
         meta.setdefault("magnetic_north_deg", {})[sensor] = round(float(ang), 1)
         meta.setdefault("magnetic_frame", (frame, stated, str(file)))
 

@@ -240,13 +240,11 @@ def errors(q_est, q_ref, movement) -> dict:
 def heading_offset(q_est, q_ref, mask) -> float:
     """The constant yaw ``ψ`` (radians, about ENU up) with ``Z(ψ) ⊗ q_est ≈ q_ref`` over the
     samples in ``mask`` (N,) (NaN rows skipped): the twist about up of the mean of
-    ``q_ref ⊗ q_est*``, the least-squares yaw (:func:`imurig.heading6.twist_angle`). Used to
+    ``q_ref ⊗ q_est*``, the least-squares yaw (:func:`imurig.quat.twist_angle`). Used to
     give a 6-axis estimate the reference's heading zero."""
-    from ..heading6 import twist_angle
-
     d = Q.mul(Q.asquat(q_ref), Q.conj(Q.asquat(q_est)))
     sel = np.asarray(mask, bool) & np.all(np.isfinite(d), axis=-1)
     if not sel.any():
         raise ImuRigError("no sample to estimate the heading offset from",
                           fix="choose a window with reference samples")
-    return float(twist_angle(Q.mean(d[sel], axis=0), np.array([0.0, 0.0, 1.0])))
+    return float(Q.twist_angle(Q.mean(d[sel], axis=0), np.array([0.0, 0.0, 1.0])))

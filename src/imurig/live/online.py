@@ -19,7 +19,7 @@ import numpy as np
 from .. import frames as fr
 from .. import quat as Q
 from ..errors import MappingError
-from ..heading6 import HeadingOffsets, estimate_offsets, reset_yaw, yaw_quat
+from ..heading6 import HeadingOffsets, estimate_offsets, reset_yaw
 from ..mapping import DEFAULT_HEADING, Heading, Mapper, assign_sensors, heading_yaw
 from ..skeleton import Skeleton
 from .sources import CONTROL_IDS, TPOSE
@@ -161,7 +161,7 @@ class OnlineMapper:
             raise MappingError(f"{yaw.size} heading offsets for {len(self.sensors)} sensors",
                                fix="estimate the offsets on this session's sensors")
         self.yaw = yaw.copy()
-        self._unyaw = Q.conj(yaw_quat(self.up, yaw))
+        self._unyaw = Q.conj(Q.yaw_about(self.up, yaw))
         if q0_GS is None:
             return None
         return self._build(Q.normalize(np.array(q0_GS, np.float64)), Heading(degrees=0.0))

@@ -31,7 +31,9 @@ import numpy as np
 
 from .. import frames as fr
 from .. import quat as Q
+from .. import window
 from ..errors import FormatError, ImuRigError
+from ..mapping import DEFAULT_HEADING
 from .server import Site
 
 GLTF_EXT = (".glb", ".vrm", ".gltf")
@@ -47,7 +49,7 @@ class SceneOptions:
     recording: str | None = None      # sensor recording to draw as boxes
     sensor_map: str | None = None     # TOML map for the recording
     frame: str | None = None          # earth frame of the recording, if the file does not say
-    heading: str = "pelvis:+x"        # as `imurig retarget --heading`
+    heading: str = DEFAULT_HEADING    # as `imurig retarget --heading`
     tpose: str | None = None          # as `imurig retarget --tpose`
     errors: str | None = None         # `imurig evaluate --json` output
     layout: str = "side"
@@ -133,36 +135,6 @@ def _rig_info(sk) -> dict:
     }
 
 
-def _tpose_reference(rec, tpose) -> np.ndarray:
-    """``q_GS(t0)`` (S, 4) the way the mapper takes it: the first valid sample, the sample
-    nearest a time, or the rotation mean of the valid samples in a window ``t0:t1``."""
-    q, valid, t = rec.q_GS, rec.valid, rec.times
-    out = np.empty((len(rec.sensors), 4))
-    if tpose is None:
-        sel = None
-    else:
-        a, sep, b = str(tpose).partition(":")
-        try:
-            lo, hi = (float(a), float(b)) if sep else (float(a), None)
-        except ValueError:
-            raise ImuRigError(f"cannot read the T-pose time {tpose!r}",
-                              expected="a time in seconds (1.5) or a window (0:2)",
-                              fix="write e.g. --tpose 0:1") from None
-        sel = (t >= lo) & (t <= hi) if hi is not None else \
-            np.arange(t.size) == int(np.argmin(np.abs(t - lo)))
-    for s in range(len(rec.sensors)):
-        ok = valid[:, s] if sel is None else valid[:, s] & sel
-        if not ok.any():
-            ok = valid[:, s]
-        if not ok.any():
-            out[s] = Q.IDENTITY
-        elif sel is None or ok.sum() == 1:
-            out[s] = q[np.argmax(ok), s]
-        else:
-            out[s] = Q.mean(q[ok, s], axis=0)
-    return out
-
-
 def sensor_boxes(rec, sk, heading: str, tpose=None) -> list[dict]:
     """Per sensor on a bone of ``sk``: the bone, the joint to place the box towards and the
     box orientations ``q_WS(t) = H ⊗ C_WG ⊗ q_GS(t)`` (module docstring) as [x, y, z, w]
@@ -176,8 +148,11 @@ def sensor_boxes(rec, sk, heading: str, tpose=None) -> list[dict]:
     C = fr.matrix(sk.frame, rec.frame)
     if np.linalg.det(C) < 0:  # a left-handed world: boxes cannot be drawn as rotations in it
         return []
-    q0 = _tpose_reference(rec, tpose)
-    H, _ = heading_yaw(q0, bones, Heading.parse(heading), rec.frame, sk.frame, sk.facing())
+    # the T-pose the way the mapper takes it, so that the boxes ride on the retargeted bones
+    q0, _ = window.tpose_reference(rec.q_GS[:, on_rig], rec.valid[:, on_rig], rec.times,
+                                   tpose, [rec.sensors[i] for i in on_rig], rec.source)
+    H, _ = heading_yaw(q0, [bones[i] for i in on_rig], Heading.parse(heading), rec.frame,
+                       sk.frame, sk.facing())
     c = Q.from_matrix(C)
     q_WS = Q.mul(Q.mul(H, c)[None, None], rec.q_GS)  # (N, S, 4); NaN rows stay NaN
     out = []

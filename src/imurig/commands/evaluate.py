@@ -6,7 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
-from ..errors import ImuRigError
+from ..io.atomic import write_text
+from .outputs import check_output
 
 EXAMPLE = """example:
   imurig evaluate jacks.glb --truth truth.bvh --json err.json --plot err.png
@@ -56,14 +57,11 @@ def _bones(text):
 def run(args) -> int:
     from ..evaluate import evaluate, load_animation, plot_errors
 
-    for p in (args.json, args.plot):
-        if p and Path(p).resolve() in (Path(args.animation).resolve(),
-                                       Path(args.truth).resolve()):
-            raise ImuRigError(f"refusing to overwrite the input file {p}", file=p,
-                              fix="choose another output name")
-    if args.plot and Path(args.plot).suffix.lower() != ".png":
-        raise ImuRigError(f"cannot write {Path(args.plot).name}: the plot is a .png file",
-                          file=args.plot, fix="give --plot a name ending in .png")
+    inputs = [args.animation, args.truth, args.rig]
+    if args.json:
+        check_output(args.json, inputs, (".json",), option="--json")
+    if args.plot:
+        check_output(args.plot, inputs + [args.json], (".png",), option="--plot")
     try:
         which = int(args.animation_index)
     except ValueError:
@@ -78,7 +76,7 @@ def run(args) -> int:
     d = ev.to_dict()
     d["animation"], d["truth"] = str(args.animation), str(args.truth)
     if args.json:
-        Path(args.json).write_text(json.dumps(d, indent=2) + "\n", encoding="utf-8")
+        write_text(args.json, json.dumps(d, indent=2) + "\n")
     al = d["alignment"]
     print(f"{args.animation} against {args.truth}: {d['frames']} frames "
           f"({d['time_range_s'][0]:.3f}..{d['time_range_s'][1]:.3f} s), {len(ev.bones)} bones")

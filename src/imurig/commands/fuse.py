@@ -6,7 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from ..errors import ImuRigError
+from .outputs import check_output
 from .raw_args import (
     add_heading6_flags,
     add_mag_flags,
@@ -61,13 +61,7 @@ def run(args) -> int:
     from ..validate import captured
 
     out = Path(args.output)
-    if out.suffix.lower() != ".csv":
-        raise ImuRigError(f"cannot write {out.name}: the output is an orientation CSV",
-                          file=out, expected=".csv", fix="give -o a file name ending in .csv")
-    ins = {Path(p).resolve() for p in args.raw if Path(p).exists()}
-    if out.resolve() in ins:
-        raise ImuRigError(f"refusing to overwrite the input file {out}", file=out,
-                          fix="choose another output name with -o")
+    check_output(out, [*args.raw, args.map], (".csv",))
     check_heading6_args(args)
     with captured() as notes:
         raw = read_raw(args.raw if len(args.raw) > 1 else args.raw[0], acc_unit=args.acc_unit,
@@ -82,7 +76,7 @@ def run(args) -> int:
         rec, off = heading6_of(rec, args)
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
-    write_recording_csv(rec, out)
+    write_recording_csv(rec, out)  # atomic: the previous file survives a failed write
     f = rec.meta["fusion"]
     modes = ", ".join(f"{s} {m}" for s, m in f["mode"].items())
     print(f"{out}: {rec.n_frames} frames at {f['rate_hz']:.4g} Hz, {len(rec.sensors)} sensors "

@@ -60,11 +60,14 @@ def rig_info(spec: str, humanoid_map=None, rest: str = "auto") -> dict:
 
 def write_map(spec: str, out: str, humanoid_map=None, rest: str = "auto") -> str:
     """Write the rig's humanoid map as TOML to ``out``; returns the path."""
+    from ..io.atomic import write_text
     from ..rigs import humanoid_map_text, load_rig
+    from .outputs import check_output
 
+    check_output(out, [spec, humanoid_map], (".toml",), option="--write-humanoid-map")
     sk = load_rig(spec, require_humanoid=False, humanoid_map=humanoid_map, rest=rest,
                   normalise=False)
-    Path(out).write_text(humanoid_map_text(sk), encoding="utf-8")
+    write_text(out, humanoid_map_text(sk))
     return out
 
 

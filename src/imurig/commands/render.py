@@ -47,12 +47,12 @@ def run(args) -> int:
     from ..viewer.render import RenderSpec, parse_frames, parse_size, render
     from ..viewer.scene import build_scene
     from ..viewer.server import Site, ViewerServer, find_three
-    from .retarget import check_output
+    from .outputs import check_output
     from .view import scene_options
 
     out = Path(args.output)
     check_output(out, [*args.files, args.rig, args.recording, args.errors, args.map],
-                 allowed=(".png", ".gif", ".mp4"))
+                 (".png", ".gif", ".mp4"))
     spec = RenderSpec(output=out, size=parse_size(args.size), frames=parse_frames(args.frames),
                       camera=args.camera, fps=args.fps, azimuth=args.azimuth,
                       elevation=args.elevation, ui=args.ui)

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
+from .outputs import check_output
 from .raw_args import (
     add_heading6_flags,
     add_mag_flags,
@@ -29,6 +30,7 @@ pelvis:+x) or the subject's compass azimuth in degrees (0 = the earth frame's no
 Sensors without a magnetometer: --tpose plus --second-pose (a squat, docs/fusion.md) estimate
 every sensor's heading zero; the facing then comes from them (no --heading)."""
 BVH_ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
+OUTPUTS = (".bvh", ".glb", ".gltf", ".vrm", ".csv", ".fbx")
 
 
 def register(sub) -> None:
@@ -80,19 +82,12 @@ def register(sub) -> None:
                    help="GLB: keep the character's own normals of non-unit length and skin "
                         "weights not summing to 1 as they are (default: rescaled, as glTF "
                         "requires, with a warning; everything else is always kept)")
-    r.add_argument("-o", "--output", required=True, help="output .bvh, .glb, .csv or .fbx")
+    r.add_argument("--resample", type=float, metavar="HZ",
+                   help="write the motion on a uniform grid of HZ (slerp): for BVH, which has "
+                        "one frame time, when the recording's time stamps have gaps or jitter")
+    r.add_argument("-o", "--output", required=True,
+                   help="output .bvh, .glb, .csv or .fbx (a missing folder is created)")
     r.set_defaults(func=run)
-
-
-def check_output(out: Path, inputs, allowed=(".bvh", ".glb", ".csv", ".fbx")) -> None:
-    """Refuse to overwrite an input and refuse unknown output extensions."""
-    if out.resolve() in {Path(p).resolve() for p in inputs if p and Path(p).exists()}:
-        raise ImuRigError(f"refusing to overwrite the input file {out}", file=out,
-                          fix="choose another output name with -o")
-    if out.suffix.lower() not in allowed:
-        raise ImuRigError(f"cannot write {out.name}: unknown output format {out.suffix!r}",
-                          file=out, expected=" or ".join(allowed),
-                          fix="give -o a file name ending in " + " or ".join(allowed))
 
 
 def print_warnings(notes) -> None:
@@ -108,7 +103,11 @@ def run(args) -> int:
     from ..validate import captured
 
     out = Path(args.output)
-    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map])
+    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
+                 OUTPUTS)
+    if args.resample is not None and not (args.resample > 0 and args.resample < 1e5):
+        raise ImuRigError(f"--resample {args.resample:g} is not a usable rate",
+                          expected="a rate in Hz, 0 < RATE < 100000", fix="give --resample 60")
     check_heading6_args(args, tpose_alone=True)
     if args.second_pose and (args.calibration or args.heading is not None):
         raise ImuRigError("--second-pose estimates every sensor's heading from this recording's "
@@ -136,6 +135,8 @@ def run(args) -> int:
     anim = retarget(rec, rig, tpose=tpose, heading=heading,
                     target_frame=args.target_frame, interpolate=args.interpolate,
                     align=args.align)
+    if args.resample is not None:
+        anim = anim.resample(args.resample)
     if out.suffix.lower() == ".fbx":
         from ..io.fbx import write_fbx
 

@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
+from .outputs import check_output
 
 EXAMPLE = """example:
   imurig synth cmu_13_29_jumpingjacks.bvh --sensors full --seed 3 --heading 40 \\
@@ -82,12 +83,7 @@ def run(args) -> int:
 
     clip_path = Path(args.clip)
     out = Path(args.output)
-    if out.resolve() == clip_path.resolve():
-        raise ImuRigError(f"refusing to overwrite the input file {out}", file=out,
-                          fix="choose another output name with -o")
-    if args.format == "csv" and out.suffix.lower() != ".csv":
-        raise ImuRigError(f"cannot write {out.name}: a recording is a .csv file", file=out,
-                          fix="give -o a name ending in .csv, or use --format xsens -o DIR")
+    check_output(out, [clip_path], (".csv",), folder=args.format == "xsens")
     for name, v in (("--dropout-rate", args.dropout_rate),):
         if not 0 <= v < 1:
             raise ImuRigError(f"{name} must be in [0, 1), got {v}", fix=f"give {name} 0.01")
@@ -104,13 +100,7 @@ def run(args) -> int:
     if args.start or args.duration or args.rate:
         anim = synth.clip_slice(anim, args.start, args.duration, args.rate)
     if args.truth_out:
-        t_out = Path(args.truth_out)
-        if t_out.suffix.lower() != ".bvh":
-            raise ImuRigError(f"cannot write the truth as {t_out.name}", file=t_out,
-                              expected="a .bvh file", fix="give --truth-out a .bvh name")
-        if t_out.resolve() in (clip_path.resolve(), out.resolve()):
-            raise ImuRigError(f"refusing to overwrite {t_out}", file=t_out,
-                              fix="choose another --truth-out name")
+        check_output(args.truth_out, [clip_path, out], (".bvh",), option="--truth-out")
     if anim.n_frames < 2:
         raise ImuRigError("the clip (slice) has fewer than two frames", file=clip_path,
                           fix="choose a longer --duration or an earlier --start")

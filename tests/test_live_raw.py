@@ -229,7 +229,8 @@ def test_six_axis_and_late_samples():
     for i in order:
         src.queue.append((float(t[i]), "hips", RawSample(tuple(raw.acc[i, 0]),
                                                          tuple(raw.gyr[i, 0]),
-                                                         tuple(raw.mag[i, 0])), 0.0))
+                                                         tuple(raw.mag[i, 0])),
+                          time.monotonic()))
     assert session.step() == t.size
     src.sock.close()
     assert session.raw.late == 1 and session.raw.sensors == {"hips": "6D"}
@@ -343,34 +344,38 @@ def test_raw_json_parser_raises_only_packet_errors(sensor):
     assert np.all(np.isfinite(r.acc + r.gyr + (r.mag or ())))
 
 
-def test_raw_without_rate_is_a_clear_error():
+def test_raw_without_rate_is_dropped_counted_and_said_once():
     src = UdpSource("127.0.0.1", 0, parse_json)
     session = Session(src, {"hips": "hips"}, "enu")
     still = RawSample((0.0, 0.0, G0), (0.0, 0.0, 0.0))
-    src.queue.append((0.0, "stranger", still, 0.0))  # not in the map: counted, never fused
+    now = time.monotonic()
+    src.queue.append((0.0, "stranger", still, now))  # not in the map: counted, never fused
     session.step()
-    assert session.rig_mapper.unknown == 1 and session.raw.fusion is None
-    src.queue.append((0.0, "hips", still, 0.0))
-    with pytest.raises(ImuRigError, match="sample rate is not known") as e:
+    assert session.rig_mapper.unknown == 1 and session.raw.unfused == 0
+    for k in range(5):
+        src.queue.append((0.01 * (k + 1), "hips", still, now))
         session.step()
-    assert "--rate" in str(e.value)
     src.sock.close()
+    assert session.raw.fusion is None and session.raw.unfused == 5
+    said = [m for m in session.messages if "sample rate is not known" in m]
+    assert len(said) == 1 and "--rate" in said[0]
+    assert "unfused 5" in session.status()
 
 
-def test_raw_without_rate_stops_the_cli_with_the_message():
+def test_raw_without_rate_does_not_stop_the_cli():
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))
     port = s.getsockname()[1]
     s.close()
     proc = subprocess.Popen(
         [sys.executable, "-m", "imurig", "live", "--source", f"udp://127.0.0.1:{port}",
-         "--sensors", "hips", "--duration", "15"], stderr=subprocess.PIPE, text=True)
+         "--sensors", "hips", "--duration", "3"], stderr=subprocess.PIPE, text=True)
     try:
         assert "listening" in proc.stderr.readline()
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         pkt = json.dumps({"t": 0.0, "sensors": {"hips": {"acc": [0, 0, 9.8],
                                                          "gyr": [0, 0, 0]}}}).encode()
-        deadline = time.monotonic() + 10
+        deadline = time.monotonic() + 20
         while proc.poll() is None and time.monotonic() < deadline:
             sock.sendto(pkt, ("127.0.0.1", port))
             time.sleep(0.05)
@@ -379,8 +384,9 @@ def test_raw_without_rate_stops_the_cli_with_the_message():
         if proc.poll() is None:
             proc.kill()
         proc.wait(5)
-    assert proc.returncode == 2, err
-    assert "sample rate is not known" in err and "--rate" in err
+    assert proc.returncode == 0, err  # the session ran its duration
+    assert err.count("sample rate is not known") == 1 and "--rate" in err
+    assert re.search(r"unfused [1-9]", err)
 
 
 def test_rate_and_units_are_checked_against_the_first_second():

@@ -158,6 +158,17 @@ def _seconds(mode: str, flag: str) -> float | None:
     return n
 
 
+def _check_duration(duration: float | None) -> None:
+    """``--duration`` is a finite positive number of seconds (NaN would never stop)."""
+    import math
+
+    from ..errors import ImuRigError
+
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ImuRigError(f"--duration {duration!r} is not a positive number of seconds",
+                          fix="write e.g. --duration 60, or leave it out to run until Ctrl-C")
+
+
 def run(args) -> int:
     import tempfile
 
@@ -172,6 +183,7 @@ def run(args) -> int:
                        ("--ws-port", args.ws_port)):
         check_port(port, flag)  # before anything opens: a bad value costs nothing
     units = units_of(args)
+    _check_duration(args.duration)
     source = open_source(args.source, host_allowed=args.host, sensor_map=args.map,
                          mag=args.mag, units=units, rate=args.rate)
     bones, frame = _bones(args, source)

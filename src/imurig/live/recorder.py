@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..formats import REGISTRY
 from ..recording import Recording
 
 MAGIC = "# imurig live samples"
@@ -92,15 +93,21 @@ def is_live_samples(path) -> bool:
         return False
 
 
+MAX_SENSORS = 256  # sensor ids in one take (a session records at most its map + 16)
+MAX_CELLS = 1 << 24  # distinct times x sensors of the pivoted take (512 MiB of float64 x 4)
+
+
 def read_live_samples(path) -> Recording:
     """Pivot a samples file into a :class:`Recording`: one row per distinct sample time,
-    NaN where a sensor had no sample at that time. A truncated last line is ignored."""
+    NaN where a sensor had no sample at that time. A truncated last line is ignored. The
+    size of the result is checked before it is allocated: at most :data:`MAX_SENSORS` ids
+    and :data:`MAX_CELLS` times x ids."""
     path = Path(path)
-    frame, bones, rows = "xsens-nwu", {}, []
+    frame, bones, rows, lines = "xsens-nwu", {}, [], []
     with open(path, encoding="utf-8", errors="replace") as f:
         text = f.read()
     complete = text if text.endswith("\n") else text[:text.rfind("\n") + 1]
-    for n, line in enumerate(complete.splitlines(), 1):
+    for n, line in enumerate(complete.split("\n"), 1):
         if line.startswith("# frame:"):
             frame = line.split(":", 1)[1].strip()
         elif line.startswith("# bone:"):
@@ -112,12 +119,31 @@ def read_live_samples(path) -> Recording:
                 raise FormatError(f"row has {len(c)} cells, expected 6", file=path, line=n,
                                   fix="the file is damaged in the middle; cut that line")
             rows.append(c)
+            lines.append(n)
     if not rows:
         raise FormatError("no samples recorded", file=path, fix="record for longer")
     ids = list(dict.fromkeys(r[1] for r in rows))
-    t = np.array([float(r[0]) for r in rows])
-    q = np.array([[float(v) for v in r[2:]] for r in rows])
+    if len(ids) > MAX_SENSORS:
+        raise FormatError(f"{len(ids)} sensor ids; a take holds at most {MAX_SENSORS}",
+                          file=path, fix="keep the rows of the sensors you need (grep)")
+    try:
+        values = np.array([[r[0]] + r[2:] for r in rows], dtype=np.float64)
+    except ValueError:
+        bad = next(k for k, r in enumerate(rows) if not _numbers([r[0]] + r[2:]))
+        raise FormatError("a time or quaternion cell is not a number", file=path,
+                          line=lines[bad], expected="time,sensor,w,x,y,z",
+                          fix="the file is damaged in the middle; cut that line") from None
+    finite = np.all(np.isfinite(values), axis=1)
+    if not finite.all():
+        bad = int(np.argmin(finite))
+        raise FormatError("a time or quaternion cell is not finite", file=path,
+                          line=lines[bad], fix="the file is damaged in the middle; cut that line")
+    t, q = values[:, 0], values[:, 1:]
     times, inv = np.unique(t, return_inverse=True)
+    if times.size * len(ids) > MAX_CELLS:
+        raise FormatError(f"{times.size} distinct times x {len(ids)} sensors is too large to "
+                          "read at once", file=path,
+                          fix="split the take, or keep the rows of the sensors you need")
     out = np.full((times.size, len(ids), 4), np.nan)
     pos = {s: k for k, s in enumerate(ids)}
     col = np.array([pos[r[1]] for r in rows])
@@ -125,3 +151,17 @@ def read_live_samples(path) -> Recording:
     return Recording(times=times, sensors=ids, q_GS=out, frame=frame,
                      bones={s: bones[s] for s in ids if s in bones}, source=str(path),
                      meta={"live_samples": len(rows)})
+
+
+def _numbers(cells) -> bool:
+    try:
+        [float(c) for c in cells]
+    except ValueError:
+        return False
+    return True
+
+
+# the session file's reader sits beside its writer; it registers like the io modules do
+REGISTRY.add_reader("live", read_live_samples, holds="orientations",
+                    sniff=lambda head, path: head.split("\n", 1)[0].strip() == MAGIC,
+                    describe="imurig live session files (imurig live --record)")

@@ -16,6 +16,12 @@ mappers are re-referenced on the corrected T-pose with heading 0. Until then fra
 before, with the 6-axis error (the status line says "waiting for squat"): the receivers stay
 connected and the operator sees the stream is live. A yaw reset re-aligns the offsets at a
 repeated T-pose. The recorder keeps the uncorrected samples, as they arrived.
+
+No packet stops a session (docs/live.md, "Robustness"): the source drops malformed packets
+and, after a flood, the backlog (:class:`imurig.live.sources.Source`); sample times that jump
+are re-based on the sensor's own clock (:class:`imurig.live.clock.SenderClocks`); raw samples
+that cannot be fused (no ``--rate``) are dropped and counted, with one message; ids outside
+the map are counted, and at most :data:`MAX_EXTRA_IDS` of them are recorded.
 """
 
 from __future__ import annotations
@@ -28,9 +34,13 @@ from collections import deque
 import numpy as np
 
 from ..errors import ImuRigError
+from .clock import SenderClocks
 from .online import LiveHeading6, OnlineMapper
 from .sinks import VmcSink, WebSocketSink, normalised_humanoid
-from .sources import CONTROL_IDS, REQUEST_IDS, SQUAT, RawSample, Source
+from .sources import CONTROL_IDS, MAX_ID, REQUEST_IDS, SQUAT, RawSample, Source, valid_id
+
+MAX_EXTRA_IDS = 16  # ids outside the map kept in a recording (a flood of ids is only counted)
+BATCH = 1024  # samples per step: the status and the requests stay live through a backlog
 
 
 class RawFusion:
@@ -41,7 +51,9 @@ class RawFusion:
     Per sensor, a sample not newer than its last fused one is dropped and counted ``late``
     (feeding it would integrate its rate twice); with ``mag=True`` one without a magnetometer
     is dropped and counted ``no_mag``; ids outside ``known`` are not fused (the mapper counts
-    them unknown). After about a second of a sensor's samples its units are checked
+    them unknown). Without ``rate``, or in a session frame that is no earth frame, raw samples
+    cannot be fused: they are dropped and counted ``unfused``, and :attr:`why_unfused` says
+    why (the session says it once). After about a second of a sensor's samples its units are checked
     (:func:`imurig.fusion.check_stated_units`) and, when the packets carry the sender's time
     stamps, ``rate`` is checked against them: off by more than 10 % raises
     :class:`ImuRigError` (the filter would turn every motion by the wrong angle).
@@ -64,6 +76,8 @@ class RawFusion:
         self.units = {k: parse_unit(k, v) for k, v in {**SI, **(units or {})}.items()}
         self.mag = mag
         self.fusion = None
+        self.why_unfused = self._why_unfused()
+        self.unfused = 0
         self.late = 0
         self.no_mag = 0
         self.fused = 0
@@ -72,23 +86,26 @@ class RawFusion:
         self._probe: dict[str, list] = {}  # sensor -> [times, stamped, acc, gyr] until checked
         self._checked: set[str] = set()
 
+    def _why_unfused(self) -> str | None:
+        """Why raw samples cannot be fused in this session (None: they can)."""
+        from .. import frames as fr
+
+        if self.rate is None:
+            return ("raw packets (accelerometer, gyroscope) arrive but the sensors' sample "
+                    "rate is not known: they are dropped (counted unfused in the status)\n"
+                    "  fix: restart with --rate and the raw sensors' sample rate in Hz (the "
+                    "filter, VQF, runs at a fixed period)")
+        if self.frame not in fr.EARTH_FRAMES:
+            return (f"raw sensors are fused into an earth frame, but the session's frame is "
+                    f"{self.frame}: raw packets are dropped (counted unfused in the status)\n"
+                    f"  fix: pass --frame enu (or {', '.join(fr.EARTH_FRAMES)}), or set the "
+                    "map file's frame to one of them")
+        return None
+
     def _filter(self):
         if self.fusion is None:
-            from .. import frames as fr
             from ..fusion import OnlineFusion
 
-            if self.rate is None:
-                raise ImuRigError("raw packets (accelerometer, gyroscope) arrived but the "
-                                  "sensors' sample rate is not known",
-                                  expected="--rate HZ",
-                                  fix="pass --rate with the raw sensors' sample rate in Hz "
-                                      "(the filter, VQF, runs at a fixed period)")
-            if self.frame not in fr.EARTH_FRAMES:
-                raise ImuRigError(f"raw sensors are fused into an earth frame, but the "
-                                  f"session's frame is {self.frame}",
-                                  expected=", ".join(fr.EARTH_FRAMES),
-                                  fix="pass --frame enu (or xsens-nwu, ned), or set the map "
-                                      "file's frame to one of them")
             self.fusion = OnlineFusion(self.rate, units=dict(self.units), mag=self.mag,
                                        frame=self.frame)
         return self.fusion
@@ -106,6 +123,10 @@ class RawFusion:
             t, sid, r, arrival = samples[i]
             if sid not in self.known:
                 out[i] = (t, sid, None, arrival)  # passed on for the mapper to count
+                continue
+            if self.why_unfused is not None:
+                self.unfused += 1
+                out[i] = None
                 continue
             if t <= self._last_t.get(sid, -math.inf):
                 self.late += 1
@@ -193,6 +214,12 @@ class Session:
                  stale_after: float = 0.5, rate: float | None = None,
                  units: dict | None = None, mag: bool | None = None, squat: bool = False,
                  squat_still: float | None = None, heading_window: float = 1.0):
+        bad = [s for s in bones if not valid_id(s)]
+        if bad:
+            raise ImuRigError(f"sensor id {bad[0]!r} cannot be streamed or recorded",
+                              expected=f"1 to {MAX_ID} printable characters without space, "
+                                       "comma or double quote",
+                              fix="rename the sensor in the map file (e.g. _ for spaces)")
         self.source = source
         kw = dict(heading=heading, stale_after=stale_after, still_seconds=still_seconds)
         self.vmc_mapper = OnlineMapper(normalised_humanoid(), bones, frame, **kw) if vmc else None
@@ -214,9 +241,14 @@ class Session:
                                      joint_names=rm.rig.names if rm else None)
         known = set().union(*(m.index for m in self.mappers))
         self.raw = RawFusion(frame, known, rate=rate, units=units, mag=mag)
+        # a replayed file's times are what was recorded; a sender's are checked as a clock
+        self.clocks = SenderClocks(known) if source.max_age is not None else None
+        self.extra_ids: set[str] = set()  # ids outside the map that are recorded
+        self._unfused_said = False
         self.tpose_first = tpose_first
         self.frames = 0
         self.latency = deque(maxlen=2000)  # seconds from arrival to sent
+        self.sent_at = deque(maxlen=2000)  # time.monotonic() of each of those frames
         self.t0 = time.monotonic()
         self._tpose_pending = False
         self.still_seconds = still_seconds
@@ -272,12 +304,17 @@ class Session:
 
     def step(self) -> int:
         """Process what the source has queued; returns the number of frames emitted."""
-        samples = self.source.drain()
+        samples = self.source.drain(BATCH)
         if not samples:
             return 0
+        if self.clocks is not None:
+            samples = self.clocks.apply(samples)
         samples = self.raw.process(samples)  # raw signals -> q_GS; the rest as it came
+        if self.raw.unfused and not self._unfused_said:
+            self._unfused_said = True
+            self.say(self.raw.why_unfused)
         if self.recorder:
-            self.recorder.add_samples(samples)
+            self.recorder.add_samples(self._recorded(samples))
         emitted = 0
         start = 0
         for i in range(1, len(samples) + 1):  # group consecutive samples sharing a time
@@ -293,18 +330,33 @@ class Session:
                 continue
             now = time.monotonic()
             captures = [m.captures for m in self.mappers]
+            used = 0
             for m in self.mappers:
                 if self._tpose_pending or (self.tpose_first and m.mapper is None):
                     m.tpose_requested = True
-                m.update(group, now)
+                used += m.update(group, now)
             if self.heading6 is not None:
                 self._heading_step(group, captures)
             if all(m.mapper is not None for m in self.mappers):
                 self._tpose_pending = False
-                if any(s[1] not in REQUEST_IDS for s in group):  # a request has no sample time
+                if used:  # a request, unknown ids or late samples alone change no pose
                     self._emit(group)
                     emitted += 1
         return emitted
+
+    def _recorded(self, samples) -> list[tuple]:
+        """``samples`` but those of ids outside the map beyond the first
+        :data:`MAX_EXTRA_IDS` (a take stays small and readable whatever ids arrive)."""
+        known, extra = self.raw.known, self.extra_ids
+        keep = []
+        for s in samples:
+            sid = s[1]
+            if sid not in known and sid not in extra:
+                if s[2] is None or len(extra) >= MAX_EXTRA_IDS:
+                    continue
+                extra.add(sid)
+            keep.append(s)
+        return keep
 
     def _heading_step(self, group, captures=None) -> None:
         """The two-pose procedure after a group: buffer the sensors' latest orientations,
@@ -372,7 +424,9 @@ class Session:
                 root = self.rig_mapper.rig.offsets[int(np.argmax(self.rig_mapper.rig.parents < 0))]
                 self.recorder.add_frame(t, root, local)
         self.frames += 1
-        self.latency.append(time.monotonic() - max(s[3] for s in group))
+        now = time.monotonic()
+        self.latency.append(now - max(s[3] for s in group))
+        self.sent_at.append(now)
 
     def status(self) -> str:
         """One line: sensors seen, rate per sensor, drops, latency."""
@@ -394,6 +448,10 @@ class Session:
                 + f" | drops malformed {self.source.malformed} late "
                 f"{m.out_of_order + self.raw.late} overflow {self.source.overflow} unknown "
                 f"{m.unknown}" + (f" no-mag {self.raw.no_mag}" if self.raw.no_mag else "")
+                + (f" unfused {self.raw.unfused}" if self.raw.unfused else "")
+                + (f" errors {self.source.errors}" if self.source.errors else "")
+                + (f" | clock resets {self.clocks.rebased}" if self.clocks and
+                   self.clocks.rebased else "")
                 + " | latency p50 "
                 f"{np.nanpercentile(lat, 50):.2f} ms p99 {np.nanpercentile(lat, 99):.2f} ms"
                 + (f" | silent: {', '.join(silent)}" if silent and m.mapper is not None else ""))

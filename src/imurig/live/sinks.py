@@ -23,6 +23,7 @@ from ..rigs import builtin_rig
 from ..skeleton import Skeleton
 
 VMC_PORT = 39539
+F32_MAX = float(np.finfo(np.float32).max)
 
 
 def normalised_humanoid() -> Skeleton:
@@ -74,6 +75,8 @@ class VmcSink:
         self.address = (host, port)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sent = 0
+        self.failed = 0
+        self.last_error: str | None = None
 
     def bundle(self, t: float, local: np.ndarray) -> bytes:
         """The datagram for local rotations ``q_PJ`` (J, 4) w-first of :attr:`skeleton`."""
@@ -84,12 +87,20 @@ class VmcSink:
         vals = np.concatenate((self.positions, q[:, 1:], q[:, :1]), axis=1).astype(">f4")
         parts += [p + v.tobytes() for p, v in zip(self._bone_heads, vals, strict=True)]
         parts.append(_msg("/VMC/Ext/OK", "i") + struct.pack(">i", 1))  # "loaded" is an int
-        parts.append(_msg("/VMC/Ext/T", "f") + struct.pack(">f", t))
+        # float32 like every VMC number: a time beyond its range is sent as its largest value
+        parts.append(_msg("/VMC/Ext/T", "f") + struct.pack(">f", max(-F32_MAX, min(t, F32_MAX))))
         return b"#bundle\0" + struct.pack(">Q", 1) + b"".join(
             struct.pack(">i", len(m)) + m for m in parts)
 
     def send(self, t: float, local: np.ndarray) -> None:
-        self.sock.sendto(self.bundle(t, local), self.address)
+        """One frame; a failed send (receiver's host unreachable, no route) is counted in
+        :attr:`failed`: the session goes on and the next frame tries again."""
+        try:
+            self.sock.sendto(self.bundle(t, local), self.address)
+        except OSError as e:
+            self.failed += 1
+            self.last_error = e.strerror or str(e)
+            return
         self.sent += 1
 
     def close(self) -> None:

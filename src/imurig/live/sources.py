@@ -7,7 +7,10 @@ the session's earth frame, or a :class:`RawSample` (accelerometer, gyroscope, op
 magnetometer in the sensor's axes) that the session fuses into ``q_GS``
 (:class:`imurig.fusion.OnlineFusion`) before mapping.
 Every parser returns a list of samples for one packet and raises :class:`PacketError` for a
-malformed one; the session counts and drops those, it never stops on them.
+malformed one; the session counts and drops those, it never stops on them. A packet is
+malformed when it is too large or too deeply nested, a time is not finite or beyond
+:data:`MAX_TIME`, or a sensor id is not 1 to :data:`MAX_ID` printable characters without
+space, comma or quote (the recorder writes ids into a CSV take).
 
 Packet forms (UDP datagrams, one packet per datagram):
 
@@ -36,6 +39,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import socket
 import threading
 import time
@@ -43,6 +47,8 @@ from collections import deque
 from pathlib import Path
 from typing import NamedTuple
 from urllib.parse import urlparse
+
+import numpy as np
 
 from ..errors import ImuRigError
 
@@ -54,8 +60,41 @@ CONTROL_IDS = frozenset((SQUAT, RESET))  # handled by the session, not the mappe
 REQUEST_IDS = frozenset(REQUESTS.values())  # no sample: its time is the arrival time
 
 
-class PacketError(ValueError):
+MAX_TIME = 1e10  # seconds (~300 years): no sensor clock; VMC's float32 /VMC/Ext/T holds it
+MAX_ID = 64  # characters of a sensor id
+MAX_PACKET = 65536  # bytes of a datagram or serial line the parsers look at
+MAX_LINE = 4096  # bytes of one serial line (a longer one is cut, and so malformed)
+MAX_DEPTH = 8  # nesting of a JSON packet; the deepest valid form has 4
+MAX_QUEUE = 8192  # samples waiting for the session (oldest dropped beyond)
+MAX_AGE = 0.5  # seconds a sample may wait for the session before it is dropped as stale
+
+
+class PacketError(ImuRigError, ValueError):
     """A packet that cannot be read (counted and dropped)."""
+
+
+_BAD_ID_CHARS = frozenset(' ,"')
+
+
+def valid_id(sid) -> bool:
+    """Whether ``sid`` may be a sensor id: 1 to :data:`MAX_ID` printable characters, none of
+    them a space, comma or double quote (ids are written into CSV takes and status lines)."""
+    return (isinstance(sid, str) and 0 < len(sid) <= MAX_ID and sid.isprintable()
+            and _BAD_ID_CHARS.isdisjoint(sid))
+
+
+def _id(sid) -> str:
+    if not valid_id(sid):
+        raise PacketError(f"sensor id {str(sid)[:MAX_ID]!r} is not 1 to {MAX_ID} printable "
+                          "characters without space, comma or quote")
+    return sid
+
+
+def _num(value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError, OverflowError):
+        raise PacketError(f"{str(value)[:20]!r} is not a number") from None
 
 
 class RawSample(NamedTuple):
@@ -69,9 +108,9 @@ class RawSample(NamedTuple):
 
 
 def _time(value) -> float:
-    t = float(value)
-    if not math.isfinite(t):
-        raise PacketError("the sample time is not a finite number")
+    t = _num(value)
+    if not (math.isfinite(t) and abs(t) <= MAX_TIME):
+        raise PacketError(f"the sample time is not a finite number of seconds below {MAX_TIME:g}")
     return t
 
 
@@ -83,10 +122,7 @@ def _vec3(values, what: str, *, text: bool = False) -> tuple[float, float, float
     if not text and not all(isinstance(v, (int, float)) and not isinstance(v, bool)
                             for v in values):
         raise PacketError(f"{what} needs 3 numbers")
-    try:
-        v = tuple(float(c) for c in values)
-    except (TypeError, ValueError):
-        raise PacketError(f"{what} needs 3 numbers") from None
+    v = tuple(_num(c) for c in values)
     if not all(math.isfinite(c) for c in v):
         raise PacketError(f"{what}: not finite")
     return v
@@ -110,7 +146,8 @@ def _raw_sample(cells, now: float, *, text: bool = False) -> tuple:
     serial cells; ``len(cells)`` in :data:`RAW_CELLS`)."""
     n = 10 if len(cells) >= 10 else 7
     t = _time(cells[n]) if len(cells) == n + 1 else now
-    return (t, cells[0], _raw(cells[1:n], cells[0], text=text), now)
+    sid = _id(cells[0])
+    return (t, sid, _raw(cells[1:n], sid, text=text), now)
 
 
 def _raw_json(obj: dict, sid: str) -> RawSample:
@@ -126,18 +163,39 @@ def _raw_json(obj: dict, sid: str) -> RawSample:
 def _quat(values, what: str):
     if len(values) != 4:
         raise PacketError(f"{what}: a quaternion needs 4 numbers")
-    q = tuple(float(v) for v in values)
+    q = tuple(_num(v) for v in values)
     n = math.sqrt(sum(c * c for c in q))
     if not math.isfinite(n) or n < 0.5 or n > 1.5:
         raise PacketError(f"{what}: not a unit quaternion")
     return tuple(c / n for c in q)
 
 
+_JSON_STRING = re.compile(rb'"(?:[^"\\]|\\.)*"')
+_OPEN, _CLOSE = np.frombuffer(b"[{", np.uint8), np.frombuffer(b"]}", np.uint8)
+
+
+def _check_depth(data: bytes) -> None:
+    """Refuse JSON nested deeper than :data:`MAX_DEPTH` before the parser recurses into it."""
+    if data.count(b"[") + data.count(b"{") <= MAX_DEPTH:
+        return
+    b = np.frombuffer(_JSON_STRING.sub(b"", data), np.uint8)  # brackets in strings are text
+    step = np.isin(b, _OPEN).astype(np.int64) - np.isin(b, _CLOSE)
+    if step.size and np.cumsum(step).max() > MAX_DEPTH:
+        raise PacketError(f"JSON nested deeper than {MAX_DEPTH} levels")
+
+
+def _size(data) -> None:
+    if len(data) > MAX_PACKET:
+        raise PacketError(f"packet of {len(data)} bytes; at most {MAX_PACKET}")
+
+
 def parse_json(data: bytes, now: float) -> list[tuple]:
     """Samples of one JSON datagram (module docstring): quaternions or raw signals."""
+    _size(data)
+    _check_depth(data)
     try:
         obj = json.loads(data.decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+    except (UnicodeDecodeError, ValueError, RecursionError) as e:  # ValueError: JSON, digits
         raise PacketError(f"not JSON: {e}") from None
     if not isinstance(obj, dict):
         raise PacketError("JSON packet must be an object")
@@ -153,11 +211,8 @@ def parse_json(data: bytes, now: float) -> list[tuple]:
         raise PacketError('each sensor needs a list [w, x, y, z] or raw signals '
                           '{"acc": [...], "gyr": [...], "mag": [...]}')
     t = _time(t)
-    try:
-        return [(t, str(k), _raw_json(v, k) if isinstance(v, dict) else _quat(v, k), now)
-                for k, v in sensors.items()]
-    except (TypeError, ValueError) as e:
-        raise PacketError(str(e)) from None
+    return [(t, _id(k), _raw_json(v, k) if isinstance(v, dict) else _quat(v, k), now)
+            for k, v in sensors.items()]
 
 
 def parse_osc(data: bytes, now: float) -> list[tuple]:
@@ -173,6 +228,7 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
         else:
             yield OscMessage(dgram)
 
+    _size(data)
     out = []
     try:
         for m in messages(data):
@@ -190,7 +246,7 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
             if len(p) not in (5, 6) or not isinstance(p[0], str):
                 raise PacketError("/imurig/sensor needs s f f f f [f]")
             t = _time(p[5]) if len(p) == 6 else now
-            out.append((t, p[0], _quat(p[1:5], p[0]), now))
+            out.append((t, _id(p[0]), _quat(p[1:5], p[0]), now))
     except PacketError:
         raise
     except Exception as e:  # python-osc raises several types for broken datagrams
@@ -201,6 +257,7 @@ def parse_osc(data: bytes, now: float) -> list[tuple]:
 def parse_line(line: str, now: float) -> list[tuple]:
     """Samples of one serial text line ``id,w,x,y,z[,t]`` or raw
     ``id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]``."""
+    _size(line)
     cells = [c.strip() for c in line.strip().split(",")]
     if len(cells) == 1 and cells[0] in REQUESTS:
         return [(now, REQUESTS[cells[0]], None, now)]
@@ -211,19 +268,31 @@ def parse_line(line: str, now: float) -> list[tuple]:
             raise PacketError("serial line needs id,w,x,y,z[,t] or "
                               "id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]")
         t = _time(cells[5]) if len(cells) == 6 else now
-        return [(t, cells[0], _quat(cells[1:5], cells[0]), now)]
+        return [(t, _id(cells[0]), _quat(cells[1:5], cells[0]), now)]
     except ValueError as e:
         raise PacketError(str(e)) from None
 
 
 class Source:
-    """A background reader filling a bounded queue of samples (oldest dropped when full)."""
+    """A background reader filling a bounded queue of samples.
 
-    def __init__(self, maxlen: int = 50_000):
+    The queue drops its oldest samples when it holds ``maxlen``, and :meth:`drain` drops
+    those that waited longer than ``max_age`` seconds (None: never, for a replayed file), so
+    after a flood the backlog is at most ``max_age`` old and the latency recovers within about
+    that; both count in :attr:`overflow`. A packet the parser refuses counts in
+    :attr:`malformed`; any other exception while reading one counts in :attr:`errors` (with
+    the latest in :attr:`last_error`), and the receive thread goes on."""
+
+    def __init__(self, maxlen: int = MAX_QUEUE, max_age: float | None = MAX_AGE):
         self.queue: deque = deque(maxlen=maxlen)
+        self.max_age = max_age
         self.malformed = 0
         self.packets = 0
+        self.pushed = 0  # samples queued, dropped ones included
         self.overflow = 0
+        self.errors = 0
+        self.last_error: str | None = None
+        self._lock = threading.Lock()  # the counts stay exact against a concurrent drain
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.finished = False
@@ -239,15 +308,44 @@ class Source:
             self._thread.join(timeout=2)
 
     def _push(self, samples) -> None:
-        if len(self.queue) + len(samples) > self.queue.maxlen:
-            self.overflow += len(samples)
-        self.queue.extend(samples)
+        with self._lock:
+            self.overflow += max(0, len(self.queue) + len(samples) - self.queue.maxlen)
+            self.pushed += len(samples)
+            self.queue.extend(samples)  # a full deque drops from the left: the oldest
 
-    def drain(self) -> list[tuple]:
-        out = []
+    def _packet(self, parse, data) -> None:
+        """Parse one packet and queue its samples; a failure is counted, never raised."""
+        self.packets += 1
+        try:
+            samples = parse(data, time.monotonic())
+        except PacketError:
+            self.malformed += 1
+            return
+        except Exception as e:  # noqa: BLE001 - one packet must not end the receive thread
+            self.errors += 1
+            self.last_error = f"{type(e).__name__}: {e}"[:200]
+            return
+        self._push(samples)
+
+    def drain(self, limit: int | None = None) -> list[tuple]:
+        """The queued samples, oldest first: at most about ``limit`` (the last time group is
+        completed, so a packet is not split), none older than :attr:`max_age` (requests are
+        kept whatever their age)."""
+        out: list = []
         q = self.queue
-        while q:
-            out.append(q.popleft())
+        with self._lock:
+            old = -math.inf if self.max_age is None else time.monotonic() - self.max_age
+            if q and q[0][3] < old:
+                while q and q[0][3] < old:
+                    s = q.popleft()
+                    if s[1] in REQUEST_IDS:
+                        out.append(s)
+                    else:
+                        self.overflow += 1
+            n = len(q) if limit is None else min(limit, len(q))
+            out.extend(q.popleft() for _ in range(n))
+            while q and out and q[0][0] == out[-1][0]:
+                out.append(q.popleft())
         return out
 
     def _run(self) -> None:  # pragma: no cover - overridden
@@ -260,12 +358,17 @@ class UdpSource(Source):
     def __init__(self, host: str, port: int, parser, **kw):
         super().__init__(**kw)
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        # room for bursts (the kernel doubles it), small enough that a flood's backlog in
+        # the kernel is read within a few hundred milliseconds after it ends
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
         try:
             self.sock.bind((host, port))
         except OSError as e:
             raise ImuRigError(f"cannot listen on {host}:{port}: {e.strerror}",
                               fix="choose another port, or stop the program using it") from None
+        except OverflowError:
+            raise ImuRigError(f"port {port} is not a port number", expected="0 to 65535",
+                              fix="write e.g. udp://127.0.0.1:9000") from None
         self.sock.settimeout(0.1)
         self.address = self.sock.getsockname()
         self.parser = parser
@@ -278,11 +381,7 @@ class UdpSource(Source):
                 continue
             except OSError:
                 break
-            self.packets += 1
-            try:
-                self._push(self.parser(data, time.monotonic()))
-            except PacketError:
-                self.malformed += 1
+            self._packet(self.parser, data)
         self.sock.close()
 
 
@@ -298,30 +397,32 @@ class SerialSource(Source):
                               fix="pip install 'imurig[serial]'") from None
         try:
             self.port = serial.Serial(port, baud, timeout=0.1)
-        except serial.SerialException as e:
+        except (serial.SerialException, ValueError) as e:
             raise ImuRigError(f"cannot open serial port {port}: {e}",
-                              fix="check the device path and permissions") from None
+                              fix="check the device path, permissions and baud rate") from None
 
     def _run(self) -> None:
         while not self._stop.is_set():
-            raw = self.port.readline()
-            if not raw:
-                continue
-            self.packets += 1
             try:
-                self._push(parse_line(raw.decode("utf-8", "replace"), time.monotonic()))
-            except PacketError:
-                self.malformed += 1
+                raw = self.port.readline(MAX_LINE)  # a line without end stays bounded
+            except Exception as e:  # noqa: BLE001 - an unplugged device: counted, retried
+                self.errors += 1
+                self.last_error = f"{type(e).__name__}: {e}"[:200]
+                self._stop.wait(0.1)
+                continue
+            if raw:
+                self._packet(parse_line, raw.decode("utf-8", "replace"))
 
 
 class ReplaySource(Source):
     """Any recording imurig reads, played back at ``speed`` × real time (0 = as fast as
     possible); one packet per recorded frame with every valid sensor. A raw file is fused
-    first, as ``imurig retarget`` does (``mag``, ``units``, ``rate`` as there)."""
+    first, as ``imurig retarget`` does (``mag``, ``units``, ``rate`` as there). Nothing is
+    dropped: a full queue makes the replay wait for the session."""
 
     def __init__(self, path, speed: float = 1.0, sensor_map=None, *, mag: bool | None = None,
                  units: dict | None = None, rate: float | None = None, **kw):
-        super().__init__(**kw)
+        super().__init__(max_age=None, **kw)
         from ..recording import read_recording
 
         self.recording = read_recording(path, sensor_map=sensor_map, mag=mag, units=units,
@@ -332,6 +433,7 @@ class ReplaySource(Source):
         rec = self.recording
         valid = rec.valid
         start = time.monotonic()
+        room = self.queue.maxlen - rec.n_sensors
         for i in range(rec.n_frames):  # real-time pacing is per frame by nature
             if self._stop.is_set():
                 return
@@ -340,11 +442,29 @@ class ReplaySource(Source):
                 wait = start + t / self.speed - time.monotonic()
                 if wait > 0:
                     time.sleep(wait)
+            while len(self.queue) > room and not self._stop.wait(0.001):
+                pass  # the session is behind: wait instead of dropping frames of a file
             self.packets += 1
             now = time.monotonic()
             self._push([(float(rec.times[i]), s, tuple(rec.q_GS[i, k]), now)
                         for k, s in enumerate(rec.sensors) if valid[i, k]])
         self.finished = True
+
+
+def _query(spec: str, query: str, key: str, kind, default, check, expected: str):
+    """The value of ``key=...`` in a source's query, converted by ``kind`` and checked."""
+    if not query:
+        return default
+    k, _, v = query.partition("=")
+    try:
+        value = kind(v) if k == key else None
+    except ValueError:
+        value = None
+    if value is None or not check(value):
+        raise ImuRigError(f"cannot read {query!r} in the source {spec!r}",
+                          expected=f"{key}={expected}",
+                          fix=f"write e.g. ?{key}={default}")
+    return value
 
 
 def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
@@ -356,20 +476,34 @@ def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
     session)."""
     if spec.startswith("replay:"):
         path, _, q = spec[len("replay:"):].partition("?")
-        speed = float(q.split("=", 1)[1]) if q.startswith("speed=") else 1.0
+        speed = _query(spec, q, "speed", float, 1.0, lambda v: math.isfinite(v) and v >= 0,
+                       "N, a finite number >= 0 (0: as fast as possible)")
         if not Path(path).exists():
             raise ImuRigError("replay file not found", file=path, fix="check the path")
         return ReplaySource(path, speed=speed, sensor_map=sensor_map, mag=mag, units=units,
                             rate=rate)
-    u = urlparse(spec)
+    try:
+        u = urlparse(spec)
+    except ValueError:  # e.g. an unclosed [ of an IPv6 address
+        u = urlparse("")
     if u.scheme in ("udp", "osc"):
+        try:
+            port = u.port
+        except ValueError:
+            port = -1
+        if port is None and u.netloc.endswith(":") or port == -1:
+            raise ImuRigError(f"cannot read the port of the source {spec!r}",
+                              expected="a port number from 0 to 65535",
+                              fix=f"write e.g. {u.scheme}://127.0.0.1:9000")
         host = u.hostname or "127.0.0.1"
         if not host_allowed and not (host.startswith("127.") or host in ("localhost", "::1")):
             raise ImuRigError(f"refusing to listen on {host}: only loopback by default",
                               fix="pass --host to listen on another interface on purpose")
-        return UdpSource(host, u.port or 9000, parse_json if u.scheme == "udp" else parse_osc)
+        return UdpSource(host, 9000 if port is None else port,
+                         parse_json if u.scheme == "udp" else parse_osc)
     if u.scheme == "serial":
-        baud = int(u.query.split("=", 1)[1]) if u.query.startswith("baud=") else 115200
+        baud = _query(spec, u.query, "baud", int, 115200, lambda v: 0 < v <= 50_000_000,
+                      "N, a positive whole number of bits per second")
         return SerialSource(u.path, baud)
     raise ImuRigError(f"unknown live source {spec!r}",
                       expected="udp://127.0.0.1:9000, osc://127.0.0.1:9000, "

@@ -177,6 +177,7 @@ def run(args) -> int:
     from ..live.sinks import VMC_PORT, parse_hostport
     from ..live.sources import open_source
     from ..loopback import check_port, loopback_origins
+    from ..mapping import DEFAULT_HEADING
     from ..rigs import load_rig
 
     for flag, port in (("--control-port", args.control_port), ("--view", args.view or 0),
@@ -200,7 +201,7 @@ def run(args) -> int:
     rig = load_rig(rig_spec) if rig_spec else None
     heading = args.heading
     if heading is None:  # with --squat the facing before the squat is provisional
-        heading = 0.0 if args.squat and "hips" not in bones.values() else "pelvis:+x"
+        heading = 0.0 if args.squat and "hips" not in bones.values() else DEFAULT_HEADING
     session = Session(source, bones, frame, rig=rig,
                       heading=heading,
                       vmc=parse_hostport(args.vmc, VMC_PORT) if args.vmc else None,

@@ -97,7 +97,7 @@ def print_warnings(notes) -> None:
 
 
 def run(args) -> int:
-    from ..mapping import retarget
+    from ..mapping import DEFAULT_HEADING, retarget
     from ..recording import read_recording
     from ..rigs import load_rig
     from ..validate import captured
@@ -113,7 +113,7 @@ def run(args) -> int:
         raise ImuRigError("--second-pose estimates every sensor's heading from this recording's "
                           "T-pose and second pose; it takes no --calibration or --heading",
                           fix="drop --calibration/--heading, or drop --second-pose")
-    heading = "pelvis:+x" if args.heading is None else args.heading
+    heading = DEFAULT_HEADING if args.heading is None else args.heading
     with captured() as notes:
         rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
                              rate=args.rate, quat_order=args.quat_order, fuse=args.fuse,

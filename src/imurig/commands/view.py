@@ -27,7 +27,7 @@ def add_scene_arguments(p: argparse.ArgumentParser) -> None:
                    help="draw this recording's sensors on their bones (native CSV)")
     p.add_argument("--map", help="TOML sensor map for the recording")
     p.add_argument("--frame", help="earth frame of the recording if the file does not say")
-    p.add_argument("--heading", default="pelvis:+x",
+    p.add_argument("--heading",
                    help="as for retarget: pelvis:+x style sensor axis or degrees "
                         "(default pelvis:+x)")
     p.add_argument("--tpose", help="as for retarget: T-pose time or window T0:T1")
@@ -56,10 +56,12 @@ def register(sub) -> None:
 
 
 def scene_options(args):
+    from ..mapping import DEFAULT_HEADING
     from ..viewer.scene import SceneOptions
 
+    heading = DEFAULT_HEADING if args.heading is None else args.heading
     return SceneOptions(rig=args.rig, recording=args.recording, sensor_map=args.map,
-                        frame=args.frame, heading=args.heading, tpose=args.tpose,
+                        frame=args.frame, heading=heading, tpose=args.tpose,
                         errors=args.errors, layout=args.layout, animation=args.animation,
                         show={"grid": not args.no_grid, "skeleton": args.skeleton,
                               "axes": args.axes, "sensors": not args.no_sensors})

@@ -34,6 +34,7 @@ from collections import deque
 import numpy as np
 
 from ..errors import ImuRigError
+from ..mapping import DEFAULT_HEADING
 from .clock import SenderClocks
 from .online import LiveHeading6, OnlineMapper
 from .sinks import VmcSink, WebSocketSink, normalised_humanoid
@@ -209,7 +210,7 @@ class Session:
     refused request) goes to :attr:`messages` (and the terminal in :meth:`run`)."""
 
     def __init__(self, source: Source, bones: dict[str, str], frame: str, *, rig=None,
-                 heading="pelvis:+x", vmc: tuple[str, int] | None = None, view_port=None,
+                 heading=DEFAULT_HEADING, vmc: tuple[str, int] | None = None, view_port=None,
                  record=None, still_seconds: float | None = None, tpose_first: bool = False,
                  stale_after: float = 0.5, rate: float | None = None,
                  units: dict | None = None, mag: bool | None = None, squat: bool = False,

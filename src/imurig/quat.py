@@ -29,6 +29,16 @@ def asquat(q) -> np.ndarray:
     return q
 
 
+def to_xyzw(q) -> np.ndarray:
+    """The scalar-last layout ``(x, y, z, w)`` (..., 4) that glTF, three.js and VMC use."""
+    return asquat(q)[..., [1, 2, 3, 0]]
+
+
+def from_xyzw(q) -> np.ndarray:
+    """w-first quaternions (..., 4) from the scalar-last layout ``(x, y, z, w)``."""
+    return asquat(q)[..., [3, 0, 1, 2]]
+
+
 def identity(shape=()) -> np.ndarray:
     """Identity quaternions of the given leading shape, ``shape + (4,)``."""
     shape = (shape,) if isinstance(shape, int) else tuple(shape)

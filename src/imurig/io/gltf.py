@@ -40,7 +40,6 @@ from .gltf_mesh import (
     repair_mesh_data,
     sample_channel,
     save_document,
-    xyzw,
 )
 
 _SCALE_TOLERANCE = 1e-3  # relative spread of a node's scale factors still taken as uniform
@@ -89,7 +88,7 @@ def _local_matrices(doc: Doc) -> np.ndarray:
         else:
             r = node.rotation if node.rotation is not None else (0.0, 0.0, 0.0, 1.0)
             out[i] = _trs_matrix(node.translation if node.translation is not None else (0, 0, 0),
-                                 np.asarray(r, float)[[3, 0, 1, 2]],
+                                 Q.from_xyzw(r),
                                  node.scale if node.scale is not None else (1, 1, 1))
     return out
 
@@ -432,7 +431,7 @@ def _add_animation(g: gl.GLTF2, blob: bytearray, anim: Animation, nodes: list[in
         if (n, "rotation") in done:
             continue
         done.add((n, "rotation"))
-        q = xyzw(local[:, j]).astype(np.float32)
+        q = Q.to_xyzw(local[:, j]).astype(np.float32)
         out.samplers.append(gl.AnimationSampler(input=inp, output=pk.add(q, "VEC4"),
                                                 interpolation="LINEAR"))
         out.channels.append(gl.AnimationChannel(

@@ -207,7 +207,7 @@ def sample_channel(t_key: np.ndarray, values: np.ndarray, t: np.ndarray, interp:
     else:
         v = values.reshape(K, -1)
     if rotation:
-        v = v[:, [3, 0, 1, 2]]
+        v = Q.from_xyzw(v)
     if K == 1:
         out = np.repeat(v[:1], t.size, axis=0)
     elif interp == "STEP":
@@ -218,7 +218,7 @@ def sample_channel(t_key: np.ndarray, values: np.ndarray, t: np.ndarray, interp:
         u = np.clip((t - t_key[i]) / np.where(dt > 0, dt, 1.0), 0.0, 1.0)
         if interp == "CUBICSPLINE":
             if rotation:
-                a_in, b_out = a_in[:, [3, 0, 1, 2]], b_out[:, [3, 0, 1, 2]]
+                a_in, b_out = Q.from_xyzw(a_in), Q.from_xyzw(b_out)
             u2, u3 = u * u, u * u * u
             h = np.stack((2 * u3 - 3 * u2 + 1, (u3 - 2 * u2 + u) * dt, -2 * u3 + 3 * u2,
                           (u3 - u2) * dt), axis=-1)[..., None]
@@ -273,11 +273,6 @@ def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
     write_bytes(path, struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
 
 
-def xyzw(q: np.ndarray) -> np.ndarray:
-    """glTF order x, y, z, w from w-first quaternions."""
-    return np.asarray(q, float)[..., [1, 2, 3, 0]]
-
-
 def new_document(sk: Skeleton):
     """A glTF with a node per joint under an armature node, a skin and a capsule body."""
     J = sk.n_joints
@@ -286,11 +281,11 @@ def new_document(sk: Skeleton):
     blob = bytearray()
     pk = Packer(g, blob)
     roots = [int(j) for j in np.nonzero(sk.parents < 0)[0]]
-    g.nodes.append(gl.Node(name=sk.name, rotation=xyzw(sk.root_parent).tolist(),
+    g.nodes.append(gl.Node(name=sk.name, rotation=Q.to_xyzw(sk.root_parent).tolist(),
                            translation=sk.root_parent_position.tolist(),
                            children=[1 + j for j in roots]))
     for j in range(J):
-        g.nodes.append(gl.Node(name=sk.names[j], rotation=xyzw(sk.rest_local[j]).tolist(),
+        g.nodes.append(gl.Node(name=sk.names[j], rotation=Q.to_xyzw(sk.rest_local[j]).tolist(),
                                translation=sk.offsets[j].tolist(),
                                children=[1 + c for c in sk.children(j)] or None))
     M = np.zeros((J, 4, 4))

@@ -17,6 +17,7 @@ import threading
 
 import numpy as np
 
+from .. import quat as Q
 from ..errors import ImuRigError
 from ..loopback import check_port, host_ok, listen_error, origin_ok
 from ..rigs import builtin_rig
@@ -84,7 +85,7 @@ class VmcSink:
         parts = [_msg("/VMC/Ext/Root/Pos", "s", "root", floats=7)
                  + struct.pack(">7f", root[0], root[1], root[2], 0.0, 0.0, 0.0, 1.0)]
         q = local[self.joints]
-        vals = np.concatenate((self.positions, q[:, 1:], q[:, :1]), axis=1).astype(">f4")
+        vals = np.concatenate((self.positions, Q.to_xyzw(q)), axis=1).astype(">f4")
         parts += [p + v.tobytes() for p, v in zip(self._bone_heads, vals, strict=True)]
         parts.append(_msg("/VMC/Ext/OK", "i") + struct.pack(">i", 1))  # "loaded" is an int
         # float32 like every VMC number: a time beyond its range is sent as its largest value
@@ -166,7 +167,7 @@ class WebSocketSink:
         self.url = f"ws://{host}:{self.port}"
 
     def send(self, t: float, local: np.ndarray) -> None:
-        xyzw = np.round(local[:, [1, 2, 3, 0]], 6).tolist()
+        xyzw = np.round(Q.to_xyzw(local), 6).tolist()
         text = json.dumps({"t": t, "bones": dict(zip(self.names, xyzw, strict=True))})
         self.last = text
         if not self.clients:

@@ -58,7 +58,7 @@ class SceneOptions:
 
 
 def _xyzw(q: np.ndarray, decimals: int = 6) -> list:
-    return np.round(np.asarray(q)[..., [1, 2, 3, 0]], decimals).tolist()
+    return np.round(Q.to_xyzw(q), decimals).tolist()
 
 
 def _gltf_json(path: Path) -> dict:

@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ..io.atomic import write_text
+from ..io.atomic import atomic_path, write_text
 from .outputs import check_output
 
 EXAMPLE = """example:
@@ -72,7 +72,8 @@ def run(args) -> int:
     ev = evaluate(anim, truth, bones=_bones(args.bones), fit_bones=_bones(args.fit_bones),
                   align=args.align, offset=args.offset)
     if args.plot:
-        plot_errors(ev, args.plot)
+        with atomic_path(args.plot) as part:  # its name ends in .png: matplotlib's format
+            plot_errors(ev, part)
     d = ev.to_dict()
     d["animation"], d["truth"] = str(args.animation), str(args.truth)
     if args.json:

@@ -28,6 +28,7 @@ from .. import euler
 from .. import quat as Q
 from ..animation import Animation
 from ..errors import FormatError, ImuRigError, RigError
+from ..formats import REGISTRY
 from ..skeleton import Skeleton
 from ..validate import ImuRigWarning, regular_file
 from .atomic import atomic_open
@@ -38,6 +39,7 @@ _CHANNEL_LIST = "Xposition Yposition Zposition Xrotation Yrotation Zrotation"
 _TRANSLATION_TOL = 1e-3
 FRAME_TIME_MIN, FRAME_TIME_MAX = 1e-6, 3600.0  # seconds: 1 MHz .. one frame an hour
 JITTER = 0.05  # a step more than 5 % off the median step is a gap or jitter
+MAX_SPAN = 1e6  # seconds (11.6 days): a longer take means a stray or wrongly scaled time
 
 
 @dataclass
@@ -473,6 +475,13 @@ def frame_time(times, path=None) -> float:
                           f"({t[k]:.10g} then {t[k + 1]:.10g})", file=path,
                           expected="strictly increasing times",
                           fix="sort the recording by time and remove duplicate rows")
+    span = float(t[-1] - t[0])
+    if span > MAX_SPAN:
+        raise ImuRigError(f"cannot write BVH: the time stamps span {span:.4g} s "
+                          f"({t[0]:.6g} to {t[-1]:.6g})", file=path,
+                          expected=f"a take of at most {MAX_SPAN:g} s, times in seconds",
+                          fix="repair the recording's time column (a stray or wrongly scaled "
+                              "time stamp)")
     dt = float(np.median(steps))
     if not FRAME_TIME_MIN <= dt <= FRAME_TIME_MAX:
         raise ImuRigError(f"cannot write BVH: the median time step is {dt:.4g} s", file=path,
@@ -532,3 +541,6 @@ def _hierarchy_lines(sk: Skeleton, dfs, offsets, rest_world, order, scale, decim
         todo.append(("}", depth))
         todo.extend((c, depth + 1) for c in reversed(children[j]))
     return lines
+
+
+REGISTRY.add_writer("bvh", write_bvh, extensions=(".bvh",), describe="BVH")

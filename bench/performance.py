@@ -296,7 +296,9 @@ def main(argv=None) -> int:
     ap.add_argument("--tiny", action="store_true", help="tiny inputs: check the harness only")
     ap.add_argument("--out", default=str(ROOT / "docs" / "performance.md"))
     ap.add_argument("--no-peers", action="store_true", help="skip x-io and OpenSense")
+    ap.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     a = ap.parse_args(argv)
+    from imurig import progress
     from imurig.mapping import retarget
     from imurig.rigs import builtin_rig
 
@@ -304,7 +306,10 @@ def main(argv=None) -> int:
     res: dict = {"machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} "
                             f"cores, Python {platform.python_version()}, numpy {np.__version__}"}
     rig = builtin_rig("a")
+    progress.enable(not a.quiet)
+    step = progress.steps("bench", 5)
     # 1. batch: the walking trial
+    step("walking trial")
     if WALK.exists():
         rec = walking()
         if tiny:
@@ -321,6 +326,7 @@ def main(argv=None) -> int:
                                               ROOT / "docs" / "img" / "opensense_agreement.png")
         res["walking"] = walk
     # 2. batch: a synthetic hour of 17 sensors at 100 Hz
+    step("an hour of 17 sensors")
     n = 2000 if tiny else 360_000
     hour = synthetic(n)
     t = best_of(lambda: retarget(hour, rig, heading=0.0), 1 if tiny else 3)
@@ -329,11 +335,15 @@ def main(argv=None) -> int:
                        type(hour)(hour.times[:3000], hour.sensors, hour.q_GS[:3000],
                                   hour.frame, hour.bones), rig, 0.0)}
     # 3. live
+    step("live latency")
     res["online"] = online_latency(200 if tiny else 20_000)
     res["udp_vmc"] = udp_to_vmc_latency(50 if tiny else 2000)
     # 4. readers, 5. footprint
+    step("readers")
     res["readers"] = reader_speed(1 if tiny else 100)
+    step("footprint")
     res["footprint"] = footprint(2000 if tiny else 360_000)
+    step.close()
     text = report(res, argv)
     print(text)
     if not tiny:

@@ -39,13 +39,19 @@ def build_parser() -> argparse.ArgumentParser:
                 continue
             raise
         mod.register(sub)
+    for command in sub.choices.values():  # one flag for every command's progress bars
+        command.add_argument("-q", "--quiet", action="store_true",
+                             help="no progress bars (they show only on a terminal anyway)")
     return p
 
 
 def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
+    from . import progress
+
+    progress.enable(not args.quiet)
     try:
-        return args.func(args)
+        return progress.run(args.func, args)
     except ImuRigError as e:
         print(f"imurig {args.command}: error: {e}", file=sys.stderr)
         return 2

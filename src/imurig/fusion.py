@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import frames as fr
+from . import progress
 from . import quat as Q
 from .errors import ImuRigError
 from .raw import (
@@ -333,7 +334,7 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     if not tb.uniform:
         rep["timestamp_deviation_s"] = tb.max_deviation
     valid = si.valid
-    for k, s in enumerate(si.sensors):
+    for k, s in enumerate(progress.bar(si.sensors, desc="fuse", unit="sensor")):
         ok = valid[:, k]
         if ok.sum() < 2:
             raise ImuRigError(f"sensor {s!r} has fewer than two complete accelerometer+"

@@ -27,5 +27,5 @@ def run(args) -> int:
         raise ImuRigError("the benchmark lives in the project checkout (bench/), not in an "
                           "installed package", fix="run it from a clone: python -m bench")
     cmd = [sys.executable, "-m", "bench"] + (["--tiny"] if args.tiny else []) + \
-        (["--no-peers"] if args.no_peers else [])
+        (["--no-peers"] if args.no_peers else []) + (["--quiet"] if args.quiet else [])
     return subprocess.call(cmd, cwd=root)

@@ -55,6 +55,7 @@ def _bones(text):
 
 
 def run(args) -> int:
+    from .. import progress
     from ..evaluate import evaluate, load_animation, plot_errors
 
     inputs = [args.animation, args.truth, args.rig]
@@ -66,14 +67,20 @@ def run(args) -> int:
         which = int(args.animation_index)
     except ValueError:
         which = args.animation_index
+    step = progress.steps("evaluate", 4 if args.plot else 3)
+    step(f"reading {Path(args.animation).name}")
     anim = load_animation(args.animation, rig=args.rig, animation=which)
+    step(f"reading {Path(args.truth).name}")
     truth = load_animation(args.truth, animation=which if Path(args.truth).suffix.lower()
                            in (".glb", ".gltf", ".vrm") else -1)
+    step("comparing")
     ev = evaluate(anim, truth, bones=_bones(args.bones), fit_bones=_bones(args.fit_bones),
                   align=args.align, offset=args.offset)
     if args.plot:
+        step("plotting")
         with atomic_path(args.plot) as part:  # its name ends in .png: matplotlib's format
             plot_errors(ev, part)
+    step.close()
     d = ev.to_dict()
     d["animation"], d["truth"] = str(args.animation), str(args.truth)
     if args.json:

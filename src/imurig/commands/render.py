@@ -62,7 +62,7 @@ def run(args) -> int:
     site = Site(find_three())
     build_scene(site, args.files, scene_options(args))
     with ViewerServer(site) as server:
-        res = render(server.url, spec, timeout=args.timeout, log=print)
+        res = render(server.url, spec, timeout=args.timeout)
     for e in res["console_errors"]:
         print(f"warning: the page reported: {e}")
     n = len(res["frames"])

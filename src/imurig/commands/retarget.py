@@ -92,11 +92,14 @@ def register(sub) -> None:
 
 def print_warnings(notes) -> None:
     """What the readers repaired or assumed, one line each on stderr."""
+    from .. import progress
+
     for n in notes:
-        print(f"warning: {n}", file=sys.stderr)
+        progress.write(f"warning: {n}")
 
 
 def run(args) -> int:
+    from .. import progress
     from ..mapping import DEFAULT_HEADING, retarget
     from ..recording import read_recording
     from ..rigs import load_rig
@@ -114,6 +117,8 @@ def run(args) -> int:
                           "T-pose and second pose; it takes no --calibration or --heading",
                           fix="drop --calibration/--heading, or drop --second-pose")
     heading = DEFAULT_HEADING if args.heading is None else args.heading
+    step = progress.steps("retarget", 4)
+    step(f"reading {Path(args.recording).name}")
     with captured() as notes:
         rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
                              rate=args.rate, quat_order=args.quat_order, fuse=args.fuse,
@@ -124,6 +129,7 @@ def run(args) -> int:
         heading = 0.0  # the corrected frame: the performer faces its forward at the T-pose
         print("heading offsets (6-axis procedure, degrees):")
         print(offsets.table())
+    step("loading the rig")
     rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
     tpose = args.tpose
     if args.calibration:
@@ -132,11 +138,13 @@ def run(args) -> int:
                                    rate=args.rate, quat_order=args.quat_order)
         print_warnings(notes)
         tpose = (calib, args.tpose)
+    step("mapping")
     anim = retarget(rec, rig, tpose=tpose, heading=heading,
                     target_frame=args.target_frame, interpolate=args.interpolate,
                     align=args.align)
     if args.resample is not None:
         anim = anim.resample(args.resample)
+    step(f"writing {out.name}")
     if out.suffix.lower() == ".fbx":
         from ..io.fbx import write_fbx
 
@@ -148,6 +156,7 @@ def run(args) -> int:
         with captured() as notes:
             anim.save(out, **opts)
         print_warnings(notes)
+    step.close()
     r = anim.report
     tp = rig.source.get("tpose", {})
     if tp.get("reference_kind", "T-pose") != "T-pose":

@@ -79,7 +79,7 @@ def _load_clip(path: Path, animation: str):
 
 
 def run(args) -> int:
-    from .. import synth
+    from .. import progress, synth
 
     clip_path = Path(args.clip)
     out = Path(args.output)
@@ -93,6 +93,8 @@ def run(args) -> int:
             raise ImuRigError(f"{name} must not be negative, got {v}", fix=f"give {name} 0")
     if args.rate is not None and not args.rate > 0:
         raise ImuRigError(f"--rate must be positive, got {args.rate}", fix="give --rate 60")
+    step = progress.steps("synth", 2)
+    step(f"reading {clip_path.name}")
     anim = _load_clip(clip_path, args.animation)
     if not anim.skeleton.humanoid:
         raise ImuRigError("the clip has no recognisable humanoid", file=clip_path,
@@ -104,6 +106,7 @@ def run(args) -> int:
     if anim.n_frames < 2:
         raise ImuRigError("the clip (slice) has fewer than two frames", file=clip_path,
                           fix="choose a longer --duration or an earlier --start")
+    step("synthesising")
     res = synth.synthesize(
         anim, args.sensors, mounting=args.mounting, seed=args.seed, frame=args.frame,
         heading_deg=args.heading, noise_deg=args.noise_deg,
@@ -111,6 +114,7 @@ def run(args) -> int:
         heading_drift_deg_per_min=args.heading_drift_deg_per_min,
         dropout_rate=args.dropout_rate, dropout_burst=args.dropout_burst,
         tpose_seconds=args.tpose_seconds, blend_seconds=args.blend_seconds)
+    step.close()
     rec = res.recording
     rec.meta["clip"] = str(clip_path)
     tp = anim.skeleton.source.get("tpose", {})

@@ -25,6 +25,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import progress
 from ..errors import ImuRigError
 from ..io.atomic import atomic_path
 
@@ -282,8 +283,9 @@ def _check_writer(out: Path) -> str:
 
 
 def render(site_url: str, spec: RenderSpec, *, chromium: str | None = None,
-           timeout: float = 120.0, log=None) -> dict:
-    """Draw the scene served at ``site_url`` into ``spec.output``; returns a summary."""
+           timeout: float = 120.0) -> dict:
+    """Draw the scene served at ``site_url`` into ``spec.output``; returns a summary. A
+    progress bar counts the frames of a GIF/MP4 (:mod:`imurig.progress`)."""
     out = Path(spec.output)
     ext = out.suffix.lower()
     if ext not in FORMATS:
@@ -319,14 +321,13 @@ def render(site_url: str, spec: RenderSpec, *, chromium: str | None = None,
         if spec.elevation is not None:
             cam["elevation"] = spec.elevation
         shots = []
-        for k, f in enumerate(frames):
+        for k, f in enumerate(progress.bar(frames, desc=out.name, unit="frame")
+                              if len(frames) > 1 else frames):
             opts = dict(cam, phase=k / len(frames), keepBox=k > 0)
             browser.evaluate(f"imurigViewer.setFrame({int(f)}), "
                              f"imurigViewer.setCamera({json.dumps(spec.camera)}, "
                              f"{json.dumps(opts)}), imurigViewer.nextFrame()")
             shots.append(browser.screenshot())
-            if log and len(frames) > 1 and (k + 1) % 50 == 0:
-                log(f"  {k + 1}/{len(frames)} frames")
         errors = browser.console_errors()
     fps = spec.fps or (20.0 if ext == ".gif" else 30.0)
     with atomic_path(out) as part:  # a temporary name ending in out's own: same format

@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import importlib
 
+from . import formats as _formats
+
 __version__ = "0.1.0"
 
 _LAZY = {
@@ -29,6 +31,16 @@ _LAZY = {
 }
 
 __all__ = sorted(_LAZY) + ["__version__"]
+
+
+def _load_formats() -> None:
+    # The model dispatches through imurig.formats and knows no io module: the package, which
+    # sits above every layer, tells the registry how to fill itself on first use.
+    from .io import registry  # noqa: F401  (importing it registers every reader and writer)
+    from .live import recorder  # noqa: F401  (the live session file's reader)
+
+
+_formats.REGISTRY.loader = _load_formats
 
 
 def __getattr__(name: str):

@@ -10,6 +10,7 @@ import numpy as np
 from . import frames as fr
 from . import quat as Q
 from .errors import ImuRigError
+from .formats import REGISTRY
 from .skeleton import Skeleton
 
 MAX_RESAMPLED_FRAMES = 50_000_000  # a day at 500 Hz: beyond it the time stamps are wrong
@@ -119,8 +120,9 @@ class Animation:
         )
 
     def save(self, path, **options) -> Path:
-        """Write the animation; the format follows the extension (.bvh, .glb, .gltf, .csv;
-        .fbx through Blender when ``blender`` is on PATH).
+        """Write the animation; the writer registered for the extension writes it
+        (:mod:`imurig.formats`: .bvh, .glb/.gltf/.vrm, .csv; .fbx through Blender when
+        ``blender`` is on PATH); an unknown extension raises :class:`FormatError`.
 
         Refuses to overwrite the file the rig was loaded from.
         """
@@ -129,21 +131,5 @@ class Animation:
         if src and Path(src).resolve() == path.resolve():
             raise ImuRigError(f"refusing to overwrite the input file {path}",
                               file=path, fix="choose another output name with -o")
-        ext = path.suffix.lower()
-        if ext == ".bvh":
-            from .io.bvh import write_bvh
-            write_bvh(self, path, **options)
-        elif ext in (".glb", ".gltf", ".vrm"):
-            from .io.gltf import write_glb
-            write_glb(self, path, **options)
-        elif ext == ".csv":
-            from .io.csv import write_animation_csv
-            write_animation_csv(self, path, **options)
-        elif ext == ".fbx":
-            from .io.fbx import write_fbx
-            write_fbx(self, path, **options)
-        else:
-            raise ImuRigError(f"cannot write {path.name}: unknown output format {ext!r}",
-                              file=path, expected=".bvh, .glb or .csv",
-                              fix="give -o a file name ending in .bvh, .glb or .csv")
+        REGISTRY.writer(path).write(self, path, **options)
         return path

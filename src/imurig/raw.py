@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FormatError, ImuRigError
+from .formats import REGISTRY
 from .recording import Timeline
 from .validate import regular_file
 
@@ -280,46 +281,22 @@ def mask_impossible(raw: RawRecording) -> RawRecording:
 # --------------------------------------------------------------------------------------------
 # reading any raw file
 
-_HDF5 = (".hdf5", ".h5", ".hdf")
-
-
-def _head(path: Path, n: int = 8192) -> str:
-    try:
-        with open(path, "rb") as f:
-            data = f.read(n)
-    except OSError:
-        return ""
-    for enc in ("utf-8-sig", "latin-1"):
-        try:
-            return data.decode(enc)
-        except UnicodeDecodeError:
-            continue
-    return ""
+def _reader(path):
+    """The registered raw reader that claims ``path`` (file, folder or glob), or None."""
+    found = REGISTRY.claimants(path, "raw")
+    return found[0] if found else None
 
 
 def raw_kind(path) -> str | None:
-    """Which raw format ``path`` holds: ``"broad"`` (HDF5), ``"repoimu"``, ``"xsens"``
-    (an MT Manager export with ``Gyr_*`` columns, or a folder of them), ``"csv"`` (the native
-    raw CSV) or None when it holds no raw signals (e.g. an orientation recording)."""
+    """Which raw format ``path`` holds, by the name of the registered raw reader that claims
+    it (:mod:`imurig.formats`): ``"broad"`` (HDF5), ``"repoimu"``, ``"xsens"`` (an MT Manager
+    export with ``Gyr_*`` columns, or a folder of them), ``"csv"`` (the native raw CSV) or
+    None when it holds no raw signals (e.g. an orientation recording)."""
     p = Path(path)
-    if p.is_dir():
-        txt = sorted(f for f in p.iterdir() if f.suffix.lower() == ".txt")
-        return "xsens" if txt and any(raw_kind(f) == "xsens" for f in txt[:1]) else None
-    regular_file(p)  # a FIFO or a device would block or never end below
-    if p.suffix.lower() in _HDF5:
-        return "broad"
-    head = _head(p)
-    if not head:
-        return None
-    first = head.lstrip().split("\n", 1)[0]
-    if first.startswith("Time (s)") and "IMU Gyroscope" in first:
-        return "repoimu"
-    if "Gyr_X" in head and ("Acc_X" in head):
-        return "xsens"
-    low = head.lower()
-    if ".gyr_x" in low and ".acc_x" in low:
-        return "csv"
-    return None
+    if not p.is_dir():
+        regular_file(p)  # a FIFO or a device would block or never end below
+    r = _reader(p)
+    return r.name if r else None
 
 
 def is_raw(path) -> bool:
@@ -334,12 +311,13 @@ def read_raw(paths, *, acc_unit: str | None = None, gyr_unit: str | None = None,
              mag_unit: str | None = None, rate: float | None = None) -> RawRecording:
     """Read raw signals from one file, a folder or a list of files of one format.
 
-    Formats (:func:`raw_kind`): native raw CSV (:func:`imurig.io.raw_csv.read_raw_csv`),
-    Xsens MT Manager exports (:func:`imurig.io.xsens_raw.read_xsens_raw`; several files are
-    several sensors), RepoIMU CSV (:func:`imurig.io.repoimu.read_repoimu`; several segment
-    files are several sensors), BROAD HDF5 (:func:`imurig.io.broad.read_broad`). The
-    ``*_unit`` arguments state the units when the file does not (or override it); ``rate``
-    (Hz) is for Xsens exports without an update rate.
+    Formats (:func:`raw_kind`, the raw readers registered in :mod:`imurig.formats`): native
+    raw CSV (:func:`imurig.io.raw_csv.read_raw_csv`), Xsens MT Manager exports
+    (:func:`imurig.io.xsens_raw.read_xsens_raw`; several files are several sensors), RepoIMU
+    CSV (:func:`imurig.io.repoimu.read_repoimu`; several segment files are several sensors),
+    BROAD HDF5 (:func:`imurig.io.broad.read_broad`). The ``*_unit`` arguments state the
+    units when the file does not (or override it); ``rate`` (Hz) is for Xsens exports without
+    an update rate.
     """
     items = list(paths) if isinstance(paths, (list, tuple)) else [paths]
     if not items:
@@ -347,36 +325,21 @@ def read_raw(paths, *, acc_unit: str | None = None, gyr_unit: str | None = None,
     for p in items:
         if regular_file(p, folder_ok=True) is None and not any(c in str(p) for c in "*?["):
             raise FormatError("file not found", file=p, fix="check the path")
-    kinds = {raw_kind(p) if Path(p).exists() else "xsens" for p in items}
-    if None in kinds:
-        bad = next(p for p in items if Path(p).exists() and raw_kind(p) is None)
+    readers = [_reader(p) for p in items]
+    if None in readers:
+        bad = items[readers.index(None)]
         raise FormatError("no raw accelerometer/gyroscope signals found", file=bad,
-                          expected="a native raw CSV (time,<sensor>.acc_x,...,<sensor>.gyr_x,"
-                                   "...), an Xsens export with Acc_X/Gyr_X columns, a RepoIMU "
-                                   "CSV or a BROAD .hdf5 file",
+                          expected=REGISTRY.readers_text("raw"),
                           fix="give a raw file (orientation recordings need no fusion: pass "
                               "them to `imurig retarget` directly)")
-    if len(kinds) > 1:
-        raise FormatError("the files are of different raw formats: " + ", ".join(sorted(kinds)),
+    names = sorted({r.name for r in readers})
+    if len(names) > 1:
+        raise FormatError("the files are of different raw formats: " + ", ".join(names),
                           file=items[0], fix="give files of one format")
-    kind = kinds.pop()
-    if kind == "csv":
-        if len(items) > 1:
-            raise FormatError("a native raw CSV holds all sensors: give one file",
-                              file=items[1], fix="pass one .csv")
-        from .io.raw_csv import read_raw_csv
-        return mask_impossible(read_raw_csv(items[0], acc_unit=acc_unit, gyr_unit=gyr_unit,
-                                            mag_unit=mag_unit))
-    if kind == "xsens":
-        from .io.xsens_raw import read_xsens_raw
-        raw = read_xsens_raw(items if len(items) > 1 else items[0], rate=rate)
-    elif kind == "repoimu":
-        from .io.repoimu import read_repoimu
-        raw = read_repoimu(items)
-    else:
-        if len(items) > 1:
-            raise FormatError("a BROAD file holds one trial: give one file", file=items[1],
-                              fix="pass one .hdf5")
-        from .io.broad import read_broad
-        raw = read_broad(items[0])
+    reader = readers[0]
+    if len(items) > 1 and not reader.several:
+        raise FormatError(f"{reader.describe} holds a whole trial: give one file",
+                          file=items[1], fix="pass one file")
+    raw = reader(items if len(items) > 1 else items[0], rate=rate, acc_unit=acc_unit,
+                 gyr_unit=gyr_unit, mag_unit=mag_unit)
     return mask_impossible(raw.with_units(acc=acc_unit, gyr=gyr_unit, mag=mag_unit))

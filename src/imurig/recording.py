@@ -15,6 +15,7 @@ import numpy as np
 
 from . import frames as fr
 from .errors import FormatError, ImuRigError, MappingError
+from .formats import REGISTRY, is_many
 
 
 class Timeline:
@@ -117,10 +118,9 @@ def read_sensor_map(path) -> tuple[dict[str, str], str | None]:
 def _read_map(path) -> tuple[dict[str, str], str | None, str | None]:
     """(id -> bone, frame, trial prefix) of a TOML or XML map file."""
     path = Path(path)
-    if path.suffix.lower() == ".xml":
-        from .io.opensense import sensor_map_from_xml
-
-        ids, prefix = sensor_map_from_xml(path)
+    read_map = REGISTRY.map_reader(path.suffix)
+    if read_map is not None:  # another tool's map format (OpenSense XML)
+        ids, prefix = read_map(path)
         return ids, None, prefix
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
@@ -183,92 +183,44 @@ def resolve_bones(sensors, sensor_map: dict[str, str] | None = None,
     return out
 
 
-RECORDING_EXTENSIONS = (".csv", ".tsv", ".txt", ".sto")
-
-
-def _sniff(path: Path) -> str:
-    """The first few kilobytes of a file as text, for choosing its reader."""
-    from .validate import regular_file
-
-    regular_file(path)  # opening a FIFO would wait forever
-    try:
-        with open(path, "rb") as f:
-            raw = f.read(8192)
-    except OSError as e:
-        raise FormatError(f"cannot read the file: {e.strerror}", file=path,
-                          fix="check the path and its permissions") from None
-    if raw[:2] in (b"\xff\xfe", b"\xfe\xff"):
-        return raw[:len(raw) // 2 * 2].decode("utf-16", errors="ignore")
-    return raw.decode("utf-8", errors="replace").lstrip("\ufeff")
-
-
-def _read_any(path, *, rate, quat_order, trial_prefix, frame) -> Recording:
-    """Choose the reader from what ``path`` is (file, folder, glob, list) and holds."""
-    from .io import xsens
-
-    if isinstance(path, (list, tuple)):
-        return xsens.read_xsens(list(path), rate=rate, trial_prefix=trial_prefix)
-    p = Path(path)
-    if p.is_dir() or (not p.exists() and any(ch in str(path) for ch in "*?[")):
-        return xsens.read_xsens(path, rate=rate, trial_prefix=trial_prefix)
-    if not p.exists():
-        raise FormatError("recording not found", file=p, fix="check the path")
-    ext = p.suffix.lower()
-    if ext not in RECORDING_EXTENSIONS:
-        raise FormatError(f"unknown recording format {ext!r}", file=p,
-                          expected="a CSV/TSV table, Xsens MT Manager .txt exports (file, "
-                                   "folder or glob), an OpenSense .sto or an APDM .csv "
-                                   "(see docs/formats.md)",
-                          fix="convert the file to one of these")
-    if ext == ".sto":
-        from .io.opensense import read_sto
-        return read_sto(p, frame=frame)
-    head = _sniff(p)
-    from .io.apdm import looks_like_apdm, read_apdm
-    if looks_like_apdm(head.split("\n", 1)[0]):
-        return read_apdm(p)
-    if xsens.looks_like_xsens(head):
-        return xsens.read_xsens(p, rate=rate)
-    from .io.table import read_table
-    return read_table(p, rate=rate, quat_order=quat_order, frame=frame)
-
-
-def _read_maybe_raw(path, *, fuse, mag, units, rate, **kw) -> Recording:
-    """Orientation readers first; raw signals through the fusion when that is what the file
-    holds (or ``fuse`` asks for it)."""
-    from .live.recorder import is_live_samples, read_live_samples
-    from .raw import raw_kind
-
-    single = isinstance(path, (str, Path)) and Path(path).exists()
-    if single and Path(path).is_file() and is_live_samples(path):
-        return read_live_samples(path)
-    kind = raw_kind(path) if single else None
-
-    def fused():
-        from .fusion import fuse as fuse_raw
+def _read_file(path, *, fuse, mag, units, rate, quat_order, trial_prefix,
+               frame) -> Recording:
+    """Read ``path`` (file, folder, glob or list) with the registered reader that claims it:
+    a reader of orientations, or a raw one through the fusion when the input holds raw
+    signals only (or ``fuse`` asks for them)."""
+    many = is_many(path)
+    if not many and not Path(path).exists():
+        raise FormatError("recording not found", file=path, fix="check the path")
+    found = REGISTRY.claimants(path)
+    raw = [r for r in found if r.holds == "raw"]
+    orient = [r for r in found if r.holds == "orientations"]
+    if raw and fuse is not False and (fuse or not orient):
         from .raw import read_raw
 
-        raw = read_raw(path, acc_unit=units.get("acc"), gyr_unit=units.get("gyr"),
-                       mag_unit=units.get("mag"), rate=rate)
-        rec = fuse_raw(raw, mag=mag)
-        rec.meta.setdefault("fused_from", kind)
+        rec = REGISTRY.fuse(read_raw(path, acc_unit=units.get("acc"),
+                                     gyr_unit=units.get("gyr"), mag_unit=units.get("mag"),
+                                     rate=rate), mag=mag)
+        rec.meta.setdefault("fused_from", raw[0].name)
         return rec
-
-    if kind in ("broad", "repoimu", "csv") or (kind == "xsens" and fuse):
-        return fused()
-    try:
-        return _read_any(path, rate=rate, **kw)
-    except FormatError as e:  # an export with raw signals but no orientation columns
-        if kind == "xsens" and fuse is not False and "no orientation columns" in e.message:
-            return fused()
-        raise
+    reader = orient[0] if orient else REGISTRY.folder_reader("orientations") if many else None
+    if reader is not None:
+        return reader(path, rate=rate, quat_order=quat_order, frame=frame,
+                      trial_prefix=trial_prefix if many else None)
+    if raw:
+        raise FormatError("the file holds raw accelerometer/gyroscope signals "
+                          f"({raw[0].describe}) and no orientations", file=path,
+                          fix="leave fuse unset (or True) to fuse them into orientations")
+    raise FormatError(f"unknown recording format {Path(path).suffix.lower()!r}", file=path,
+                      expected=REGISTRY.readers_text() + " (see docs/formats.md)",
+                      fix="convert the file to one of these")
 
 
 def read_recording(path, *, frame: str | None = None, sensor_map=None,
                    rate: float | None = None, quat_order: str | None = None,
                    fuse: bool | None = None, mag: bool | None = None,
                    units: dict[str, str] | None = None) -> Recording:
-    """Read a recording; the reader follows from what ``path`` is and holds.
+    """Read a recording; the reader follows from what ``path`` is and holds: the registered
+    reader that claims it (:mod:`imurig.formats`).
 
     ``path``: a file (CSV/TSV table or imurig CSV, :mod:`imurig.io.table`; Xsens MT Manager
     ``.txt``, :mod:`imurig.io.xsens`; OpenSense ``.sto``, :mod:`imurig.io.opensense`; APDM
@@ -284,15 +236,16 @@ def read_recording(path, *, frame: str | None = None, sensor_map=None,
     CSV, RepoIMU, BROAD, Xsens exports without orientation columns) are fused into
     orientations with :func:`imurig.fusion.fuse` (``mag`` None = use the magnetometer when
     present; ``units`` e.g. ``{"gyr": "deg/s"}``); ``fuse=True`` fuses an Xsens export that
-    also has the device's own orientations. Live session files (``imurig live --record``)
+    also has the device's own orientations, ``fuse=False`` refuses raw-only files. Live
+    session files (``imurig live --record``)
     are read as they were recorded.
     """
     map_frame = map_file = prefix = None
     if isinstance(sensor_map, (str, Path)):
         map_file = sensor_map
         sensor_map, map_frame, prefix = _read_map(sensor_map)
-    rec = _read_maybe_raw(path, fuse=fuse, mag=mag, units=units or {}, rate=rate,
-                          quat_order=quat_order, trial_prefix=prefix, frame=frame or map_frame)
+    rec = _read_file(path, fuse=fuse, mag=mag, units=units or {}, rate=rate,
+                     quat_order=quat_order, trial_prefix=prefix, frame=frame or map_frame)
     if rate is not None and not rec.meta.get("rate_given"):
         from .validate import warn
         warn(rec.meta, f"--rate {rate:g} ignored: {rec.source} has its own time stamps")

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..formats import REGISTRY
 from ..recording import Recording
 from ..validate import (
     check_earth_frame,
@@ -176,3 +177,9 @@ def read_apdm(path) -> Recording:
     bones = {s: LOCATION_TO_BONE[s.lower()] for s in sensors if s.lower() in LOCATION_TO_BONE}
     return Recording(times=times, sensors=sensors, q_GS=q, frame=FRAME, bones=bones,
                      source=str(path), meta=meta)
+
+
+REGISTRY.add_reader("apdm", read_apdm, holds="orientations",
+                    extensions=(".csv", ".tsv", ".txt"),
+                    sniff=lambda head, path: looks_like_apdm(head.split("\n", 1)[0]),
+                    describe="APDM .csv exports")

@@ -34,6 +34,7 @@ import numpy as np
 
 from .. import quat as Q
 from ..errors import FormatError, ImuRigError
+from ..formats import REGISTRY
 from ..raw import RawRecording
 from ..validate import regular_file
 
@@ -248,3 +249,7 @@ def heading_offset(q_est, q_ref, mask) -> float:
         raise ImuRigError("no sample to estimate the heading offset from",
                           fix="choose a window with reference samples")
     return float(Q.twist_angle(Q.mean(d[sel], axis=0), np.array([0.0, 0.0, 1.0])))
+
+
+REGISTRY.add_reader("broad", read_broad, holds="raw",
+                    extensions=(".hdf5", ".h5", ".hdf"), describe="BROAD .hdf5 trials")

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..formats import REGISTRY
 from ..recording import Recording
 from .atomic import atomic_open
 
@@ -120,3 +121,6 @@ def read_animation_csv(path, skeleton):
                           fix="read a file written by imurig (write_animation_csv)")
     return Animation(skeleton=skeleton, times=data[:, 0], local=local,
                      root_translation=data[:, 1:4])
+
+
+REGISTRY.add_writer("csv", write_animation_csv, extensions=(".csv",), describe="animation CSV")

@@ -16,6 +16,7 @@ import tempfile
 from pathlib import Path
 
 from ..errors import ImuRigError
+from ..formats import REGISTRY
 from .atomic import atomic_path
 
 TIMEOUT_S = 600
@@ -100,3 +101,6 @@ def write_fbx(anim, path, *, name: str = "imurig") -> Path:
         with atomic_path(path) as tmp_out:
             shutil.copyfile(out, tmp_out)
     return path
+
+
+REGISTRY.add_writer("fbx", write_fbx, extensions=(".fbx",), describe="FBX through Blender")

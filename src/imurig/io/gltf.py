@@ -28,6 +28,7 @@ import pygltflib as gl
 from .. import quat as Q
 from ..animation import Animation
 from ..errors import FormatError, ImuRigError, RigError
+from ..formats import REGISTRY
 from ..skeleton import Skeleton
 from .gltf_mesh import (
     EXPORT_FIX,
@@ -519,3 +520,7 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     out = Animation(skeleton=rig, times=times, local=local, root_translation=root_t,
                     report={"source": str(path), "animation": names[k]})
     return out.in_frame(frame)
+
+
+REGISTRY.add_writer("gltf", write_glb, extensions=(".glb", ".gltf", ".vrm"),
+                    describe="glTF binary")

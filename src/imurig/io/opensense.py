@@ -37,6 +37,7 @@ import numpy as np
 
 from .. import frames as fr
 from ..errors import FormatError, ImuRigError, MappingError
+from ..formats import REGISTRY
 from ..recording import Recording
 from ..validate import check_times, check_unique, clean_quaternions, warn
 from .atomic import atomic_open
@@ -276,3 +277,8 @@ def sensor_map_from_xml(path) -> tuple[dict[str, str], str | None]:
                                fix="use an IMU on one of the listed bodies, or a TOML map")
         out[sid] = bone
     return out, prefix
+
+
+REGISTRY.add_reader("opensense", read_sto, holds="orientations", extensions=(".sto",),
+                    options=("frame",), describe="OpenSense .sto orientations")
+REGISTRY.add_map_reader(".xml", sensor_map_from_xml)

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..formats import REGISTRY
 from ..raw import SIGNALS, RawRecording, parse_unit
 from ..validate import check_times, check_unique
 from .atomic import atomic_open
@@ -166,3 +167,9 @@ def write_raw_csv(raw: RawRecording, path) -> Path:
         f.write(",".join(cols) + "\n")
         f.write(body)
     return path
+
+
+REGISTRY.add_reader("csv", read_raw_csv, holds="raw",
+                    sniff=lambda head, path: all(c in head.lower() for c in (".gyr_x", ".acc_x")),
+                    options=("acc_unit", "gyr_unit", "mag_unit"),
+                    describe="native raw CSV (time,<sensor>.acc_x,...,<sensor>.gyr_x,...)")

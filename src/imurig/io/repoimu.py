@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..formats import REGISTRY
 from ..raw import RawRecording
 from ..validate import check_times
 from .table import Cursor, parse_rows, read_text, sorted_union
@@ -186,3 +187,13 @@ def reference_gaps(times, q_ref, *, jump_rad_s: float = 1.0, max_gap_s: float = 
         out[np.clip(jumps + 1, 0, N - 1), s] = True
         out[jumps, s] = True
     return out
+
+
+def sniff(head: str, path=None) -> bool:
+    """A RepoIMU file: its first line names the time and the IMU gyroscope columns."""
+    first = head.lstrip().split("\n", 1)[0]
+    return first.startswith("Time (s)") and "IMU Gyroscope" in first
+
+
+REGISTRY.add_reader("repoimu", read_repoimu, holds="raw", sniff=sniff, several=True,
+                    describe="RepoIMU CSV files (one per segment)")

@@ -36,6 +36,7 @@ import numpy as np
 
 from .. import frames as fr
 from ..errors import FormatError, ImuRigError
+from ..formats import REGISTRY
 from ..recording import Recording
 from ..validate import (
     DEFAULT,
@@ -601,3 +602,9 @@ def sorted_union(indices: list[np.ndarray]) -> np.ndarray:
         return indices[0]
     g = np.sort(np.concatenate(indices))
     return g[np.concatenate(([True], g[1:] != g[:-1]))] if g.size else g
+
+
+REGISTRY.add_reader("table", read_table, holds="orientations", fallback=True,
+                    extensions=(".csv", ".tsv", ".txt"),
+                    options=("rate", "quat_order", "frame"),
+                    describe="CSV/TSV tables of quaternions (imurig CSV among them)")

@@ -31,6 +31,7 @@ import numpy as np
 from .. import frames as fr
 from ..errors import FormatError
 from ..euler import quat_from_xsens_rpy
+from ..formats import REGISTRY
 from ..recording import Recording
 from ..validate import (
     check_earth_frame,
@@ -77,6 +78,7 @@ class SensorFile:
     rate: float
     rate_source: str
     index_kind: str  # "PacketCounter", "SampleTimeFine" or "row"
+    rate_given: bool = False  # the rate came from the caller (--rate), not the file
     meta: dict = field(default_factory=dict)
 
 
@@ -84,6 +86,30 @@ def looks_like_xsens(text_head: str) -> bool:
     """True for the start of an MT Manager export (``//`` header or its column names)."""
     s = text_head.lstrip()
     return s.startswith("//") or any(c in text_head[:4000] for c in _XSENS_COLUMNS)
+
+
+def holds_raw(text_head: str) -> bool:
+    """True when an export's head names accelerometer and gyroscope columns."""
+    return "Gyr_X" in text_head and "Acc_X" in text_head
+
+
+def _column_names(text_head: str) -> set[str]:
+    """The lower-case cells of the first line that is not a ``//`` header line."""
+    for line in text_head.splitlines():
+        s = line.strip()
+        if s and not s.startswith("//"):
+            return {c.lower() for c in re.split(r"[\s,;]+", s)}
+    return set()
+
+
+def sniff(text_head: str, path=None) -> bool:
+    """An MT Manager export this reader takes: one with orientation columns, or one without
+    raw signals either (the reader then says which columns it lacks); exports of raw signals
+    only are the raw reader's (:mod:`imurig.io.xsens_raw`)."""
+    if not looks_like_xsens(text_head):
+        return False
+    cols = _column_names(text_head)
+    return any(n[0].lower() in cols for n in (QUAT, MAT, EULER)) or not holds_raw(text_head)
 
 
 def sensor_id_of(path: Path) -> tuple[str, str]:
@@ -218,7 +244,8 @@ def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
     meta["orientation"] = kind
     return SensorFile(path=path, sensor=sensor, prefix=sensor_id_of(path)[1], q_GS=q,
                       index=index, lines=lines, frame=frame, frame_source=frame_source,
-                      rate=rate, rate_source=rate_source, index_kind=index_kind, meta=meta)
+                      rate=rate, rate_source=rate_source, index_kind=index_kind, meta=meta,
+                      rate_given=rate is not None)
 
 
 def _increasing(index, what, path, lines):
@@ -418,7 +445,7 @@ def combine(parts: list[SensorFile]) -> Recording:
     if missing:
         meta["missing"] = missing
     times = (grid - start) / first.rate
-    meta.update(rate_source=first.rate_source, rate_given="(--rate)" in first.rate_source,
+    meta.update(rate_source=first.rate_source, rate_given=first.rate_given,
                 frame_source=first.frame_source,
                 aligned_on=first.index_kind, index_start=start,
                 orientation={p.sensor: p.meta["orientation"] for p in parts})
@@ -431,3 +458,8 @@ def combine(parts: list[SensorFile]) -> Recording:
     return Recording(times=times, sensors=sensors, q_GS=q, frame=first.frame,
                      source=str(first.path if len(parts) == 1 else first.path.parent),
                      meta=meta)
+
+
+REGISTRY.add_reader("xsens", read_xsens, holds="orientations", sniff=sniff, folders=True,
+                    extensions=(".txt", ".csv", ".tsv"), options=("rate", "trial_prefix"),
+                    describe="Xsens MT Manager .txt exports (file, folder or glob)")

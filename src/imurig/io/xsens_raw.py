@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import FormatError
+from ..formats import REGISTRY
 from ..raw import RawRecording
 from .table import parse_rows, sorted_union
-from .xsens import expand, open_export, sensor_id_of, time_base
+from .xsens import expand, holds_raw, open_export, sensor_id_of, time_base
 
 UNITS = {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
 _GROUPS = {"acc": "Acc", "gyr": "Gyr", "mag": "Mag"}
@@ -122,3 +123,9 @@ def read_xsens_raw(paths, *, rate: float | None = None) -> RawRecording:
     return RawRecording(times=(grid - start) / r0, sensors=sensors, acc=arr["acc"],
                         gyr=arr["gyr"], mag=arr["mag"], units=dict(UNITS), source=str(src),
                         meta=meta)
+
+
+REGISTRY.add_reader("xsens", read_xsens_raw, holds="raw", folders=True, options=("rate",),
+                    extensions=(".txt", ".csv", ".tsv"),
+                    sniff=lambda head, path: holds_raw(head),
+                    describe="Xsens MT Manager exports with Acc_X/Gyr_X columns")

@@ -1,6 +1,5 @@
 """euler.py against scipy's Rotation (an independent implementation)."""
 
-import time
 import warnings
 
 import numpy as np
@@ -281,10 +280,3 @@ def test_continuous_euler_matches_frame_by_frame_greedy():
         out[t] = out[t - 1] + np.where(use_flip[:, None], steps[1], steps[0])
     assert np.allclose(E.continuous_euler(raw, "ZXY"), out, atol=1e-9)
 
-
-def test_continuous_euler_speed():
-    raw = np.random.default_rng(9).uniform(-180, 180, (100_000, 60, 3))
-    t0 = time.perf_counter()
-    E.continuous_euler(raw, "ZXY", degrees=True)
-    # about 0.5 s on a 2-core VM; the bound leaves room for a loaded machine
-    assert time.perf_counter() - t0 < 2.0

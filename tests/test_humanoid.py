@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import re
-import time
 from pathlib import Path
 
 import pytest
@@ -563,14 +562,12 @@ def test_parents_length_checked():
         H.detect(["Hips", "Spine"], [-1])
 
 
-def test_deterministic_ordered_and_fast():
+def test_deterministic_and_ordered():
+    # its speed on a 450-joint rig is measured in bench/speed_checks.py, not asserted here
     names, parents = _rig(MIXAMO_PAIRS)
     a = H.detect(names, parents)
     assert a == H.detect(list(names), list(parents))
     assert list(a) == [b for b in H.BONES if b in a]
     big = names + [f"extra_{i}" for i in range(400)]
     big_parents = parents + [0] * 400
-    t = time.perf_counter()
-    for _ in range(10):
-        H.detect(big, big_parents)
-    assert (time.perf_counter() - t) / 10 < 0.2
+    assert H.detect(big, big_parents) == a  # 400 unrelated joints change nothing

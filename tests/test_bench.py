@@ -33,3 +33,18 @@ def test_accuracy_report_keeps_the_sections_other_benchmarks_wrote(tmp_path):
     assert kept_sections(p) == "\n## Fusion\n\n| trial | 9D |\n|---|---|\n"
     p.write_text("# Accuracy\n\n## Summary\nno fusion here\n")
     assert kept_sections(p) == ""
+
+
+def test_speed_checks_report_a_ratio_to_a_floor_of_the_same_run():
+    """The speed bounds that once were test assertions run in bench/speed_checks.py: each line
+    gives the time and its ratio to a floor measured in the same run (nothing is asserted on
+    the figures: a loaded machine must not fail the suite)."""
+    r = subprocess.run([sys.executable, "-m", "bench.speed_checks", "--tiny"], cwd=REPO,
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    rows = re.findall(r"^(\S+) .* ([0-9.]+) ms +([0-9.]+)x (.+) \(([0-9.]+) ms\)$", r.stdout,
+                      re.M)
+    assert [row[0] for row in rows] == ["continuous_euler", "humanoid.detect"]
+    for _, t, ratio, _, floor in rows:
+        if float(floor) > 0.01:  # the ratio is the time over the floor, as printed
+            assert abs(float(ratio) - float(t) / float(floor)) <= 0.05 * float(ratio) + 0.1

@@ -11,6 +11,8 @@ from scipy.spatial.transform import Rotation
 from imurig import euler as E
 from imurig import quat as Q
 
+from .conftest import seed
+
 KINDS = [True, False]  # intrinsic, extrinsic
 
 
@@ -35,7 +37,7 @@ def random_quats(n, seed):
 @pytest.mark.parametrize("intrinsic", KINDS, ids=["intrinsic", "extrinsic"])
 @pytest.mark.parametrize("order", E.ORDERS)
 def test_from_euler_matches_scipy(order, intrinsic, degrees):
-    rng = np.random.default_rng(abs(hash((order, intrinsic, degrees))) % 2**32)
+    rng = np.random.default_rng(seed(order, intrinsic, degrees))
     ang = rng.uniform(-np.pi, np.pi, (1000, 3))
     if degrees:
         ang = np.rad2deg(ang)

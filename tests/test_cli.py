@@ -2,8 +2,6 @@
 
 import json
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pygltflib
@@ -12,12 +10,8 @@ import pytest
 from imurig.io.csv import write_recording_csv
 from imurig.synth import arm_circles, virtual_recording
 
+from .conftest import imurig_cli as imurig
 from .conftest import shared
-
-
-def imurig(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
 
 
 @pytest.fixture(scope="module")

@@ -1,7 +1,6 @@
 """The evaluator on cases with a known answer, built with scipy; and the two commands."""
 
 import json
-import subprocess
 import sys
 from dataclasses import replace
 
@@ -15,6 +14,7 @@ from imurig.errors import ImuRigError
 from imurig.rigs import builtin_rig
 
 from .conftest import AXES_BY_HAND, shared
+from .conftest import imurig_cli as imurig
 from .test_synth import R, random_clip
 
 C_GLTF = np.array(AXES_BY_HAND["gltf"], float)  # rows: glTF axes in R (x fwd, y left, z up)
@@ -161,11 +161,6 @@ def test_errors_and_plot(tmp_path, monkeypatch):
     monkeypatch.setitem(sys.modules, "matplotlib", None)
     with pytest.raises(ImuRigError, match=r"imurig\[plot\]"):
         E.plot_errors(ev, tmp_path / "f.png")
-
-
-def imurig(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_synth_retarget_evaluate_from_the_command_line(tmp_path):

@@ -20,6 +20,7 @@ from imurig.io.raw_csv import read_raw_csv, write_raw_csv
 from imurig.raw import G0, RawRecording, is_raw, parse_unit, read_raw
 from imurig.recording import read_recording
 
+from .conftest import imurig_cli as imurig
 from .conftest import shared
 
 vqf = pytest.importorskip("vqf")
@@ -341,11 +342,6 @@ def test_xsens_export_without_gyroscope_is_refused():
 
 # --------------------------------------------------------------------------------------------
 # command line
-
-
-def imurig(*args):
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)],
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_fuse_command(tmp_path):

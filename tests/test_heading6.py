@@ -18,6 +18,7 @@ from imurig.recording import Recording
 from imurig.rigs import builtin_rig
 
 from .conftest import AXES_BY_HAND as AXES
+from .conftest import imurig_cli as _imurig
 
 BONES = ["hips", "upperChest", "head", "leftUpperArm", "leftLowerArm", "leftHand",
          "rightUpperArm", "rightLowerArm", "rightHand", "leftUpperLeg", "leftLowerLeg",
@@ -349,14 +350,6 @@ def _raw_session_file(tmp_path):
     m = tmp_path / "map.toml"
     m.write_text("[sensors]\n" + "".join(f'"tracker{k}" = "{b}"\n' for k, b in enumerate(BONES)))
     return t, D.as_matrix().reshape(n, S, 3, 3), p, m
-
-
-def _imurig(*args):
-    import subprocess
-    import sys
-
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)],
-                          capture_output=True, text=True, timeout=300)
 
 
 def test_fuse_command_runs_the_procedure(tmp_path):

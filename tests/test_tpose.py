@@ -25,6 +25,7 @@ from imurig.skeleton import Skeleton
 from imurig.synth import expected_world_delta, virtual_recording
 from imurig.tpose import normalise
 
+from .conftest import imurig_cli as _imurig
 from .conftest import shared
 from .programs.subjects import full_body_truth
 
@@ -408,11 +409,6 @@ def test_map_file_errors(tmp_path):
         apply_humanoid_map(rig, bad)
     bone_lines = [ln for ln in humanoid_map_text(rig).splitlines() if re.match(r"\w+ = ", ln)]
     assert len(bone_lines) == len(rig.names)
-
-
-def _imurig(*args):
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)],
-                          capture_output=True, text=True)
 
 
 def test_cli_info_reports_the_normalisation_and_writes_a_map(tmp_path):

@@ -36,6 +36,7 @@ from imurig.viewer.scene import SceneOptions, build_scene, read_errors
 from imurig.viewer.server import Site, ViewerServer, find_three
 
 from .conftest import AXES_BY_HAND, shared
+from .conftest import imurig_cli as imurig
 
 REPO = Path(__file__).resolve().parents[1]
 PROBE = REPO / "tests" / "viewer_probe.mjs"
@@ -308,11 +309,6 @@ def test_side_by_side_moves_the_characters_apart(pair):
 # --------------------------------------------------------------------------------------------
 # the commands
 # --------------------------------------------------------------------------------------------
-def imurig(*args, **kw):
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)],
-                          capture_output=True, text=True, timeout=400, **kw)
-
-
 def test_view_prints_the_url_and_serves_the_page(tmp_path, recording):
     rec, rec_path = recording
     bvh = retarget(rec, builtin_rig("a"), heading=HEADING).save(tmp_path / "a.bvh")

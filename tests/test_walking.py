@@ -15,8 +15,6 @@ right, left... for all 24 strides; hip flexion peaks per stride 21-30°; the pel
 through 5 turns of -77, +175, +172, +152, +116° (the last runs to the end of the recording).
 """
 
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -27,14 +25,10 @@ from scipy.spatial.transform import Rotation
 from imurig import frames as fr
 from imurig.io.bvh import read_bvh
 
+from .conftest import imurig_cli as imurig
 from .conftest import shared
 
 WALK = ("data", "opensense_walking_xsens8")
-
-
-def imurig(*args):
-    return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)],
-                          capture_output=True, text=True, timeout=300)
 
 
 def retarget_walk(tmp_path, rig, heading):

@@ -20,7 +20,7 @@ from __future__ import annotations
 import os
 import warnings
 from pathlib import Path
-from urllib.parse import unquote
+from urllib.parse import quote
 
 import numpy as np
 import pygltflib as gl
@@ -123,32 +123,46 @@ def _check_uniform_scale(doc: Doc, local: np.ndarray, nodes) -> None:
                 "armature, Ctrl+A > Scale) and re-export")
 
 
-def _joint_nodes(doc: Doc, skin: gl.Skin, parent: np.ndarray) -> tuple[set, list[int]]:
+def _joint_nodes(doc: Doc, skin: gl.Skin, parent: np.ndarray,
+                 order: list[int]) -> tuple[set, list[int]]:
     """The skin's joints plus every node between two of them (so the hierarchy is closed);
     when the joints have several roots under different nodes, the nodes below their lowest
-    common ancestor too. Returns (members, extra nodes added)."""
-    joints = set(skin.joints)
-    members = set(joints)
+    common ancestor too. Returns (members, extra nodes added).
 
-    def chain(n):  # ancestors of n, nearest first
-        out, p = [], parent[n]
-        while p >= 0:
-            out.append(int(p))
-            p = parent[p]
-        return out
-
-    for j in joints:
-        up = chain(j)
-        hit = next((k for k, p in enumerate(up) if p in joints), None)
-        if hit is not None:
-            members.update(up[:hit])
-    roots = [m for m in members if not any(p in members for p in chain(m))]
+    Linear in the number of nodes (one pass down the tree in ``order``, one up): a node lies
+    between two joints when it has a joint above it and one below it."""
+    n = len(parent)
+    is_joint = np.zeros(n, bool)
+    is_joint[list(skin.joints)] = True
+    above = np.zeros(n, bool)  # some strict ancestor is a joint
+    for i in order:
+        p = parent[i]
+        if p >= 0:
+            above[i] = above[p] or is_joint[p]
+    below = np.zeros(n, bool)  # some strict descendant is a joint
+    for i in reversed(order):
+        p = parent[i]
+        if p >= 0 and (below[i] or is_joint[i]):
+            below[p] = True
+    member = is_joint | (above & below)
+    member_above = np.zeros(n, bool)  # some strict ancestor is a member
+    for i in order:
+        p = parent[i]
+        if p >= 0:
+            member_above[i] = member_above[p] or member[p]
+    roots = np.nonzero(member & ~member_above)[0]
     if len({int(parent[r]) for r in roots}) > 1:
-        chains = [chain(r) for r in roots]
-        common = set(chains[0]).intersection(*chains[1:])
-        for up in chains:
-            members.update(p for p in up if p not in common)
-    return members, sorted(members - joints)
+        # nodes above some root but not above all of them join (below the common ancestor)
+        count = np.zeros(n, np.int64)  # roots strictly below each node
+        is_root = np.zeros(n, bool)
+        is_root[roots] = True
+        for i in reversed(order):
+            p = parent[i]
+            if p >= 0:
+                count[p] += count[i] + is_root[i]
+        member |= (count >= 1) & (count < roots.size)
+    members = set(np.nonzero(member)[0].tolist())
+    return members, sorted(members - set(skin.joints))
 
 
 # --------------------------------------------------------------------------------------------
@@ -186,7 +200,7 @@ def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
     order = _node_order(doc, parent)
     local_M = _local_matrices(doc)
     node_W = _world_matrices(local_M, parent, order)
-    members, extra = _joint_nodes(doc, sk, parent)
+    members, extra = _joint_nodes(doc, sk, parent, order)
     nodes = [i for i in order if i in members]
     joint_of = {n: j for j, n in enumerate(nodes)}
     parents = np.array([joint_of.get(int(parent[n]), -1) for n in nodes], dtype=np.int64)
@@ -269,9 +283,11 @@ def _bind_matrices(doc: Doc, skin: int, nodes: list[int], parents: np.ndarray,
     if sk.inverseBindMatrices is None:
         return None, None
     ibm = accessor(doc, sk.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
-    if ibm.shape[0] != len(sk.joints):
-        raise FormatError(f"skin {skin}: {ibm.shape[0]} inverse bind matrices for "
-                          f"{len(sk.joints)} joints", file=doc.path, fix=EXPORT_FIX)
+    ibm = ibm[:len(sk.joints)]  # the checks made sure there is one per joint (or more)
+    if not np.isfinite(ibm).all():
+        raise FormatError(f"skins[{skin}].inverseBindMatrices: accessor "
+                          f"{sk.inverseBindMatrices} holds NaN or infinite values",
+                          file=doc.path, expected="finite matrices", fix=EXPORT_FIX)
     try:
         inv_ibm = np.linalg.inv(ibm)
     except np.linalg.LinAlgError:
@@ -408,11 +424,14 @@ def _original_document(sk: Skeleton, out: Path):
     blob = bytearray(doc.buffers[0][:g.buffers[0].byteLength] if g.buffers else b"")
     if not g.buffers:
         g.buffers.append(gl.Buffer(byteLength=0))
-    # the other buffers and images keep working from the new location
-    for item in list(g.buffers[1:]) + list(g.images):
-        if item.uri and not item.uri.startswith("data:"):
-            item.uri = Path(os.path.relpath(src.parent / unquote(item.uri),
-                                            out.parent)).as_posix()
+    # the other buffers and images keep working from the new location: relative to it, from
+    # the paths the loader checked (inside the rig's folder)
+    items = [(f"buffers[{i}]", b) for i, b in enumerate(g.buffers)][1:] + \
+        [(f"images[{i}]", im) for i, im in enumerate(g.images)]
+    for key, item in items:
+        if key in doc.files:
+            item.uri = quote(Path(os.path.relpath(doc.files[key], out.parent.resolve()))
+                             .as_posix())
     return g, blob, nodes, float(sk.source.get("root_parent_scale", 1.0)), doc
 
 
@@ -501,8 +520,16 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
         if j is None or not (ch.target.path == "rotation" or is_root_t):
             continue
         s = a.samplers[ch.sampler]
-        chans.append((j, ch.target.path, accessor(doc, s.input)[:, 0],
-                      accessor(doc, s.output), s.interpolation or "LINEAR"))
+        t_key, values = accessor(doc, s.input)[:, 0], accessor(doc, s.output)
+        where = f"animations[{k}].samplers[{ch.sampler}]"
+        if not np.all(np.diff(t_key) > 0) or not np.isfinite(t_key).all():
+            raise FormatError(f"{where}.input: the key times are not finite and strictly "
+                              "increasing", file=path, expected="increasing times in seconds",
+                              fix=EXPORT_FIX)
+        if not np.isfinite(values).all():
+            raise FormatError(f"{where}.output holds NaN or infinite values", file=path,
+                              expected="finite values", fix=EXPORT_FIX)
+        chans.append((j, ch.target.path, t_key, values, s.interpolation or "LINEAR"))
     if not chans:
         raise ImuRigError(f"animation {names[k]!r} moves none of the "
                           f"rig's {rig.n_joints} joints", file=path,

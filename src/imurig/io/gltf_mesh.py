@@ -10,11 +10,11 @@ a capsule is fully weighted to the bone's parent joint, so the body moves rigidl
 from __future__ import annotations
 
 import base64
-import json
+import os
+import stat
 import struct
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from urllib.parse import unquote
 
 import numpy as np
 import pygltflib as gl
@@ -23,12 +23,20 @@ from .. import quat as Q
 from ..errors import FormatError
 from ..skeleton import Skeleton
 from .atomic import write_bytes, write_text
+from .gltf_check import check_document
+from .gltf_file import (
+    BIN_CHUNK,
+    EXPORT_FIX,
+    JSON_CHUNK,
+    URI_FIX,
+    buffer_bytes,
+    read_json,
+    resolve_uri,
+)
 
 _COMPONENT = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _CODE = {np.dtype(v).newbyteorder("<"): k for k, v in _COMPONENT.items()}
 _N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
-_JSON_CHUNK, _BIN_CHUNK = 0x4E4F534A, 0x004E4942
-EXPORT_FIX = "re-export the character from your DCC tool as glTF 2.0 binary (.glb)"
 
 
 # --------------------------------------------------------------------------------------------
@@ -36,113 +44,57 @@ EXPORT_FIX = "re-export the character from your DCC tool as glTF 2.0 binary (.gl
 # --------------------------------------------------------------------------------------------
 @dataclass
 class Doc:
-    """A parsed file: the pygltflib document and the bytes of each buffer."""
+    """A parsed, checked file: the pygltflib document, the JSON it came from, the bytes of
+    each buffer (exactly ``byteLength``) and the checked paths of the files its buffers and
+    images name (``{"images[0]": Path}``)."""
 
     gltf: gl.GLTF2
-    buffers: list[bytes]
+    buffers: list
     path: Path
-
-
-def _parse_glb(data: bytes, path: Path) -> tuple[str, bytes | None]:
-    if len(data) < 20:
-        raise FormatError("GLB file is truncated (shorter than its 12-byte header and first "
-                          "chunk header)", file=path, fix=EXPORT_FIX)
-    _, version, length = struct.unpack_from("<4sII", data, 0)
-    if version != 2:
-        raise FormatError(f"GLB container version {version} is not supported",
-                          file=path, expected="glTF 2.0 (GLB version 2)", fix=EXPORT_FIX)
-    if length > len(data):
-        raise FormatError(f"GLB file is truncated: its header says {length} bytes, the file "
-                          f"has {len(data)}", file=path,
-                          fix="download or export the file again (it was cut short)")
-    json_text, blob, at = None, None, 12
-    while at + 8 <= length:
-        n, kind = struct.unpack_from("<II", data, at)
-        if at + 8 + n > length:
-            raise FormatError(f"GLB chunk at byte {at} runs past the end of the file",
-                              file=path, fix="download or export the file again")
-        chunk = data[at + 8:at + 8 + n]
-        if kind == _JSON_CHUNK and json_text is None:
-            try:
-                json_text = chunk.decode("utf-8")
-            except UnicodeDecodeError:
-                raise FormatError("GLB JSON chunk is not UTF-8 text", file=path,
-                                  fix=EXPORT_FIX) from None
-        elif kind == _BIN_CHUNK and blob is None:
-            blob = chunk
-        at += 8 + n + (-n % 4)
-    if json_text is None:
-        raise FormatError("GLB file has no JSON chunk", file=path, fix=EXPORT_FIX)
-    return json_text, blob
-
-
-def _buffer_bytes(buf: gl.Buffer, i: int, blob: bytes | None, path: Path) -> bytes:
-    if buf.uri is None:
-        if i != 0 or blob is None:
-            raise FormatError(f"buffer {i} has no uri and there is no GLB binary chunk for it",
-                              file=path, fix=EXPORT_FIX)
-        data = blob
-    elif buf.uri.startswith("data:"):
-        try:
-            data = base64.b64decode(buf.uri.split(",", 1)[1])
-        except (IndexError, ValueError):
-            raise FormatError(f"buffer {i}: malformed data URI", file=path,
-                              fix=EXPORT_FIX) from None
-    else:
-        ext = path.parent / unquote(buf.uri)
-        try:
-            data = ext.read_bytes()
-        except OSError:
-            raise FormatError(f"buffer {i}: external file {buf.uri!r} not found next to the "
-                              ".gltf", file=path,
-                              fix="keep the .bin file beside the .gltf, or export as .glb"
-                              ) from None
-    if len(data) < (buf.byteLength or 0):
-        raise FormatError(f"buffer {i} is truncated: {len(data)} of {buf.byteLength} bytes",
-                          file=path, fix="download or export the file again")
-    return data
+    raw: dict = field(default_factory=dict)
+    files: dict = field(default_factory=dict)
 
 
 def load(path) -> Doc:
-    """Parse a .glb/.vrm (GLB container) or .gltf (JSON) file; FormatError when it is not."""
+    """Parse and check a .glb/.vrm (GLB container) or .gltf (JSON) file; FormatError when it
+    is not one, or when it is broken or names files outside its folder."""
     path = Path(path)
+    raw, blob = read_json(path)
+    check_document(raw, path)
+    files = {}
+    for i, im in enumerate(raw.get("images") or []):
+        uri = im.get("uri")
+        if uri is not None and not uri.startswith("data:"):
+            files[f"images[{i}]"] = _checked_image(uri, i, path)
+    buffers = []
+    for i, b in enumerate(raw.get("buffers") or []):
+        buffers.append(buffer_bytes(b, i, blob, path))
+        uri = b.get("uri")
+        if uri is not None and not uri.startswith("data:"):
+            files[f"buffers[{i}]"] = resolve_uri(uri, path.parent, where=f"buffers[{i}].uri",
+                                                 file=path)
     try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise FormatError(f"cannot read the file: {e.strerror or e}", file=path,
-                          fix="check the path and the file's permissions") from None
-    if data[:4] == b"glTF":
-        json_text, blob = _parse_glb(data, path)
-    else:
-        blob = None
-        try:
-            json_text = data.decode("utf-8-sig")
-        except UnicodeDecodeError:
-            json_text = None
-    raw = None
-    if json_text is not None:
-        try:
-            raw = json.loads(json_text)
-        except json.JSONDecodeError as e:
-            if data[:4] == b"glTF":
-                raise FormatError(f"GLB JSON chunk is not valid JSON ({e.msg})", file=path,
-                                  fix=EXPORT_FIX) from None
-    if not isinstance(raw, dict) or not isinstance(raw.get("asset"), dict):
-        raise FormatError("not a glTF file (neither a GLB container starting with 'glTF' nor "
-                          "glTF JSON with an 'asset' object)", file=path,
-                          expected="a glTF 2.0 .glb, .gltf or .vrm file",
-                          fix=EXPORT_FIX + ", or check that the right file was given")
-    version = str(raw["asset"].get("version", ""))
-    if not version.startswith("2"):
-        raise FormatError(f"glTF version {version or '?'} is not supported", file=path,
-                          expected="glTF 2.0", fix=EXPORT_FIX)
-    try:
-        doc = gl.GLTF2.gltf_from_json(json_text)
+        doc = gl.GLTF2.from_dict(raw, infer_missing=True)
+    except RecursionError:
+        raise FormatError("glTF JSON nests too deeply", file=path, fix=EXPORT_FIX) from None
     except Exception as e:  # pygltflib raises whatever its decoder meets
         raise FormatError(f"glTF JSON does not follow the glTF 2.0 schema ({e})", file=path,
                           fix=EXPORT_FIX) from None
-    buffers = [_buffer_bytes(b, i, blob, path) for i, b in enumerate(doc.buffers)]
-    return Doc(doc, buffers, path)
+    return Doc(doc, buffers, path, raw, files)
+
+
+def _checked_image(uri: str, i: int, path: Path) -> Path:
+    """An image file stays in the folder and, when present, is a regular file (imurig does
+    not read images; the GLB it writes points at them)."""
+    target = resolve_uri(uri, path.parent, where=f"images[{i}].uri", file=path)
+    try:
+        mode = os.stat(target).st_mode
+    except OSError:
+        return target  # a missing texture: the character still loads, as in other tools
+    if not stat.S_ISREG(mode):
+        raise FormatError(f"images[{i}].uri {uri[:200]!r} is not a regular file", file=path,
+                          expected="an image file", fix=URI_FIX)
+    return target
 
 
 def accessor(doc: Doc, index: int) -> np.ndarray:
@@ -185,6 +137,10 @@ def accessor(doc: Doc, index: int) -> np.ndarray:
                             sp.count, (ivw.byteOffset or 0) + (sp.indices.byteOffset or 0))
         val = np.frombuffer(doc.buffers[vvw.buffer], dtype, sp.count * n,
                             (vvw.byteOffset or 0) + (sp.values.byteOffset or 0))
+        if idx.size and int(idx.max()) >= count:
+            raise FormatError(f"accessors[{index}].sparse.indices: index {int(idx.max())} is "
+                              f"past the accessor's {count} elements", file=doc.path,
+                              expected=f"indices below {count}", fix=EXPORT_FIX)
         out[idx.astype(np.int64)] = val.reshape(-1, n)
     if dtype.kind == "f":
         return out.astype(np.float64)
@@ -267,9 +223,9 @@ def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
     js = g.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
     js += b" " * (-len(js) % 4)
     bin_ = bytes(blob) + b"\0" * (-len(blob) % 4)
-    chunks = struct.pack("<II", len(js), _JSON_CHUNK) + js
+    chunks = struct.pack("<II", len(js), JSON_CHUNK) + js
     if bin_:
-        chunks += struct.pack("<II", len(bin_), _BIN_CHUNK) + bin_
+        chunks += struct.pack("<II", len(bin_), BIN_CHUNK) + bin_
     write_bytes(path, struct.pack("<4sII", b"glTF", 2, 12 + len(chunks)) + chunks)
 
 

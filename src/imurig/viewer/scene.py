@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import json
 import math
-import struct
 import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -62,23 +61,11 @@ def _xyzw(q: np.ndarray, decimals: int = 6) -> list:
 
 
 def _gltf_json(path: Path) -> dict:
-    """The JSON of a .glb/.vrm/.gltf file (only the JSON chunk is decoded: quick)."""
-    data = path.read_bytes()
-    try:
-        if data[:4] == b"glTF":
-            n, kind = struct.unpack_from("<I4s", data, 12)
-            if kind != b"JSON":
-                raise ValueError("first chunk is not JSON")
-            out = json.loads(data[20:20 + n])
-        else:
-            out = json.loads(data.decode("utf-8-sig"))
-        if not isinstance(out, dict):
-            raise ValueError("not an object")
-    except (ValueError, struct.error, UnicodeDecodeError) as e:
-        raise FormatError(f"not a glTF file ({e})", file=path,
-                          expected="a glTF 2.0 .glb, .gltf or .vrm file",
-                          fix="export the character as glTF binary (.glb)") from None
-    return out
+    """The JSON of a .glb/.vrm/.gltf file (only the JSON is decoded: quick), read by the same
+    guarded reader as the rig loader."""
+    from ..io.gltf_file import read_json
+
+    return read_json(path)[0]
 
 
 def _gltf_animation_index(path: Path, choice: str | None) -> tuple[int | None, list[str]]:

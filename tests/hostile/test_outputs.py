@@ -285,3 +285,12 @@ def test_synth_truth_out_equal_to_output_and_evaluate_json_onto_truth(tmp_path):
     os.link(clip, hard)
     _refused(_run("evaluate", clip, "--truth", clip, "--json", hard), "refusing to overwrite")
     assert clip.read_bytes() == before
+
+
+def test_live_record_onto_the_replayed_take_is_refused(tmp_path, recording):
+    before = recording.read_bytes()
+    link = tmp_path / "same-take.csv"
+    os.link(recording, link)
+    _refused(_run("live", "--source", f"replay:{recording}?speed=50", "--record", link,
+                  "--duration", "1"), "refusing to overwrite", "--record")
+    assert recording.read_bytes() == before

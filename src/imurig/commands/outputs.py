@@ -46,8 +46,9 @@ def _input_files(spec) -> list[str]:
 
 def check_output(out, inputs, allowed, *, option: str = "-o", folder: bool = False) -> str:
     """Refuse ``out`` when it is one of ``inputs`` (paths, folders or globs; None skipped),
-    an existing folder (a file when ``folder``), below a file, or (unless ``folder``) of an
-    extension not in ``allowed``. Returns the lower-cased extension (the format)."""
+    an existing folder (a file when ``folder``), below a file, or (unless ``folder`` or
+    ``allowed`` is None) of an extension not in ``allowed``. Returns the lower-cased
+    extension (the format)."""
     out = Path(out)
     ext = out.suffix.lower()
     try:
@@ -69,7 +70,7 @@ def check_output(out, inputs, allowed, *, option: str = "-o", folder: bool = Fal
     if not parent.is_dir():
         raise ImuRigError(f"{option} lies below {parent}, which is a file, not a folder",
                           file=out, fix=f"give {option} a path inside a folder")
-    if not folder and ext not in allowed:
+    if not folder and allowed is not None and ext not in allowed:
         raise ImuRigError(f"cannot write {out.name}: unknown output format {out.suffix!r}",
                           file=out, expected=" or ".join(allowed),
                           fix=f"give {option} a file name ending in " + " or ".join(allowed))

@@ -39,6 +39,7 @@ from . import frames as fr
 from . import quat as Q
 from .animation import sample_rotations
 from .errors import ImuRigError
+from .io.atomic import atomic_path
 from .synth import REFERENCE_FRAME, facing_yaw, world_deltas
 
 ALIGN_MODES = ("full", "yaw", "none")
@@ -363,6 +364,7 @@ def plot_errors(ev: Evaluation, path, *, title: str | None = None) -> Path:
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     fig.tight_layout()
-    fig.savefig(path)
+    with atomic_path(path) as part:  # the temporary name ends in path's: matplotlib's format
+        fig.savefig(part)
     plt.close(fig)
     return path

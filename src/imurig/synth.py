@@ -50,6 +50,7 @@ from . import frames as fr
 from . import quat as Q
 from . import vec as V
 from .errors import ImuRigError
+from .io.atomic import write_text
 from .recording import Recording
 
 #: The frame whose axes are the reference frame R's (x forward, y left, z up).
@@ -544,10 +545,10 @@ def write_xsens_txt(rec: Recording, out_dir, stem: str = "synth", *,
         cells = np.where(np.isfinite(q), cells, "NaN")
         rows = ["\t".join((f"{c:05d}", str(t), *r))
                 for c, t, r in zip(counter, fine, cells.tolist(), strict=True)]
-        path.write_text("\n".join(head + rows) + "\n", encoding="utf-8", newline="\n")
+        write_text(path, "\n".join(head + rows) + "\n")
         paths.append(path)
     lines = ["# sensor map written by imurig synth: device id -> bone", f'frame = "{rec.frame}"',
              "", "[sensors]"]
     lines += [f'"{i}" = "{rec.bones.get(s, s)}"' for i, s in zip(ids, rec.sensors, strict=True)]
-    (out_dir / "sensors.toml").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    write_text(out_dir / "sensors.toml", "\n".join(lines) + "\n")
     return paths

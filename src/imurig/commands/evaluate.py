@@ -6,7 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from ..io.atomic import atomic_path, write_text
+from ..io.atomic import write_text
 from .outputs import check_output
 
 EXAMPLE = """example:
@@ -78,8 +78,7 @@ def run(args) -> int:
                   align=args.align, offset=args.offset)
     if args.plot:
         step("plotting")
-        with atomic_path(args.plot) as part:  # its name ends in .png: matplotlib's format
-            plot_errors(ev, part)
+        plot_errors(ev, args.plot)  # atomic itself
     step.close()
     d = ev.to_dict()
     d["animation"], d["truth"] = str(args.animation), str(args.truth)

@@ -294,3 +294,10 @@ def test_live_record_onto_the_replayed_take_is_refused(tmp_path, recording):
     _refused(_run("live", "--source", f"replay:{recording}?speed=50", "--record", link,
                   "--duration", "1"), "refusing to overwrite", "--record")
     assert recording.read_bytes() == before
+
+
+def test_demo_output_onto_a_file_is_refused(tmp_path):
+    f = tmp_path / "taken"
+    f.write_text("mine")
+    _refused(_run("demo", "-o", f), "existing file", "folder")
+    assert f.read_text() == "mine"

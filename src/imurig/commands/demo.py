@@ -12,6 +12,8 @@ def register(sub) -> None:
 
 def run(args) -> int:
     from ..demo import run as run_demo
+    from .outputs import check_output
 
+    check_output(args.output, [], None, folder=True)
     res = run_demo(args.output)
     return 0 if res["max_error_deg"] < 1e-6 else 1

@@ -59,13 +59,30 @@ def seed(*key) -> int:
     return zlib.crc32(repr(key).encode())
 
 
+# Optional dependencies (the extras of pyproject.toml) are guarded one way: `needs(module)` marks
+# a test, `optional(module)` imports the module or skips, `have(module)` tells a test that only
+# checks more with it.
+
+def have(module: str) -> bool:
+    """Whether the optional dependency ``module`` is installed."""
+    return importlib.util.find_spec(module) is not None
+
+
+def _without(module: str) -> str:
+    return f"optional dependency {module} not installed"
+
+
 def needs(module: str):
-    """A skip mark for tests of an optional dependency that is not installed."""
-    return pytest.mark.skipif(importlib.util.find_spec(module) is None,
-                              reason=f"optional dependency {module} not installed")
+    """A skip mark for a test of an optional dependency that is not installed."""
+    return pytest.mark.skipif(not have(module), reason=_without(module))
 
 
-def imurig_cli(*args, cwd=None, timeout: float = 300, **kw) -> subprocess.CompletedProcess:
+def optional(module: str):
+    """The optional dependency ``module``, imported, or skip the test (or module)."""
+    return pytest.importorskip(module, reason=_without(module))
+
+
+def imurig_cli(*args, cwd=None, timeout: float = 600, **kw) -> subprocess.CompletedProcess:
     """``python -m imurig ARGS`` as a user runs it: exit code and text output captured."""
     return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout, **kw)

@@ -11,10 +11,10 @@ from imurig.fusion import fuse
 from imurig.io.broad import errors, heading_offset, load_broad, read_broad
 from imurig.raw import is_raw, read_raw
 
-from .conftest import shared
+from .conftest import optional, shared
 
 vqf = pytest.importorskip("vqf")
-h5py = pytest.importorskip("h5py")
+h5py = optional("h5py")
 
 TRIALS = ["02_undisturbed_slow_rotation_B", "07_undisturbed_fast_rotation_B",
           "15_undisturbed_fast_translation_A", "30_disturbed_stationary_magnet_C",

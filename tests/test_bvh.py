@@ -14,7 +14,8 @@ from imurig.euler import TAIT_BRYAN
 from imurig.io.bvh import read_bvh, read_bvh_skeleton, write_bvh
 from imurig.skeleton import Skeleton
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+from .conftest import SHARED, missing_assets
+
 MOTIONS = SHARED / "assets" / "motions"
 BVH_FILES = sorted(MOTIONS.glob("*.bvh")) if MOTIONS.is_dir() else []
 CMU_MB = MOTIONS / "cmu_13_29_jumpingjacks.bvh"  # cgspeed MotionBuilder-friendly release
@@ -22,14 +23,14 @@ CMU_MB = MOTIONS / "cmu_13_29_jumpingjacks.bvh"  # cgspeed MotionBuilder-friendl
 
 def need(path: Path) -> Path:
     if not path.exists():
-        pytest.skip(f"{path} not present (tests read third-party assets from ../shared)")
+        missing_assets(path)
     return path
 
 
 @pytest.fixture(params=BVH_FILES or [None], ids=lambda p: p.name if p else "no-assets")
 def bvh_file(request):
     if request.param is None:
-        pytest.skip(f"no BVH files in {MOTIONS} (tests read third-party assets from ../shared)")
+        missing_assets(f"no BVH files in {MOTIONS}:")
     return request.param
 
 

@@ -13,7 +13,7 @@ from imurig.animation import Animation
 from imurig.errors import ImuRigError
 from imurig.rigs import builtin_rig
 
-from .conftest import AXES_BY_HAND, shared
+from .conftest import AXES_BY_HAND, needs, optional, shared
 from .conftest import imurig_cli as imurig
 from .test_synth import R, random_clip
 
@@ -155,7 +155,7 @@ def test_errors_and_plot(tmp_path, monkeypatch):
     with pytest.raises(ImuRigError, match="not in both"):
         E.evaluate(truth, truth, bones=["hips", "tail"])
     ev = E.evaluate(truth, truth)
-    pytest.importorskip("matplotlib")
+    optional("matplotlib")
     out = E.plot_errors(ev, tmp_path / "e.png")
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     monkeypatch.setitem(sys.modules, "matplotlib", None)
@@ -163,6 +163,7 @@ def test_errors_and_plot(tmp_path, monkeypatch):
         E.plot_errors(ev, tmp_path / "f.png")
 
 
+@needs("matplotlib")  # --plot
 def test_synth_retarget_evaluate_from_the_command_line(tmp_path):
     clip = shared("assets", "motions", "cmu_13_29_jumpingjacks.bvh")
     rig = shared("assets", "characters", "vrm0_sphere.vrm")

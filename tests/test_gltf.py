@@ -18,10 +18,11 @@ from imurig.errors import FormatError, RigError
 from imurig.io.gltf import read_gltf_animation, read_gltf_rig, write_glb
 from imurig.skeleton import Skeleton
 
-SHARED = Path(__file__).resolve().parents[2] / "shared"
+from .conftest import ASSETS_REASON, SHARED, missing_assets
+
 CHARS = SHARED / "assets" / "characters"
 FILES = sorted(CHARS.glob("*")) if CHARS.is_dir() else []
-NO_ASSETS = f"shared test characters not found at {CHARS}"
+NO_ASSETS = f"{CHARS} not present ({ASSETS_REASON})"
 ROBOT = CHARS / "quaternius_RobotExpressive.glb"
 SOLDIER = CHARS / "mixamo_Soldier.glb"
 COMPONENT = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
@@ -30,7 +31,7 @@ NCOMP = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT4": 16}
 
 def _needs(path: Path):
     if not path.is_file():
-        pytest.skip(f"{NO_ASSETS} ({path.name} missing)")
+        missing_assets(path)
 
 
 def _load(path) -> pygltflib.GLTF2:

@@ -10,7 +10,8 @@ import pytest
 from imurig import humanoid as H
 from imurig.errors import RigError
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+from .conftest import SHARED, missing_assets
+
 ASSETS = SHARED / "assets"
 MOTIONS = ASSETS / "motions"
 CHARACTERS = ASSETS / "characters"
@@ -20,7 +21,7 @@ VRMA = ASSETS / "vrma"
 def _need(path: Path) -> Path:
     if not path.exists():
         missing = next(p for p in (SHARED, ASSETS, path.parent, path) if not p.exists())
-        pytest.skip(f"{missing} not present (tests read third-party assets from ../shared/)")
+        missing_assets(missing)
     return path
 
 

@@ -35,7 +35,7 @@ from imurig.synth import arm_circles, virtual_recording
 from imurig.viewer.scene import SceneOptions, build_scene, read_errors
 from imurig.viewer.server import Site, ViewerServer, find_three
 
-from .conftest import AXES_BY_HAND, shared
+from .conftest import AXES_BY_HAND, have, shared
 from .conftest import imurig_cli as imurig
 
 REPO = Path(__file__).resolve().parents[1]
@@ -389,10 +389,10 @@ def test_render_png(robot_glb, tmp_path):
     assert "warning" not in r.stdout
     data = out.read_bytes()
     assert _png_size(data) == (400, 300)
-    try:
-        from PIL import Image
-    except ImportError:
+    if not have("PIL"):
         return
+    from PIL import Image
+
     img = np.asarray(Image.open(out).convert("RGB")).astype(int)
     bg = img[2, 2]
     assert (np.abs(img - bg).sum(axis=-1) > 40).mean() > 0.1  # a character, not just sky
@@ -401,11 +401,7 @@ def test_render_png(robot_glb, tmp_path):
 def test_render_gif_and_mp4(robot_glb, tmp_path):
     need_browser()
     glb, _ = robot_glb
-    have_pil = True
-    try:
-        import PIL  # noqa: F401
-    except ImportError:
-        have_pil = False
+    have_pil = have("PIL")
     have_ffmpeg = shutil.which("ffmpeg") is not None
     if not (have_pil or have_ffmpeg):
         pytest.skip("neither Pillow nor ffmpeg installed (pip install pillow / "

@@ -134,8 +134,12 @@ class Registry:
         if not self._loaded:
             with self._lock:
                 if not self._loaded and self.loader is not None:
-                    self._loaded = True
-                    self.loader()
+                    self._loaded = True  # before: an io module asking while it loads
+                    try:
+                        self.loader()
+                    except BaseException:
+                        self._loaded = False
+                        raise
         return self
 
     # -- asking -----------------------------------------------------------------------------

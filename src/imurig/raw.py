@@ -30,7 +30,7 @@ import numpy as np
 
 from .errors import FormatError, ImuRigError
 from .formats import REGISTRY
-from .recording import Timeline
+from .timeline import Timeline
 from .validate import regular_file
 
 G0 = 9.80665  #: standard gravity, m/s² per g

@@ -16,25 +16,8 @@ import numpy as np
 from . import frames as fr
 from .errors import FormatError, ImuRigError, MappingError
 from .formats import REGISTRY, is_many
-
-
-class Timeline:
-    """Frame count, duration and mean rate of anything with ``times`` (N,) in seconds."""
-
-    times: np.ndarray
-
-    @property
-    def n_frames(self) -> int:
-        return self.times.shape[0]
-
-    @property
-    def duration(self) -> float:
-        return float(self.times[-1] - self.times[0]) if self.n_frames else 0.0
-
-    @property
-    def rate(self) -> float:
-        """Mean sample rate in Hz (from the timestamps)."""
-        return (self.n_frames - 1) / self.duration if self.duration > 0 else 0.0
+from .raw import read_raw
+from .timeline import Timeline
 
 
 @dataclass
@@ -195,8 +178,6 @@ def _read_file(path, *, fuse, mag, units, rate, quat_order, trial_prefix,
     raw = [r for r in found if r.holds == "raw"]
     orient = [r for r in found if r.holds == "orientations"]
     if raw and fuse is not False and (fuse or not orient):
-        from .raw import read_raw
-
         rec = REGISTRY.fuse(read_raw(path, acc_unit=units.get("acc"),
                                      gyr_unit=units.get("gyr"), mag_unit=units.get("mag"),
                                      rate=rate), mag=mag)

@@ -6,6 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from .formats_help import FormatsHelp
 from .outputs import check_output
 from .raw_args import (
     add_heading6_flags,
@@ -35,7 +36,8 @@ heels up; see docs/fusion.md) and the offsets are estimated and applied; then re
 def register(sub) -> None:
     r = sub.add_parser("fuse", help="fuse raw IMU signals (vqf) into an orientation recording",
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
-    r.add_argument("raw", nargs="+", metavar="RAW", help="raw recording file(s) or folder")
+    r.add_argument("raw", nargs="+", metavar="RAW",
+                   help=FormatsHelp("raw recording file(s) or folder: {raw}"))
     r.add_argument("-o", "--output", required=True, help="output orientation recording (.csv)")
     add_mag_flags(r, "9-axis: use the magnetometer (an error if a sensor has none)",
                   "6-axis: ignore the magnetometer (heading from the gyroscope only)")

@@ -7,6 +7,8 @@ import sys
 from pathlib import Path
 
 from ..errors import ImuRigError
+from ..formats import REGISTRY
+from .formats_help import FormatsHelp
 from .outputs import check_output
 from .raw_args import (
     add_heading6_flags,
@@ -23,21 +25,19 @@ EXAMPLE = """example:
   imurig retarget trial.sto --calibration standing.sto --align 0:0.3 --rig b -o trial.bvh
   imurig retarget trackers-raw.csv --no-mag --tpose 0:2 --second-pose 4:5 --rig a -o take.glb
 
-The output format follows the extension of -o (.bvh, .glb, .csv; .fbx through Blender when
-`blender` is on PATH). --heading is either the
+The output format follows the extension of -o (.fbx through Blender when `blender` is on
+PATH). --heading is either the
 pelvis sensor's axis that points forward at the T-pose (pelvis:+x, pelvis:-z, the default
 pelvis:+x) or the subject's compass azimuth in degrees (0 = the earth frame's north).
 Sensors without a magnetometer: --tpose plus --second-pose (a squat, docs/fusion.md) estimate
 every sensor's heading zero; the facing then comes from them (no --heading)."""
 BVH_ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
-OUTPUTS = (".bvh", ".glb", ".gltf", ".vrm", ".csv", ".fbx")
 
 
 def register(sub) -> None:
     r = sub.add_parser("retarget", help="map a recording onto a rig and write BVH/GLB/CSV",
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
-    r.add_argument("recording", help="recording: CSV/TSV table, Xsens MT Manager .txt (file, "
-                                     "folder or glob), OpenSense .sto, APDM .csv")
+    r.add_argument("recording", help=FormatsHelp("recording: {readers}"))
     r.add_argument("--rig", required=True, help="rig file (.glb .gltf .vrm .bvh) or built-in a/b")
     r.add_argument("--humanoid-map", metavar="FILE.toml",
                    help='rig bone names when they are not detected: [bones] leftUpperArm = '
@@ -86,7 +86,7 @@ def register(sub) -> None:
                    help="write the motion on a uniform grid of HZ (slerp): for BVH, which has "
                         "one frame time, when the recording's time stamps have gaps or jitter")
     r.add_argument("-o", "--output", required=True,
-                   help="output .bvh, .glb, .csv or .fbx (a missing folder is created)")
+                   help=FormatsHelp("output {writers} (a missing folder is created)"))
     r.set_defaults(func=run)
 
 
@@ -107,7 +107,7 @@ def run(args) -> int:
 
     out = Path(args.output)
     check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
-                 OUTPUTS)
+                 REGISTRY.writer_extensions())
     if args.resample is not None and not (args.resample > 0 and args.resample < 1e5):
         raise ImuRigError(f"--resample {args.resample:g} is not a usable rate",
                           expected="a rate in Hz, 0 < RATE < 100000", fix="give --resample 60")

@@ -33,6 +33,9 @@ _ARRAYS = ("accessors", "animations", "buffers", "bufferViews", "cameras", "imag
 class _Checker:
     def __init__(self, g: dict, path: Path):
         self.g, self.path = g, path
+        for k in _ARRAYS:
+            if g.get(k) is not None:
+                self.array(g[k], k)
         self.n = {k: len(g.get(k) or []) for k in _ARRAYS}
 
     def fail(self, where: str, problem: str, expected: str):

@@ -216,8 +216,8 @@ def test_raw_packet_without_rate_is_dropped_counted_and_said_once(scene, tmp_pat
     assert len(said) == 1 and "sample rate is not known" in said[0]
 
 
-BAD_IDS = ["hips,x", "a\nb", "", "x" * 65, "two words", 'q"uote', "\u2028", "\x00", "\ud800",
-           "tab\there"]
+BAD_IDS = ["hips,x", "a\nb", "", "x" * 65, " lead", 'q"uote', "\u2028", "\x00", "\ud800",
+           "tab\there", "trail "]
 
 
 def test_bad_sensor_ids_never_reach_the_take(scene, tmp_path):
@@ -371,3 +371,39 @@ for k in range(200_000):  # newer than row 59, older than row 60
     assert len(rows) >= 30 and np.all(np.diff(rows) == 1)
     assert_frames_match(local[tail], off, rows)
     assert emitted < 60 + src.packets  # not every flood packet became a frame
+
+
+def test_an_id_with_a_space_inside_is_recorded_with_its_bone(tmp_path):
+    src = UdpSource("127.0.0.1", 0, parse_json)
+    session = Session(src, {"pelvis imu": "hips"}, "enu", tpose_first=True,
+                      record=tmp_path / "take.csv")
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    session.source.start()
+    try:
+        for k in range(5):
+            sock.sendto(json.dumps({"t": 0.01 * k, "sensors": {"pelvis imu": [1, 0, 0, 0]}})
+                        .encode(), src.address)
+        deadline = time.monotonic() + DEADLINE
+        while session.frames < 5 and time.monotonic() < deadline:
+            if not session.step():
+                time.sleep(0.005)
+    finally:
+        session.close()
+        sock.close()
+    take = read_live_samples(tmp_path / "take.csv")
+    assert take.sensors == ["pelvis imu"] and take.bones == {"pelvis imu": "hips"}
+    assert take.n_frames == 5
+
+
+@pytest.mark.parametrize("sid", ["a,b", "a\nb", " hips", "x" * 65])
+def test_a_map_id_that_would_break_the_take_is_refused(sid, tmp_path):
+    from imurig.errors import ImuRigError
+
+    src = UdpSource("127.0.0.1", 0, parse_json)
+    try:
+        with pytest.raises(ImuRigError, match="cannot be streamed or recorded") as e:
+            Session(src, {sid: "hips"}, "enu", record=tmp_path / "take.csv")
+        assert e.value.fix
+    finally:
+        src.sock.close()
+    assert not (tmp_path / "take.csv").exists()

@@ -111,7 +111,7 @@ def read_live_samples(path) -> Recording:
         if line.startswith("# frame:"):
             frame = line.split(":", 1)[1].strip()
         elif line.startswith("# bone:"):
-            sid, _, bone = line[7:].strip().partition(" ")
+            sid, _, bone = line[7:].strip().rpartition(" ")  # an id may hold a space
             bones[sid] = bone.strip()
         elif line and not line.startswith("#") and not line.startswith("time,"):
             c = line.split(",")

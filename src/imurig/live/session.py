@@ -38,7 +38,7 @@ from ..mapping import DEFAULT_HEADING
 from .clock import SenderClocks
 from .online import LiveHeading6, OnlineMapper
 from .sinks import VmcSink, WebSocketSink, normalised_humanoid
-from .sources import CONTROL_IDS, MAX_ID, REQUEST_IDS, SQUAT, RawSample, Source, valid_id
+from .sources import CONTROL_IDS, ID_RULE, REQUEST_IDS, SQUAT, RawSample, Source, valid_id
 
 MAX_EXTRA_IDS = 16  # ids outside the map kept in a recording (a flood of ids is only counted)
 BATCH = 1024  # samples per step: the status and the requests stay live through a backlog
@@ -218,9 +218,7 @@ class Session:
         bad = [s for s in bones if not valid_id(s)]
         if bad:
             raise ImuRigError(f"sensor id {bad[0]!r} cannot be streamed or recorded",
-                              expected=f"1 to {MAX_ID} printable characters without space, "
-                                       "comma or double quote",
-                              fix="rename the sensor in the map file (e.g. _ for spaces)")
+                              expected=ID_RULE, fix="rename the sensor in the map file")
         self.source = source
         kw = dict(heading=heading, stale_after=stale_after, still_seconds=still_seconds)
         self.vmc_mapper = OnlineMapper(normalised_humanoid(), bones, frame, **kw) if vmc else None

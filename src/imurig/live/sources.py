@@ -9,8 +9,8 @@ magnetometer in the sensor's axes) that the session fuses into ``q_GS``
 Every parser returns a list of samples for one packet and raises :class:`PacketError` for a
 malformed one; the session counts and drops those, it never stops on them. A packet is
 malformed when it is too large or too deeply nested, a time is not finite or beyond
-:data:`MAX_TIME`, or a sensor id is not 1 to :data:`MAX_ID` printable characters without
-space, comma or quote (the recorder writes ids into a CSV take).
+:data:`MAX_TIME`, or a sensor id breaks :data:`ID_RULE` (the recorder writes ids into a CSV
+take).
 
 Packet forms (UDP datagrams, one packet per datagram):
 
@@ -73,20 +73,21 @@ class PacketError(ImuRigError, ValueError):
     """A packet that cannot be read (counted and dropped)."""
 
 
-_BAD_ID_CHARS = frozenset(' ,"')
+_BAD_ID_CHARS = frozenset(',"')
+ID_RULE = (f"1 to {MAX_ID} printable characters, no comma or double quote, no space at either "
+           "end")
 
 
 def valid_id(sid) -> bool:
-    """Whether ``sid`` may be a sensor id: 1 to :data:`MAX_ID` printable characters, none of
-    them a space, comma or double quote (ids are written into CSV takes and status lines)."""
+    """Whether ``sid`` may be a sensor id (:data:`ID_RULE`): ids are written into CSV takes
+    and status lines, where a comma, a quote or a line break would end a cell or a row."""
     return (isinstance(sid, str) and 0 < len(sid) <= MAX_ID and sid.isprintable()
-            and _BAD_ID_CHARS.isdisjoint(sid))
+            and sid.strip() == sid and _BAD_ID_CHARS.isdisjoint(sid))
 
 
 def _id(sid) -> str:
     if not valid_id(sid):
-        raise PacketError(f"sensor id {str(sid)[:MAX_ID]!r} is not 1 to {MAX_ID} printable "
-                          "characters without space, comma or quote")
+        raise PacketError(f"sensor id {str(sid)[:MAX_ID]!r} is not {ID_RULE}")
     return sid
 
 

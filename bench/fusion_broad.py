@@ -22,7 +22,7 @@ RMSE imurig / vqf).
 RepoIMU (``<data>/repoimu_subset/Pendulum``): the relative orientation of adjacent pendulum
 segments from the raw IMUs through ``fuse`` against Vicon, after estimating for every segment
 the constant rotations between IMU and marker frames from the data
-(:func:`imurig.fusion.estimate_constant_rotations`), with and without the rows where the
+(:func:`imurig.evaluate.estimate_constant_rotations`), with and without the rows where the
 Vicon reference was gap-filled (:func:`imurig.io.repoimu.reference_gaps`).
 """
 
@@ -39,7 +39,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 
 from imurig import quat as Q  # noqa: E402
-from imurig.fusion import estimate_constant_rotations, fuse  # noqa: E402
+from imurig.evaluate import estimate_constant_rotations  # noqa: E402
+from imurig.fusion import fuse  # noqa: E402
 from imurig.io.broad import errors, heading_offset, load_broad  # noqa: E402
 
 

@@ -9,13 +9,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from imurig.errors import FormatError, ImuRigError
-from imurig.fusion import (
-    OnlineFusion,
-    estimate_constant_rotations,
-    estimate_gyro_bias,
-    fuse,
-    time_base,
-)
+from imurig.evaluate import estimate_constant_rotations
+from imurig.fusion import OnlineFusion, estimate_gyro_bias, fuse, time_base
 from imurig.io.raw_csv import read_raw_csv, write_raw_csv
 from imurig.raw import G0, RawRecording, is_raw, parse_unit, read_raw
 from imurig.recording import read_recording

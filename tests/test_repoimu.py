@@ -6,7 +6,8 @@ from scipy.spatial.transform import Rotation
 
 from imurig.animation import sample_rotations
 from imurig.errors import FormatError, ImuRigError
-from imurig.fusion import estimate_constant_rotations, estimate_time_offset, fuse
+from imurig.evaluate import estimate_constant_rotations, estimate_time_offset
+from imurig.fusion import fuse
 from imurig.io.repoimu import load_repoimu, read_repoimu, reference_gaps, sensor_name
 from imurig.raw import raw_kind, read_raw
 

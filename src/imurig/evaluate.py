@@ -26,6 +26,11 @@ direction (upper arm, forearm, thigh, shank: joint to the next joint) in the two
 T-poses, in the same frame.
 The rotation error measures motion *relative to* each T-pose and is blind to a rig or clip
 whose "T-pose" is really an A-pose, arms down or lying down; this shows it.
+
+An IMU's own orientation against a reference system (Vicon, an optical tracker): the constant
+rotations between the two earth frames and the sensor and marker frames
+(:func:`estimate_constant_rotations`), and the time offset between the two streams
+(:func:`estimate_time_offset`), both from the data, as reference-system evaluations do.
 """
 
 from __future__ import annotations
@@ -368,3 +373,150 @@ def plot_errors(ev: Evaluation, path, *, title: str | None = None) -> Path:
         fig.savefig(part)
     plt.close(fig)
     return path
+
+
+# --------------------------------------------------------------------------------------------
+# comparing an IMU's orientation with a reference system (Vicon, optical)
+
+
+def estimate_constant_rotations(q_est, q_ref, mask=None, *, iterations: int = 200,
+                                tol: float = 1e-12):
+    """The constant rotations ``E`` and ``B`` (each (4,)) with ``q_ref ≈ E ⊗ q_est ⊗ B``.
+
+    ``q_est`` (N, 4) an IMU's orientation (sensor S -> earth G), ``q_ref`` (N, 4) a reference
+    system's (marker body M -> its world V, or relative to its start pose); ``E`` = ``q_VG``
+    relates the two earth frames, ``B`` = ``q_SM`` the sensor and marker frames. Estimated from
+    the data as reference-system evaluations do (e.g. BROAD's): alternately ``E`` the rotation
+    mean of ``q_ref ⊗ B* ⊗ q_est*`` and ``B`` that of ``q_est* ⊗ E* ⊗ q_ref``
+    (:func:`imurig.quat.mean`, chordal least squares) until neither changes by more than
+    ``tol``, starting from ``B = identity``. ``mask`` (N,) restricts the samples (NaN rows are
+    skipped). Returns ``(E, B, iterations used)``.
+    """
+    a = Q.asquat(q_est)
+    r = Q.asquat(q_ref)
+    sel = np.all(np.isfinite(a), axis=-1) & np.all(np.isfinite(r), axis=-1)
+    if mask is not None:
+        sel &= np.asarray(mask, bool)
+    if sel.sum() < 3:
+        raise ImuRigError("fewer than three samples to align the estimate with the reference",
+                          fix="check that both have valid samples at the same times")
+    a, r = a[sel], r[sel]
+    B = Q.IDENTITY.copy()
+    E = Q.IDENTITY.copy()
+    it = 0
+    while it < iterations:
+        it += 1
+        E_new = Q.mean(Q.mul(Q.mul(r, Q.conj(B)[None]), Q.conj(a)), axis=0)
+        B_new = Q.mean(Q.mul(Q.mul(Q.conj(a), Q.conj(E_new)[None]), r), axis=0)
+        change = max(float(Q.angle_between(E, E_new)), float(Q.angle_between(B, B_new)))
+        E, B = E_new, B_new
+        if change < tol:
+            break
+    return E, B, it
+
+
+@dataclass(frozen=True)
+class TimeOffset:
+    """Result of :func:`estimate_time_offset`: ``offset_s`` (the IMU stream lags the
+    reference by this much), the peak ``score`` (1 = the angular rates agree exactly up to a
+    constant rotation), and the whole curve (``lags_s`` (K,), ``scores`` (K,)) to check that
+    the peak is unique."""
+
+    offset_s: float
+    score: float
+    lags_s: np.ndarray
+    scores: np.ndarray
+    n_samples: int
+
+
+def _reference_rates(times, q, masked):
+    """Body angular rate (M-1, 3) rad/s of ``q`` (M, 4) between consecutive rows, at the
+    midpoint times; pairs with a NaN or ``masked`` row are dropped."""
+    ok = np.all(np.isfinite(q), axis=-1) & ~masked
+    i = np.nonzero(ok[:-1] & ok[1:])[0]
+    w = Q.body_rates(np.where(ok[:, None], q, Q.IDENTITY), np.diff(times))  # bad rows: dropped
+    return 0.5 * (times[i] + times[i + 1]), w[i]
+
+
+def estimate_time_offset(times_imu, gyr, times_ref, q_ref, *, max_offset_s: float = 0.2,
+                         step_s: float = 0.001, mask_ref=None) -> TimeOffset:
+    """The time offset between an IMU stream and a reference orientation, from the data.
+
+    ``times_imu`` (N,) s and ``gyr`` (N, 3) the gyroscope (rad/s, sensor axes S, bias
+    subtracted or not: a bias of a few °/s does not move the peak); ``times_ref`` (M,) s and
+    ``q_ref`` (M, 4) w-first the reference orientation of the same body (marker frame M ->
+    any fixed frame). Several sensors on one clock: ``gyr`` (N, S, 3) and ``q_ref``
+    (M, S, 4), one common offset. NaN rows are skipped; ``mask_ref`` (M,) or (M, S) True
+    leaves reference rows out (e.g. :func:`imurig.io.repoimu.reference_gaps`).
+
+    The reference's body rate ``ω_M`` comes from consecutive rows (``2 log(q_i* ⊗ q_i+1) /
+    Δt``, at the midpoints); the gyroscope measures ``ω_S = R_SM ω_M`` with an unknown
+    constant sensor -> marker rotation. For each candidate lag ``L`` (every ``step_s`` in
+    ``±max_offset_s``) the gyroscope is interpolated linearly at ``t + L`` and the best
+    rotation between the two vector series is fitted (Wahba/Kabsch: the nuclear norm of
+    ``Σ ω_S(t + L) ω_M(t)ᵀ``, reflection excluded); the score is that fit's correlation,
+    ``Σ‖H‖* / Σ √(Σ|ω_S|² Σ|ω_M|²)``, 1 when the series agree up to the rotation. Using
+    the vectors rather than the speed ``|ω|`` keeps the sign of a swing, so the peak is
+    sharp. The peak is refined by a parabola through its neighbours.
+
+    ``offset_s`` > 0: the IMU lags, an event at reference time ``τ`` appears in the IMU
+    stream at ``τ + offset_s``: the IMU at ``t + offset_s`` compares with the reference at
+    ``t`` (IMU times minus ``offset_s`` are on the reference clock).
+    """
+    ti = np.asarray(times_imu, float)
+    tr = np.asarray(times_ref, float)
+    g = np.asarray(gyr, float)
+    q = np.asarray(q_ref, float)
+    if g.ndim == 2:
+        g, q = g[:, None], q[:, None]
+    if g.ndim != 3 or g.shape[-1] != 3 or q.shape[-1] != 4 or q.ndim != 3 \
+            or g.shape[0] != ti.size or q.shape[0] != tr.size or g.shape[1] != q.shape[1]:
+        raise ImuRigError(f"shapes do not match: times_imu {ti.shape}, gyr {g.shape}, "
+                          f"times_ref {tr.shape}, q_ref {q.shape}",
+                          expected="gyr (N, 3) or (N, S, 3) at times_imu (N,); q_ref (M, 4) "
+                                   "or (M, S, 4) at times_ref (M,)",
+                          fix="pass one gyroscope per reference body, each with its times")
+    if not (max_offset_s > 0 and 0 < step_s <= max_offset_s):
+        raise ImuRigError(f"max_offset_s={max_offset_s!r}, step_s={step_s!r}: need "
+                          "0 < step_s <= max_offset_s", fix="e.g. max_offset_s=0.2, "
+                                                           "step_s=0.001")
+    S = g.shape[1]
+    m = np.zeros(q.shape[:2], bool) if mask_ref is None else np.asarray(mask_ref, bool)
+    if m.ndim == 1:
+        m = np.repeat(m[:, None], S, axis=1)
+    lags = np.arange(-max_offset_s, max_offset_s + 0.5 * step_s, step_s)
+    series = []
+    for s in range(S):
+        ok = np.all(np.isfinite(g[:, s]), axis=-1)
+        tm, w = _reference_rates(tr, q[:, s], m[:, s])
+        if ok.sum() < 2:
+            continue
+        t_imu, g_s = ti[ok], g[ok, s]
+        keep = (tm - max_offset_s >= t_imu[0]) & (tm + max_offset_s <= t_imu[-1])
+        if keep.sum() >= 10:
+            series.append((t_imu, g_s, tm[keep], w[keep]))
+    if not series:
+        raise ImuRigError("fewer than ten reference rates overlap the gyroscope by more "
+                          f"than ±{max_offset_s} s", fix="check that the two streams cover "
+                          "the same motion, or give a smaller max_offset_s")
+    scores = np.zeros(lags.size)
+    for k, L in enumerate(lags):
+        num = den = 0.0
+        for t_imu, g_s, tm, w in series:
+            x = np.stack([np.interp(tm + L, t_imu, g_s[:, c]) for c in range(3)], axis=-1)
+            U, sv, Vt = np.linalg.svd(x.T @ w)
+            num += sv[0] + sv[1] + np.sign(np.linalg.det(U @ Vt)) * sv[2]
+            den += np.sqrt(np.sum(x * x) * np.sum(w * w))
+        scores[k] = num / den if den > 0 else 0.0
+    i = int(np.argmax(scores))
+    if i in (0, lags.size - 1):
+        raise ImuRigError(f"the best time offset is at the edge of the search "
+                          f"({lags[i]:+.3f} s): the true one may lie outside ±{max_offset_s} s",
+                          fix="give a larger max_offset_s")
+    off = float(lags[i])
+    c0, c1, c2 = scores[i - 1:i + 2]  # the peak is inside the search (checked above)
+    curv = c0 - 2 * c1 + c2
+    if curv < 0:
+        off += float(0.5 * (c0 - c2) / curv * step_s)
+    return TimeOffset(offset_s=off, score=float(scores[i]), lags_s=lags, scores=scores,
+                      n_samples=int(sum(s[2].size for s in series)))

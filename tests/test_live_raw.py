@@ -17,7 +17,6 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from imurig import quat as Q
-from imurig.errors import ImuRigError
 from imurig.fusion import OnlineFusion, earth_to, fuse
 from imurig.live.recorder import read_live_samples
 from imurig.live.session import Session
@@ -393,17 +392,29 @@ def test_rate_and_units_are_checked_against_the_first_second():
     t = np.arange(0, 2.5, 1 / 50.0)  # a 50 Hz sensor
     raw = raw_from(t, Rotation.identity(t.size), 1)
 
-    def feed(session, acc_scale=1.0):
+    def feed(session, acc_scale=1.0, later=0.0):
         src = session.source
+        now = time.monotonic()  # arrivals: fresh (not dropped as stale), not the sample times
         for i in range(t.size):
-            src.queue.append((float(t[i]), "hips", RawSample(tuple(raw.acc[i, 0] * acc_scale),
-                                                             tuple(raw.gyr[i, 0])), 1e6 + i))
+            src.queue.append((float(t[i]) + later, "hips",
+                              RawSample(tuple(raw.acc[i, 0] * acc_scale), tuple(raw.gyr[i, 0])),
+                              now))
         session.step()
+
+    def refused(session, match):
+        """The sensor is refused after its first second, said once; the session goes on."""
+        said = [m for m in session.messages if re.search(match, m)]
+        assert len(said) == 1 and "no longer fused" in said[0], list(session.messages)
+        assert list(session.raw.refused) == ["hips"] and session.raw.unfused == 0
+        fused = session.raw.fused
+        feed(session, later=t[-1] + 0.02)  # from then on the sensor's samples are dropped
+        assert session.raw.fused == fused and session.raw.unfused == t.size
 
     # --rate 100 for a sensor that time-stamps 50 Hz
     src = UdpSource("127.0.0.1", 0, parse_json)
-    with pytest.raises(ImuRigError, match=r"sends about 50 Hz .* --rate is 100 Hz"):
-        feed(Session(src, {"hips": "hips"}, "enu", rate=100.0))
+    session = Session(src, {"hips": "hips"}, "enu", rate=100.0)
+    feed(session)
+    refused(session, r"sends about 50 Hz .* --rate is 100 Hz")
     src.sock.close()
     # the right rate: no complaint, despite 20 % of the packets lost
     src = UdpSource("127.0.0.1", 0, parse_json)
@@ -418,8 +429,9 @@ def test_rate_and_units_are_checked_against_the_first_second():
     src.sock.close()
     # accelerometer in g stated as m/s2: the fusion's own unit check names the fix
     src = UdpSource("127.0.0.1", 0, parse_json)
-    with pytest.raises(ImuRigError, match="pass --acc-unit g"):
-        feed(Session(src, {"hips": "hips"}, "enu", rate=50.0), acc_scale=1 / G0)
+    session = Session(src, {"hips": "hips"}, "enu", rate=50.0)
+    feed(session, acc_scale=1 / G0)
+    refused(session, "pass --acc-unit g")
     src.sock.close()
 
 

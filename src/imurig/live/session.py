@@ -53,11 +53,13 @@ class RawFusion:
     (feeding it would integrate its rate twice); with ``mag=True`` one without a magnetometer
     is dropped and counted ``no_mag``; ids outside ``known`` are not fused (the mapper counts
     them unknown). Without ``rate``, or in a session frame that is no earth frame, raw samples
-    cannot be fused: they are dropped and counted ``unfused``, and :attr:`why_unfused` says
-    why (the session says it once). After about a second of a sensor's samples its units are checked
-    (:func:`imurig.fusion.check_stated_units`) and, when the packets carry the sender's time
-    stamps, ``rate`` is checked against them: off by more than 10 % raises
-    :class:`ImuRigError` (the filter would turn every motion by the wrong angle).
+    cannot be fused: they are dropped and counted ``unfused``. After about a second of a
+    sensor's samples its units are checked (:func:`imurig.fusion.check_stated_units`) and,
+    when the packets carry the sender's time stamps, ``rate`` is checked against them: off by
+    more than 10 % (the filter would turn every motion by the wrong angle), or units that do
+    not fit, and that sensor is refused: its later raw samples are dropped and counted
+    ``unfused`` too. Each reason is put once in :attr:`notes` for the session to say: a
+    stream never stops the session.
     """
 
     CHECK_S = 1.0      # seconds of samples per sensor before the unit and rate checks
@@ -79,6 +81,8 @@ class RawFusion:
         self.fusion = None
         self.why_unfused = self._why_unfused()
         self.unfused = 0
+        self.refused: dict[str, str] = {}  # sensor -> why its raw samples are not fused
+        self.notes: list[str] = []  # what the session should say (each reason once)
         self.late = 0
         self.no_mag = 0
         self.fused = 0
@@ -125,7 +129,9 @@ class RawFusion:
             if sid not in self.known:
                 out[i] = (t, sid, None, arrival)  # passed on for the mapper to count
                 continue
-            if self.why_unfused is not None:
+            if self.why_unfused is not None or sid in self.refused:
+                if self.unfused == 0 and self.why_unfused is not None:
+                    self.notes.append(self.why_unfused)
                 self.unfused += 1
                 out[i] = None
                 continue
@@ -171,8 +177,13 @@ class RawFusion:
         if len(p[0]) >= max(10, round(self.rate * self.CHECK_S)):
             del self._probe[sid]
             self._checked.add(sid)
-            self._check(sid, np.array(p[0]), all(p[1]), np.concatenate(p[2]),
-                        np.concatenate(p[3]))
+            try:
+                self._check(sid, np.array(p[0]), all(p[1]), np.concatenate(p[2]),
+                            np.concatenate(p[3]))
+            except ImuRigError as e:
+                self.refused[sid] = str(e)
+                self.notes.append(f"{e}\n  raw sensor {sid!r} is no longer fused (its samples "
+                                  "are counted unfused); restart with the fix")
 
     def _check(self, sid, times, stamped, acc, gyr) -> None:
         from ..fusion import check_stated_units
@@ -243,7 +254,6 @@ class Session:
         # a replayed file's times are what was recorded; a sender's are checked as a clock
         self.clocks = SenderClocks(known) if source.max_age is not None else None
         self.extra_ids: set[str] = set()  # ids outside the map that are recorded
-        self._unfused_said = False
         self.tpose_first = tpose_first
         self.frames = 0
         self.latency = deque(maxlen=2000)  # seconds from arrival to sent
@@ -309,9 +319,8 @@ class Session:
         if self.clocks is not None:
             samples = self.clocks.apply(samples)
         samples = self.raw.process(samples)  # raw signals -> q_GS; the rest as it came
-        if self.raw.unfused and not self._unfused_said:
-            self._unfused_said = True
-            self.say(self.raw.why_unfused)
+        while self.raw.notes:
+            self.say(self.raw.notes.pop(0))
         if self.recorder:
             self.recorder.add_samples(self._recorded(samples))
         emitted = 0

@@ -145,17 +145,13 @@ def run(args) -> int:
     if args.resample is not None:
         anim = anim.resample(args.resample)
     step(f"writing {out.name}")
-    if out.suffix.lower() == ".fbx":
-        from ..io.fbx import write_fbx
-
-        write_fbx(anim, out)
-    else:
-        opts = {"order": args.bvh_order} if out.suffix.lower() == ".bvh" else {}
-        if args.keep_mesh and out.suffix.lower() in (".glb", ".gltf", ".vrm"):
-            opts["keep_mesh"] = True
-        with captured() as notes:
-            anim.save(out, **opts)
-        print_warnings(notes)
+    writer = REGISTRY.writer(out).name
+    opts = {"order": args.bvh_order} if writer == "bvh" else {}
+    if args.keep_mesh and writer == "gltf":
+        opts["keep_mesh"] = True
+    with captured() as notes:
+        anim.save(out, **opts)
+    print_warnings(notes)
     step.close()
     r = anim.report
     tp = rig.source.get("tpose", {})

@@ -265,7 +265,7 @@ def reader_speed(mb: float) -> dict:
         p = write_recording_csv(rec, d / "big.csv")
         size = p.stat().st_size / 1e6
         out["csv"] = {"MB": size, "MB_per_s": size / best_of(lambda: read_recording(p), 2)}
-        from imurig.synth import write_xsens_txt
+        from imurig.io.xsens_write import write_xsens_txt
 
         one = synthetic(int(mb * 1e6 / 110), sensors=("hips",))
         paths = write_xsens_txt(one, d / "xs")

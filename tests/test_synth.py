@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 from imurig import synth
 from imurig.animation import Animation
 from imurig.errors import ImuRigError
+from imurig.io.xsens_write import write_xsens_txt
 from imurig.rigs import builtin_rig
 
 from .conftest import AXES_BY_HAND, shared
@@ -235,7 +236,7 @@ def test_xsens_export_layout_and_reader(tmp_path):
     clip = random_clip(n=90, rate=60.0)
     rec = synth.synthesize(clip, "paper", seed=5, frame="enu", dropout_rate=0.05,
                            dropout_burst=3).recording
-    paths = synth.write_xsens_txt(rec, tmp_path, stem="trial")
+    paths = write_xsens_txt(rec, tmp_path, stem="trial")
     assert [p.name for p in paths] == [f"trial-000_00B4D00{k}.txt" for k in range(4)]
     lines = paths[1].read_text().splitlines()
     head = [ln for ln in lines if ln.startswith("//")]

@@ -135,7 +135,9 @@ def run(args) -> int:
         write_recording_csv(rec, out, comments=comments)
         where = str(out)
     else:
-        paths = synth.write_xsens_txt(rec, out, stem=clip_path.stem)
+        from ..io.xsens_write import write_xsens_txt
+
+        paths = write_xsens_txt(rec, out, stem=clip_path.stem)
         where = f"{out}/ ({len(paths)} files)"
     if args.truth_out:
         from ..io.bvh import write_bvh

@@ -111,7 +111,8 @@ def test_csv_output_in_unity_frame(tmp_path, recording):
     assert r.returncode == 0, r.stderr
     text = out.read_text()
     assert text.startswith("# frame: unity")
-    data = np.loadtxt(out, delimiter=",", comments="#", skiprows=5)
+    data = np.loadtxt([ln for ln in text.splitlines() if not ln.startswith("#")][1:],
+                      delimiter=",")
     q = data[:, 4:].reshape(len(data), -1, 4)
     np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1, atol=1e-6)
 

@@ -228,3 +228,62 @@ def test_help_has_examples_and_stays_fast():
     for cmd in ("synth", "evaluate"):
         r = imurig(cmd, "--help")
         assert r.returncode == 0 and "example:" in r.stdout
+
+
+def _paper_take(tmp_path):
+    """A recording with the paper's four sensors and its truth: (recording path, truth path)."""
+    clip = shared("assets", "motions", "bandai2_raise-up-right-hand_normal_001.bvh")
+    rec, truth = tmp_path / "rec.csv", tmp_path / "truth.bvh"
+    r = imurig("synth", clip, "--sensors", "paper", "--seed", "2", "--heading", "20",
+               "--duration", "2", "--truth-out", truth, "-o", rec)
+    assert r.returncode == 0, r.stderr
+    return rec, truth
+
+
+PAPER = {"hips", "rightUpperArm", "rightLowerArm", "rightHand"}
+
+
+@pytest.mark.parametrize("ext", [".csv", ".glb"])
+def test_evaluate_compares_the_driven_bones_by_default(tmp_path, ext):
+    rec, truth = _paper_take(tmp_path)
+    out = tmp_path / f"anim{ext}"
+    r = imurig("retarget", rec, "--rig", "b", "--heading", "20", "-o", out)
+    assert r.returncode == 0, r.stderr
+    rig = ["--rig", "b"] if ext == ".csv" else []
+    js = tmp_path / "d.json"
+    r = imurig("evaluate", out, *rig, "--truth", truth, "--json", js)
+    assert r.returncode == 0, r.stdout + r.stderr
+    d = json.loads(js.read_text())
+    assert set(d["bones"]) == PAPER and d["bone_set"] == "driven"
+    assert "bones compared: the 4 its sensors drove" in r.stdout
+    # the headline is over those four: the followers (e.g. the left arm) are left out
+    assert d["overall"]["max_deg"] == max(b["max_deg"] for b in d["bones"].values())
+    r = imurig("evaluate", out, *rig, "--truth", truth, "--bones", "all", "--json", js)
+    assert r.returncode == 0, r.stdout + r.stderr
+    d_all = json.loads(js.read_text())
+    assert d_all["bone_set"] == "all" and set(d_all["bones"]) > PAPER
+    assert "leftUpperArm" in d_all["bones"]
+
+
+def test_evaluate_of_a_bvh_says_it_compares_all_bones(tmp_path):
+    rec, truth = _paper_take(tmp_path)
+    out = tmp_path / "anim.bvh"
+    assert imurig("retarget", rec, "--rig", "b", "--heading", "20", "-o", out).returncode == 0
+    r = imurig("evaluate", out, "--truth", truth)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "bones compared: all" in r.stdout and "does not say which bones" in r.stdout
+
+
+def test_driven_bones_come_from_the_mapper_and_survive_a_csv_round_trip(tmp_path):
+    from imurig.io.csv import read_animation_csv
+    from imurig.mapping import retarget
+    from imurig.recording import read_recording
+
+    rec, truth = _paper_take(tmp_path)
+    anim = retarget(read_recording(rec), builtin_rig("b"), heading=20.0)
+    assert set(anim.driven_bones) == PAPER
+    back = read_animation_csv(anim.save(tmp_path / "a.csv"), anim.skeleton)
+    assert back.driven_bones == anim.driven_bones
+    ev = E.evaluate(back, E.load_animation(truth))
+    assert set(ev.bones) == PAPER and ev.bone_set == "driven"
+    assert E.load_animation(truth).driven_bones is None  # a mocap clip: unknown

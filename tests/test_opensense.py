@@ -303,6 +303,7 @@ def test_cli_align_with_a_calibration_from_another_trial(tmp_path):
 
     api = retarget(read_sto(trial), load_rig("a"), tpose=read_sto(cal), heading="pelvis:+z",
                    align="417:417.3")
-    data = np.loadtxt(out, delimiter=",", comments="#", skiprows=5)
+    data = np.loadtxt([ln for ln in out.read_text().splitlines() if not ln.startswith("#")][1:],
+                      delimiter=",")
     q = data[:, 4:].reshape(len(data), -1, 4)
     assert np.degrees(Q.angle_between(q, api.local)).max() < 1e-5

@@ -61,6 +61,18 @@ class Animation:
         return self.times.shape[0]
 
     @property
+    def driven_bones(self) -> list[str] | None:
+        """The canonical bones the recording's sensors drove (the mapper's report, or what a
+        file written by imurig recorded), None when unknown (e.g. a motion-capture clip).
+        :mod:`imurig.evaluate` compares these by default: the others only follow them."""
+        if "driven_bones" in self.report:
+            return list(self.report["driven_bones"])
+        sensors = self.report.get("sensors")
+        if isinstance(sensors, dict):
+            return list(dict.fromkeys(v["bone"] for v in sensors.values()))
+        return None
+
+    @property
     def fps(self) -> float:
         """Mean frame rate (frames per second) from the time stamps."""
         if self.n_frames < 2:

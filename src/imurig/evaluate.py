@@ -59,7 +59,9 @@ class Evaluation:
     ``error_deg`` (N, B); ``alignment`` (4,) ``A`` in R (animation world <- truth world);
     ``heading_error_deg`` its twist about up; ``fit_weights`` B relative weights of the fit;
     ``tpose_mismatch_deg`` bone -> degrees (segment direction, T-pose vs T-pose);
-    ``notes`` what was done (resampling, frames left out).
+    ``notes`` what was done (resampling, frames left out); ``bone_set`` which bones were
+    compared: ``"driven"`` (those the animation's sensors drove), ``"all"`` (every bone both
+    skeletons have) or ``"given"``.
     """
 
     times: np.ndarray
@@ -71,6 +73,7 @@ class Evaluation:
     fit_weights: np.ndarray | None = None
     tpose_mismatch_deg: dict[str, float] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    bone_set: str = "given"
 
     @property
     def rms_deg(self) -> np.ndarray:
@@ -110,6 +113,7 @@ class Evaluation:
             "time_range_s": [float(self.times[0]), float(self.times[-1])] if self.times.size
             else [],
             "align": self.align,
+            "bone_set": self.bone_set,
             "alignment": {"quaternion_wxyz": Q.positive_w(self.alignment).tolist(),
                           "angle_deg": float(np.rad2deg(ang)),
                           "axis_R": (rv / ang).tolist() if ang > 0 else [0.0, 0.0, 1.0],
@@ -262,13 +266,25 @@ def evaluate(anim, truth, *, bones=None, fit_bones=None, align: str = "full",
              offset: float = 0.0) -> Evaluation:
     """Evaluate :class:`Animation` ``anim`` against :class:`Animation` ``truth``.
 
-    ``bones`` the canonical bones to compare (default: all both have); ``fit_bones`` those the
-    alignment may use (default: ``bones``, reweighted); ``offset`` the animation time at which
-    the truth's time 0 falls. The truth is slerped to the animation's times.
+    ``bones`` the canonical bones to compare: by default those the animation's sensors drove
+    (:attr:`Animation.driven_bones`; a bone without a sensor only follows one, and its error
+    says more about the rig than about the mapping), else, or with ``"all"``, every bone both
+    have; ``fit_bones`` those the alignment may use (default: ``bones``, reweighted);
+    ``offset`` the animation time at which the truth's time 0 falls. The truth is slerped to
+    the animation's times.
     """
     have = common_bones(anim.skeleton, truth.skeleton)
-    if bones is None:
-        bones = have
+    driven = anim.driven_bones if bones is None else None
+    bone_set = "given"
+    if (isinstance(bones, str) and bones == "all") or (bones is None and driven is None):
+        bones, bone_set = have, "all"
+    elif bones is None:
+        bones, bone_set = [b for b in have if b in driven], "driven"
+        if not bones:
+            raise ImuRigError("none of the bones the animation's sensors drove ("
+                              + ", ".join(driven) + ") is in the truth",
+                              expected="some of " + ", ".join(have),
+                              fix="compare other bones with --bones (or --bones all)")
     else:
         lack = [b for b in bones if b not in have]
         if lack:
@@ -304,6 +320,7 @@ def evaluate(anim, truth, *, bones=None, fit_bones=None, align: str = "full",
                      f"({truth.fps:.4g} Hz) to the animation's {times.size} frames "
                      f"({anim.fps:.4g} Hz)")
     ev = compare(times, d_anim, d_truth, bones, align=align, fit_bones=fit_bones, notes=notes)
+    ev.bone_set = bone_set
     ev.tpose_mismatch_deg = tpose_mismatch(anim.skeleton, truth.skeleton, bones, ev.alignment)
     return ev
 

@@ -32,7 +32,9 @@ def register(sub) -> None:
     e.add_argument("--offset", type=float, default=0.0,
                    help="animation time (s) of the truth's first frame (default 0)")
     e.add_argument("--bones", help="canonical bones to compare, comma-separated, or paper / "
-                                   "full (the synth sensor sets); default all both have")
+                                   "full (the synth sensor sets) or all (every bone both "
+                                   "have); default the bones the animation's sensors drove "
+                                   "(recorded in its .glb/.csv by imurig retarget), else all")
     e.add_argument("--fit-bones", help="bones the constant-rotation fit may use (default the "
                                        "compared ones, reweighted by how well they match)")
     e.add_argument("--align", choices=("full", "yaw", "none"), default="full",
@@ -74,7 +76,9 @@ def run(args) -> int:
     truth = load_animation(args.truth, animation=which if Path(args.truth).suffix.lower()
                            in (".glb", ".gltf", ".vrm") else -1)
     step("comparing")
-    ev = evaluate(anim, truth, bones=_bones(args.bones), fit_bones=_bones(args.fit_bones),
+    every = args.bones is not None and args.bones.strip().lower() == "all"
+    ev = evaluate(anim, truth, bones="all" if every else _bones(args.bones),
+                  fit_bones=_bones(args.fit_bones),
                   align=args.align, offset=args.offset)
     if args.plot:
         step("plotting")
@@ -87,6 +91,13 @@ def run(args) -> int:
     al = d["alignment"]
     print(f"{args.animation} against {args.truth}: {d['frames']} frames "
           f"({d['time_range_s'][0]:.3f}..{d['time_range_s'][1]:.3f} s), {len(ev.bones)} bones")
+    print("bones compared: " + {
+        "driven": f"the {len(ev.bones)} its sensors drove ({', '.join(ev.bones)}); --bones all "
+                  "adds the bones that only follow them",
+        "all": f"all {len(ev.bones)} both skeletons have"
+               + ("" if args.bones else " (the animation does not say which bones its sensors "
+                                        "drove: a BVH, or not written by imurig retarget)"),
+        "given": f"the {len(ev.bones)} given with --bones"}[ev.bone_set])
     for note in ev.notes:
         print(f"note: {note}")
     print(f"constant rotation removed ({args.align}): {al['angle_deg']:.4g}° about "

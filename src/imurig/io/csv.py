@@ -9,9 +9,10 @@ Recording layout::
 Time in seconds; one ``.w .x .y .z`` group per sensor (any order of groups, the four
 components in any order); empty cells or ``nan`` are missing samples.
 
-Animation layout: ``# frame: <name>``, ``# joints: ...`` comments, then
-``time,root.px,root.py,root.pz,<joint>.w,<joint>.x,<joint>.y,<joint>.z,...`` with local
-rotations ``q_PJ``.
+Animation layout: ``# frame: <name>``, ``# rig: <name>``, ``# frames: <rows>`` (a file cut
+short is refused), ``# driven: <bone>,...`` (the bones the sensors drove, when known)
+comments, then ``time,root.px,root.py,root.pz,<joint>.w,<joint>.x,<joint>.y,<joint>.z,...``
+with local rotations ``q_PJ``.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ def write_animation_csv(anim, path) -> Path:
                            anim.local.reshape(anim.n_frames, -1)), axis=1)
     with atomic_open(path) as f:
         f.write(f"# frame: {sk.frame}\n# rig: {sk.name}\n# frames: {anim.n_frames}\n")
+        if anim.driven_bones is not None:
+            f.write(f"# driven: {','.join(anim.driven_bones)}\n")
         f.write("# rotations: local q_PJ (w,x,y,z) of each joint relative to its parent\n")
         f.write(",".join(cols) + "\n")
         np.savetxt(f, data, delimiter=",", fmt="%.9g")
@@ -119,8 +122,11 @@ def read_animation_csv(path, skeleton):
                           line=int(lines[np.argmax(off > 1e-3)]),
                           expected="w,x,y,z of norm 1 for every joint",
                           fix="read a file written by imurig (write_animation_csv)")
+    driven = meta.get("driven")
+    report = {} if driven is None else {
+        "driven_bones": [b for b in (s.strip() for s in driven.value.split(",")) if b]}
     return Animation(skeleton=skeleton, times=data[:, 0], local=local,
-                     root_translation=data[:, 1:4])
+                     root_translation=data[:, 1:4], report=report)
 
 
 REGISTRY.add_writer("csv", write_animation_csv, extensions=(".csv",), describe="animation CSV")

@@ -446,6 +446,8 @@ def _add_animation(g: gl.GLTF2, blob: bytearray, anim: Animation, nodes: list[in
     inp = pk.add(t, "SCALAR", minmax=True)
     local = Q.continuous(Q.normalize(anim.local), axis=0)
     out = gl.Animation(name=name, samplers=[], channels=[])
+    if anim.driven_bones is not None:  # what imurig evaluate compares by default
+        out.extras = {"imurig": {"driven_bones": anim.driven_bones}}
     done = set()
     for j, n in enumerate(nodes):
         if (n, "rotation") in done:
@@ -544,8 +546,13 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
             local[:, j] = v
         else:
             root_t = v * scale
+    report = {"source": str(path), "animation": names[k]}
+    mine = a.extras.get("imurig") if isinstance(a.extras, dict) else None  # untrusted JSON
+    driven = mine.get("driven_bones") if isinstance(mine, dict) else None
+    if isinstance(driven, list) and all(isinstance(b, str) for b in driven):
+        report["driven_bones"] = driven
     out = Animation(skeleton=rig, times=times, local=local, root_translation=root_t,
-                    report={"source": str(path), "animation": names[k]})
+                    report=report)
     return out.in_frame(frame)
 
 

@@ -14,19 +14,10 @@ No test asserts these figures: speed lives here, not in the test suite.
 from __future__ import annotations
 
 import argparse
-import time
 
 import numpy as np
 
-
-def best_of(fn, repeat: int) -> float:
-    """Smallest wall time (s) of ``repeat`` calls."""
-    out = []
-    for _ in range(repeat):
-        t = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - t)
-    return min(out)
+from .performance import best_of
 
 
 def continuous_euler(frames: int, repeat: int) -> dict:

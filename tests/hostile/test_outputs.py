@@ -301,3 +301,15 @@ def test_demo_output_onto_a_file_is_refused(tmp_path):
     f.write_text("mine")
     _refused(_run("demo", "-o", f), "existing file", "folder")
     assert f.read_text() == "mine"
+
+
+def test_retarget_of_a_motion_clip_suggests_synth(tmp_path):
+    clip = tmp_path / "clip.bvh"
+    rig = load_rig("a")
+    from imurig.animation import Animation
+
+    write_bvh(Animation(skeleton=rig, times=np.arange(4) / 30.0,
+                        local=np.tile(rig.rest_local, (4, 1, 1))), clip)
+    _refused(_run("retarget", clip, "--rig", "a", "-o", tmp_path / "x.glb"), "motion clip",
+             f"imurig synth {clip}")
+    assert not (tmp_path / "x.glb").exists()

@@ -98,6 +98,20 @@ def print_warnings(notes) -> None:
         progress.write(f"warning: {n}")
 
 
+MOTION_CLIPS = (".bvh", ".fbx", ".vrma")  # motion, not sensors (.glb/.gltf are not told apart)
+
+
+def _refuse_motion_clip(given) -> None:
+    """A motion clip given where sensor data belongs: say how to get sensor data from it."""
+    if given is None or Path(given).suffix.lower() not in MOTION_CLIPS:
+        return
+    raise ImuRigError("this is a motion clip (joint rotations), not a sensor recording",
+                      file=given, expected="IMU orientations: CSV/TSV, Xsens .txt, OpenSense "
+                                           ".sto, APDM .csv, raw IMU signals",
+                      fix=f"put virtual sensors on it first: imurig synth {given} -o rec.csv, "
+                          "then imurig retarget rec.csv --rig RIG -o OUT")
+
+
 def run(args) -> int:
     from .. import progress
     from ..mapping import DEFAULT_HEADING, retarget
@@ -106,6 +120,8 @@ def run(args) -> int:
     from ..validate import captured
 
     out = Path(args.output)
+    for given in (args.recording, args.calibration):
+        _refuse_motion_clip(given)
     check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
                  REGISTRY.writer_extensions())
     if args.resample is not None and not (args.resample > 0 and args.resample < 1e5):

@@ -274,15 +274,15 @@ class Mapper:
                 src_a[j], src_b[j], weight[j] = chain[j]
             elif p >= 0:
                 src_a[j], src_b[j], weight[j] = src_a[p], src_b[p], weight[p]
-        C = fr.matrix(sk.frame, G)
-        K = np.eye(4)
-        K[1:, 1:] = np.linalg.det(C) * C
+        C_WG = fr.matrix(sk.frame, G)
+        K_WG = np.eye(4)
+        K_WG[1:, 1:] = np.linalg.det(C_WG) * C_WG
         H = np.asarray(H, float)
-        D = Q.left_matrix(H) @ Q.right_matrix(Q.conj(H)) @ K \
+        D = Q.left_matrix(H) @ Q.right_matrix(Q.conj(H)) @ K_WG \
             @ Q.right_matrix(Q.conj(np.asarray(q0_GS, float)))            # (S, 4, 4)
         D = np.concatenate((np.eye(4)[None], D))                          # identity source
-        ref = sk.tpose_world()
-        A = Q.right_matrix(ref) @ D[src_a]                                # (J, 4, 4)
+        q_WJ_T = sk.tpose_world()
+        A = Q.right_matrix(q_WJ_T) @ D[src_a]                             # (J, 4, 4)
         # a joint driven like its parent keeps its T-pose local rotation: only the others
         # (and their parents) need computing, so the work grows with sensors, not joints
         par = sk.parents
@@ -291,30 +291,32 @@ class Mapper:
         need = np.unique(np.concatenate((np.nonzero(varying)[0],
                                          par[varying][par[varying] >= 0]))).astype(int)
         return cls(skeleton=sk, A=A, D=D, src_a=src_a, src_b=src_b, weight=weight,
-                   ref_world=ref, ref_local=sk.local_from_world(ref), varying=varying,
+                   ref_world=q_WJ_T, ref_local=sk.local_from_world(q_WJ_T), varying=varying,
                    need=need, B_all=_gemm_blocks(A, src_a, len(D)),
                    B_need=_gemm_blocks(A[need], src_a[need], len(D)))
 
     def _ext(self, q_GS: np.ndarray) -> np.ndarray:
-        q = np.asarray(q_GS, float)
-        one = np.broadcast_to(Q.IDENTITY, q.shape[:-2] + (1, 4))
-        return np.concatenate((one, q), axis=-2)
+        """``q_GS`` (..., S, 4) with the identity source in front: (..., 1 + S, 4)."""
+        q_GS = np.asarray(q_GS, float)
+        one = np.broadcast_to(Q.IDENTITY, q_GS.shape[:-2] + (1, 4))
+        return np.concatenate((one, q_GS), axis=-2)
 
     def delta_W(self, q_GS: np.ndarray) -> np.ndarray:
         """``Δ_W`` (..., S, 4): each sensor's rotation since the T-pose, in the rig's world."""
         return np.einsum("sij,...sj->...si", self.D[1:], q_GS)
 
-    def _world(self, ext: np.ndarray, joints: np.ndarray, B: np.ndarray) -> np.ndarray:
-        flat = ext.reshape(ext.shape[:-2] + (-1,))
-        world = (flat @ B).reshape(ext.shape[:-2] + (len(joints), 4))
+    def _world(self, ext_GS: np.ndarray, joints: np.ndarray, B: np.ndarray) -> np.ndarray:
+        """``q_WJ`` (..., len(joints), 4) from the extended ``q_GS`` (:meth:`_ext`)."""
+        flat = ext_GS.reshape(ext_GS.shape[:-2] + (-1,))
+        q_WJ = (flat @ B).reshape(ext_GS.shape[:-2] + (len(joints), 4))
         mixed = self.src_a[joints] != self.src_b[joints]
         if np.any(mixed):
             js = joints[mixed]
-            d = np.einsum("sij,...sj->...si", self.D, ext)
-            delta = Q.slerp(d[..., self.src_a[js], :], d[..., self.src_b[js], :],
-                            self.weight[js])
-            world[..., mixed, :] = Q.mul(delta, self.ref_world[js])
-        return world
+            delta_W = np.einsum("sij,...sj->...si", self.D, ext_GS)
+            between = Q.slerp(delta_W[..., self.src_a[js], :], delta_W[..., self.src_b[js], :],
+                              self.weight[js])
+            q_WJ[..., mixed, :] = Q.mul(between, self.ref_world[js])
+        return q_WJ
 
     def world(self, q_GS: np.ndarray) -> np.ndarray:
         """World rotations ``q_WJ`` (..., J, 4) of every joint."""
@@ -322,19 +324,19 @@ class Mapper:
 
     def local(self, q_GS: np.ndarray) -> np.ndarray:
         """Local rotations ``q_PJ`` (..., J, 4), what a rig file stores."""
-        ext = self._ext(q_GS)
-        world = self._world(ext, self.need, self.B_need)
+        ext_GS = self._ext(q_GS)
+        q_WJ = self._world(ext_GS, self.need, self.B_need)  # the joints in `need`, in order
         pos = np.full(self.skeleton.n_joints, -1)
         pos[self.need] = np.arange(len(self.need))
         var = np.nonzero(self.varying)[0]
         par = self.skeleton.parents[var]
-        parent = np.broadcast_to(self.skeleton.root_parent,
-                                 world.shape[:-2] + (len(var), 4)).copy()
+        q_WP = np.broadcast_to(self.skeleton.root_parent,
+                               q_WJ.shape[:-2] + (len(var), 4)).copy()
         has = par >= 0
-        parent[..., has, :] = world[..., pos[par[has]], :]
-        local = np.broadcast_to(self.ref_local, ext.shape[:-2] + self.ref_local.shape).copy()
-        local[..., var, :] = Q.mul(Q.conj(parent), world[..., pos[var], :])
-        return local
+        q_WP[..., has, :] = q_WJ[..., pos[par[has]], :]
+        q_PJ = np.broadcast_to(self.ref_local, ext_GS.shape[:-2] + self.ref_local.shape).copy()
+        q_PJ[..., var, :] = Q.mul(Q.conj(q_WP), q_WJ[..., pos[var], :])
+        return q_PJ
 
 
 def _gemm_blocks(A: np.ndarray, src: np.ndarray, n_src: int) -> np.ndarray:
@@ -368,7 +370,7 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         bones.update(resolve_bones(recording.sensors, sensor_map))
     cols, joints, names, bone_list, report = assign_sensors(recording.sensors, bones, sk,
                                                             recording.source)
-    q, held = window.fill_missing(recording.q_GS[:, cols])
+    q_GS, held = window.fill_missing(recording.q_GS[:, cols])
     never = ~np.any(~held, axis=0)
     if np.any(never):
         raise MappingError("sensor(s) " + ", ".join(np.array(names)[never]) + " have no "
@@ -380,7 +382,7 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     elif isinstance(tpose, tuple) and tpose and isinstance(tpose[0], Recording):
         calib, tpose = tpose[0], tpose[1]
     if calib is recording:
-        q0, win = window.tpose_reference(q, ~held, recording.times, tpose, names,
+        q0_GS, win = window.tpose_reference(q_GS, ~held, recording.times, tpose, names,
                                          recording.source)
     else:
         missing = [s for s in names if s not in calib.sensors]
@@ -388,16 +390,17 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
             raise MappingError("the T-pose recording has no sensor " + ", ".join(missing),
                                file=calib.source, fix="calibrate with a recording of the "
                                                       "same sensors")
-        cq = calib.q_GS[:, [calib.sensors.index(s) for s in names]]
-        cq = fr.convert_quat(cq, calib.frame, recording.frame)
-        cq, cheld = window.fill_missing(cq)
-        q0, win = window.tpose_reference(cq, ~cheld, calib.times, tpose, names, calib.source)
+        cal_GS = calib.q_GS[:, [calib.sensors.index(s) for s in names]]
+        cal_GS = fr.convert_quat(cal_GS, calib.frame, recording.frame)
+        cal_GS, cheld = window.fill_missing(cal_GS)
+        q0_GS, win = window.tpose_reference(cal_GS, ~cheld, calib.times, tpose, names,
+                                            calib.source)
         report["tpose_recording"] = calib.source
     if align is not None:
         awin = window.indices(recording.times, align, "alignment")
-        qa = np.where(held[awin][..., None], np.nan, q[awin])
-        q0, psi, tilt = align_headings(q0, qa, fr.get(recording.frame).up, names,
-                                       recording.source)
+        qa_GS = np.where(held[awin][..., None], np.nan, q_GS[awin])
+        q0_GS, psi, tilt = align_headings(q0_GS, qa_GS, fr.get(recording.frame).up, names,
+                                          recording.source)
         report["align"] = {
             "window_s": [float(recording.times[awin[0]]), float(recording.times[awin[-1]])],
             "heading_change_deg": {s: round(float(np.degrees(p)), 3)
@@ -405,23 +408,23 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
             "tilt_mismatch_deg": {s: round(float(np.degrees(t)), 3)
                                   for s, t in zip(names, tilt, strict=True)}}
 
-    H, hrep = heading_yaw(q0, bone_list, Heading.parse(heading), recording.frame, sk.frame,
+    H, hrep = heading_yaw(q0_GS, bone_list, Heading.parse(heading), recording.frame, sk.frame,
                           sk.facing())
     report.update(hrep)
 
-    mapper = Mapper.build(sk, joints, q0, recording.frame, H, interpolate=interpolate)
-    local = np.empty((recording.n_frames, sk.n_joints, 4))
+    mapper = Mapper.build(sk, joints, q0_GS, recording.frame, H, interpolate=interpolate)
+    q_PJ = np.empty((recording.n_frames, sk.n_joints, 4))
     var = np.nonzero(mapper.varying)[0]
     prev = None
     for a in range(0, recording.n_frames, CHUNK):  # chunks bound the temporaries' memory
-        part = mapper.local(q[a:a + CHUNK])
+        part = mapper.local(q_GS[a:a + CHUNK])
         if prev is not None:  # carry the sign across the chunk boundary
             part[:, var] *= np.where(np.sum(part[:1, var] * prev, -1) < 0, -1.0, 1.0)[..., None]
         part[:, var] = Q.continuous(part[:, var], axis=0)
         prev = part[-1:, var]
-        local[a:a + CHUNK] = part
+        q_PJ[a:a + CHUNK] = part
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
     report["tpose_frames"] = [int(win[0]), int(win[-1])]
     report["frame"] = sk.frame
-    return Animation(skeleton=sk, times=recording.times.copy(), local=local, report=report)
+    return Animation(skeleton=sk, times=recording.times.copy(), local=q_PJ, report=report)

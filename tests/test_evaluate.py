@@ -287,3 +287,22 @@ def test_driven_bones_come_from_the_mapper_and_survive_a_csv_round_trip(tmp_path
     ev = E.evaluate(back, E.load_animation(truth))
     assert set(ev.bones) == PAPER and ev.bone_set == "driven"
     assert E.load_animation(truth).driven_bones is None  # a mocap clip: unknown
+
+
+def test_plot_title_and_legend_fit_the_figure(tmp_path):
+    optional("matplotlib")
+    truth = random_clip(n=40, seed=11)
+    ev = E.evaluate(truth, truth, bones="all")
+    assert len(ev.bones) > 12  # a tall legend beside narrow axes
+    long = "a title far longer than the axes are wide, " * 4
+    for title in (None, long):
+        fig = E.error_figure(ev, title=title)
+        renderer = fig.canvas.get_renderer()
+        ax = fig.axes[0]
+        for box in (ax.title.get_window_extent(renderer),
+                    ax.get_legend().get_window_extent(renderer)):
+            assert box.x0 >= 0 and box.x1 <= fig.bbox.width, (title, box)
+            assert box.y0 >= 0 and box.y1 <= fig.bbox.height, (title, box)
+        if title is long:  # wrapped, not cut: every word is still there
+            assert "\n" in ax.get_title() and ax.get_title().split() == long.split()
+    assert E.plot_errors(ev, tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"

@@ -363,8 +363,9 @@ def load_animation(path, *, rig=None, animation=-1):
     return read_animation_csv(path, sk)
 
 
-def plot_errors(ev: Evaluation, path, *, title: str | None = None) -> Path:
-    """Error over time per bone (one line each) as a PNG; needs matplotlib (``imurig[plot]``)."""
+def error_figure(ev: Evaluation, *, title: str | None = None):
+    """The figure of :func:`plot_errors` (a matplotlib ``Figure``, Agg canvas): error over time
+    per bone, the legend right of the axes, the title wrapped to fit the figure's width."""
     try:
         import matplotlib
         matplotlib.use("Agg")
@@ -372,7 +373,6 @@ def plot_errors(ev: Evaluation, path, *, title: str | None = None) -> Path:
     except ImportError:
         raise ImuRigError("plotting needs matplotlib, which is not installed",
                           fix="pip install 'imurig[plot]' (or pip install matplotlib)") from None
-    path = Path(path)
     fig, ax = plt.subplots(figsize=(9, 4.5), dpi=90)
     order = np.argsort(-ev.rms_deg)
     cmap = plt.get_cmap("tab20")
@@ -381,13 +381,41 @@ def plot_errors(ev: Evaluation, path, *, title: str | None = None) -> Path:
                 label=f"{ev.bones[k]} ({ev.rms_deg[k]:.3g}° rms)")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("angular error (°)")
-    ax.set_title(title or f"error per bone after removing a {ev.alignment_angle_deg:.3g}° "
-                          f"constant rotation (heading {ev.heading_error_deg:+.3g}°)")
+    compared = {"driven": "the bones the sensors drove", "all": "every bone both have"}
+    text = title or (f"error per bone ({compared.get(ev.bone_set, 'the bones given')}) after "
+                     f"removing a {ev.alignment_angle_deg:.3g}° constant rotation (heading "
+                     f"{ev.heading_error_deg:+.3g}°)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    fig.tight_layout()
+    _fit_title(fig, ax, text)
+    return fig
+
+
+def _fit_title(fig, ax, text: str) -> None:
+    """Set ``text`` as the axes title, wrapped onto more lines until it fits the figure (the
+    legend beside the axes leaves them narrow), then lay the figure out again."""
+    import textwrap
+
+    width = len(text)
+    while True:
+        t = ax.set_title("\n".join(textwrap.wrap(text, width)), fontsize=10)
+        fig.tight_layout()
+        box = t.get_window_extent(fig.canvas.get_renderer())
+        if (box.x0 >= 0 and box.x1 <= fig.bbox.width) or width <= 20:
+            return
+        cx = 0.5 * (box.x0 + box.x1)  # centred over the axes: room on both sides of cx
+        room = 2.0 * min(cx, fig.bbox.width - cx)
+        width = max(20, min(width - 1, int(width * room / box.width * 0.95)))
+
+
+def plot_errors(ev: Evaluation, path, *, title: str | None = None) -> Path:
+    """:func:`error_figure` written as a PNG, atomically; needs matplotlib (``imurig[plot]``)."""
+    fig = error_figure(ev, title=title)  # first: it says when matplotlib is missing
+    import matplotlib.pyplot as plt
+
+    path = Path(path)
     with atomic_path(path) as part:  # the temporary name ends in path's: matplotlib's format
-        fig.savefig(part)
+        fig.savefig(part, bbox_inches="tight")  # the legend beside the axes is kept whole
     plt.close(fig)
     return path
 

@@ -17,6 +17,7 @@ from imurig.errors import FormatError
 from imurig.formats import REGISTRY
 from imurig.recording import read_recording
 from imurig.rigs import builtin_rig
+from imurig.validate import captured
 from tests.conftest import shared
 
 XSENS = ("data", "opensim_reader_fixtures", "Xsens")
@@ -184,7 +185,10 @@ def test_an_xsens_export_is_read_or_fused_by_what_its_header_holds(tmp_path):
     b = Rotation.from_quat(fused.q_GS[:, 0], scalar_first=True).inv().apply(up)
     assert np.median(np.rad2deg(np.arccos(np.clip(np.sum(a * b, -1), -1, 1)))) < 3.0
     raw_only = _without_orientation(both, tmp_path / "raw_00B42D4B.txt")
-    assert read_recording(raw_only, rate=100.0).meta["fused_from"] == "xsens"
+    with captured() as notes:
+        fused = read_recording(raw_only, rate=100.0)
+    assert fused.meta["fused_from"] == "xsens" and fused.rate == pytest.approx(100.0)
+    assert not [n for n in notes if "ignored" in n]  # the raw reader took the rate
     with pytest.raises(FormatError, match="no orientations") as e:
         read_recording(raw_only, rate=100.0, fuse=False)
     assert "Acc_X/Gyr_X" in str(e.value)

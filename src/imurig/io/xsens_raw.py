@@ -111,7 +111,7 @@ def read_xsens_raw(paths, *, rate: float | None = None) -> RawRecording:
         if N - int(inside.sum()):
             missing[p["sensor"]] = int(N - inside.sum())
     meta = {"format": "xsens-raw", "files": {p["sensor"]: str(p["path"]) for p in parts},
-            "rate_source": parts[0]["meta"]["rate_source"],
+            "rate_source": parts[0]["meta"]["rate_source"], "rate_given": rate is not None,
             "aligned_on": parts[0]["meta"]["index_kind"], "index_start": start,
             "units_source": "MT Manager export units (m/s², rad/s, normalised field)"}
     warnings = [w for p in parts for w in p["meta"].get("warnings", [])]

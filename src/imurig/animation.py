@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
@@ -136,11 +137,12 @@ class Animation:
         (:mod:`imurig.formats`: .bvh, .glb/.gltf/.vrm, .csv; .fbx through Blender when
         ``blender`` is on PATH); an unknown extension raises :class:`FormatError`.
 
-        Refuses to overwrite the file the rig was loaded from.
+        Refuses to overwrite the file the rig was loaded from (by inode: a hard or symbolic
+        link to it too). The write is atomic (:mod:`imurig.io.atomic`).
         """
         path = Path(path)
         src = self.skeleton.source.get("path")
-        if src and Path(src).resolve() == path.resolve():
+        if src and os.path.exists(src) and os.path.exists(path) and os.path.samefile(src, path):
             raise ImuRigError(f"refusing to overwrite the input file {path}",
                               file=path, fix="choose another output name with -o")
         REGISTRY.writer(path).write(self, path, **options)

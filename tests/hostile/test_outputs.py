@@ -313,3 +313,22 @@ def test_retarget_of_a_motion_clip_suggests_synth(tmp_path):
     _refused(_run("retarget", clip, "--rig", "a", "-o", tmp_path / "x.glb"), "motion clip",
              f"imurig synth {clip}")
     assert not (tmp_path / "x.glb").exists()
+
+
+def test_save_refuses_a_hard_link_to_the_rig_file(tmp_path):
+    from imurig.animation import Animation
+    from imurig.io.bvh import read_bvh_skeleton
+
+    rig_file = tmp_path / "rig.bvh"
+    base = load_rig("a")
+    write_bvh(Animation(skeleton=base, times=np.arange(3) / 30.0,
+                        local=np.tile(base.rest_local, (3, 1, 1))), rig_file)
+    before = rig_file.read_bytes()
+    rig = read_bvh_skeleton(rig_file)
+    link = tmp_path / "other-name.bvh"
+    os.link(rig_file, link)
+    anim = Animation(skeleton=rig, times=np.arange(3) / 30.0,
+                     local=np.tile(rig.rest_local, (3, 1, 1)))
+    with pytest.raises(ImuRigError, match="refusing to overwrite"):
+        anim.save(link)
+    assert rig_file.read_bytes() == before

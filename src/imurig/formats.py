@@ -175,12 +175,6 @@ class Registry:
     def map_reader(self, ext: str) -> Callable | None:
         return self.ready()._maps.get(ext.lower())
 
-    def reader_extensions(self, holds: str | None = None) -> tuple[str, ...]:
-        out: list[str] = []
-        for r in self.readers(holds):
-            out += [e for e in r.extensions or () if e not in out]
-        return tuple(out)
-
     def readers_text(self, holds: str | None = None) -> str:
         """The formats read, for help texts and "expected" lines."""
         return ", ".join(dict.fromkeys(r.describe for r in self.readers(holds)))

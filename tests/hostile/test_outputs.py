@@ -39,6 +39,13 @@ def _temps(folder: Path) -> list[Path]:
     return sorted(folder.glob(atomic.TMP_PREFIX + "*"))
 
 
+def _size(p: Path) -> int:
+    try:
+        return p.stat().st_size
+    except FileNotFoundError:  # renamed between the listing and the stat
+        return 0
+
+
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory):
     t, truth = arm_circles(rate=30.0)
@@ -92,7 +99,7 @@ def test_kill_9_during_a_long_write_leaves_the_previous_file_byte_identical(tmp_
         deadline = time.monotonic() + DEADLINE
         # the write is under way once a temporary file has data in it (or, for a writer that
         # is not atomic, once the output itself has been touched)
-        while not (any(p.stat().st_size > 0 for p in _temps(tmp_path))
+        while not (any(_size(p) > 0 for p in _temps(tmp_path))
                    or _changed(out, before)):
             assert proc.poll() is None, proc.stderr.read().decode()
             assert time.monotonic() < deadline, "the writer never started writing"
@@ -332,3 +339,29 @@ def test_save_refuses_a_hard_link_to_the_rig_file(tmp_path):
     with pytest.raises(ImuRigError, match="refusing to overwrite"):
         anim.save(link)
     assert rig_file.read_bytes() == before
+
+
+def test_a_read_only_output_is_left_alone(tmp_path):
+    out = tmp_path / "locked.csv"
+    out.write_text("keep")
+    os.chmod(out, 0o444)
+    if os.access(out, os.W_OK):
+        pytest.skip("running as a user who may write read-only files (root)")
+    with pytest.raises(ImuRigError, match="read-only"):
+        atomic.write_text(out, "new")
+    assert out.read_text() == "keep" and _temps(tmp_path) == []
+
+
+def test_csv_times_keep_unix_time_stamps_apart(tmp_path):
+    from imurig.animation import Animation
+    from imurig.io.csv import read_animation_csv, read_recording_csv, write_animation_csv
+    from imurig.recording import Recording
+
+    t = 1.7e9 + np.arange(20) / 100.0  # a sender's clock in seconds since 1970, at 100 Hz
+    rig = load_rig("a")
+    anim = Animation(skeleton=rig, times=t, local=np.tile(rig.rest_local, (20, 1, 1)))
+    back = read_animation_csv(write_animation_csv(anim, tmp_path / "a.csv"), rig)
+    assert np.allclose(back.times, t, rtol=0, atol=1e-8)
+    rec = Recording(t, ["s"], np.tile([1.0, 0, 0, 0], (20, 1, 1)), frame="enu")
+    back = read_recording_csv(write_recording_csv(rec, tmp_path / "r.csv"))
+    assert np.allclose(back.times, t, rtol=0, atol=1e-8)

@@ -90,6 +90,9 @@ def atomic_path(path) -> Iterator[Path]:
         raise ImuRigError("the output is a folder", file=path, expected="a file name",
                           fix="give -o a file name inside the folder, e.g. "
                               f"{Path(path, 'take' + (path.suffix or '.bvh'))}")
+    if target.exists() and not os.access(target, os.W_OK):  # a rename would bypass it
+        raise ImuRigError("the output exists and is read-only; it was left as it is",
+                          file=path, fix="choose another name, or make the file writable")
     try:
         folder.mkdir(parents=True, exist_ok=True)
         fd, tmp_name = tempfile.mkstemp(prefix=TMP_PREFIX, suffix="-" + target.name[-_NAME_MAX:],

@@ -30,6 +30,12 @@ from .atomic import atomic_open
 _COMPONENTS = ("w", "x", "y", "z")
 
 
+def _formats(ncols: int) -> list[str]:
+    """Time to the nanosecond in fixed point (``%g`` would round a Unix time stamp such as
+    1.7e9 s to whole seconds and merge rows), values to 9 significant digits."""
+    return ["%.9f"] + ["%.9g"] * (ncols - 1)
+
+
 def read_recording_csv(path) -> Recording:
     """Read the native CSV recording layout (module docstring) into a :class:`Recording`.
 
@@ -50,7 +56,7 @@ def write_recording_csv(rec: Recording, path, *, comments: dict | None = None) -
     cols = ["time"] + [f"{s}.{k}" for s in rec.sensors for k in _COMPONENTS]
     data = np.concatenate((rec.times[:, None], rec.q_GS.reshape(rec.n_frames, -1)), axis=1)
     buf = io.StringIO()
-    np.savetxt(buf, data, delimiter=",", fmt="%.9g")
+    np.savetxt(buf, data, delimiter=",", fmt=_formats(data.shape[1]))
     body = buf.getvalue().replace("nan", "")
     with atomic_open(path) as f:
         f.write(f"# frame: {rec.frame}\n")
@@ -75,7 +81,7 @@ def write_animation_csv(anim, path) -> Path:
             f.write(f"# driven: {','.join(anim.driven_bones)}\n")
         f.write("# rotations: local q_PJ (w,x,y,z) of each joint relative to its parent\n")
         f.write(",".join(cols) + "\n")
-        np.savetxt(f, data, delimiter=",", fmt="%.9g")
+        np.savetxt(f, data, delimiter=",", fmt=_formats(data.shape[1]))
     return path
 
 

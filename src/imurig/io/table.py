@@ -125,8 +125,11 @@ class Cursor:
         return out
 
     def rest(self) -> tuple[str, int]:
-        """The unread text and the number of its first line."""
-        return self.text[self.pos:], self.line + 1
+        """The unread text and the number of its first line. It is all read then: the cursor
+        lets go of the text, so a large file is not held twice."""
+        out, first = self.text[self.pos:], self.line + 1
+        self.text, self.pos = "", 0
+        return out, first
 
 
 @dataclass
@@ -221,9 +224,9 @@ def parse_block(body: str, first_line: int, *, delimiter: str, ncols: int, useco
         text = text.replace('"', "")
     if not plain and text.count(d) != lines.size * (ncols - 1):
         text, d = _fix_rows(text, lines, d, ncols, file, cells)
-    data = _loadtxt(text, d, usecols)
+    data = _loadtxt(text, d, usecols, lines.size)
     if data is None:
-        data = _loadtxt(_fill_empty(text, d), d, usecols)
+        data = _loadtxt(_fill_empty(text, d), d, usecols, lines.size)
     if data is None:
         data = _parse_slowly(text, lines, d, usecols, file)
     return data, lines
@@ -249,13 +252,35 @@ def _rows(body: str, first_line: int, comment: str | None) -> tuple[str, np.ndar
     return "\n".join(ln for _, ln in rows), np.array([i for i, _ in rows], dtype=np.int64)
 
 
-def _loadtxt(text: str, d: str, usecols) -> np.ndarray | None:
-    try:
-        with np.errstate(all="ignore"):
-            return np.loadtxt(io.StringIO(text), delimiter=d, usecols=usecols, ndmin=2,
-                              comments=None, dtype=np.float64)
-    except (ValueError, OverflowError, TypeError, IndexError):
-        return None
+#: Characters handed to one ``np.loadtxt`` call: its ``StringIO`` holds up to 4 bytes per
+#: character and the parser its own buffers, so a large table is parsed in pieces of this
+#: size into one preallocated array instead of through copies of the whole text.
+CHUNK = 1 << 23
+
+
+def _loadtxt(text: str, d: str, usecols, rows: int) -> np.ndarray | None:
+    """The ``rows`` data rows of ``text`` as floats, or None when numpy cannot parse them."""
+    out = np.empty((rows, len(usecols)))
+    k, start, n = 0, 0, len(text)
+    while start < n:
+        stop = text.find("\n", min(start + CHUNK, n))
+        stop = n if stop < 0 else stop
+        piece = text[start:stop]
+        start = stop + 1
+        if not piece.strip():
+            continue
+        try:
+            with np.errstate(all="ignore"):
+                part = np.loadtxt(io.StringIO(piece), delimiter=d, usecols=usecols, ndmin=2,
+                                  comments=None, dtype=np.float64)
+        except (ValueError, OverflowError, TypeError, IndexError):
+            return None
+        del piece
+        if k + part.shape[0] > rows or part.shape[1] != len(usecols):
+            return None
+        out[k:k + part.shape[0]] = part
+        k += part.shape[0]
+    return out if k == rows else None
 
 
 def _fill_empty(text: str, d: str) -> str:
@@ -472,8 +497,7 @@ def read_table(path, *, rate: float | None = None, quat_order: str | None = None
     """
     path = Path(path)
     meta: dict = {}
-    text = read_text(path, meta)
-    cur = Cursor(text)
+    cur = Cursor(read_text(path, meta))
     head, header = comment_header(cur)
     if header is None:
         raise FormatError("no header line found", file=path,

@@ -515,3 +515,30 @@ def test_non_uniform_scale_on_an_ancestor_raises_rig_error(tmp_path):
         read_gltf_rig(path)
     assert e.value.fix and "Armature" in str(e.value)
     read_gltf_rig(_make_gltf(tmp_path / "big.gltf", scale_node=0, scale=(3.0, 3.0, 3.0)))
+
+
+def test_the_rig_file_is_parsed_once_in_load_retarget_and_save(tmp_path, monkeypatch):
+    """`imurig retarget ... --rig X.glb -o out.glb` parses X's JSON once: the checked document
+    travels with the rig to the writer (and the GLB it writes is X plus one animation)."""
+    from imurig.cli import main
+    from imurig.io import gltf_file
+
+    _needs(SOLDIER)
+    from tests.conftest import shared
+
+    trial = shared("data", "opensense_walking_xsens8")
+    parsed = []
+    real = gltf_file.parse_json
+
+    def counting(text, path, *a, **k):
+        parsed.append(Path(path).name)
+        return real(text, path, *a, **k)
+
+    monkeypatch.setattr(gltf_file, "parse_json", counting)
+    out = tmp_path / "walk.glb"
+    assert main(["retarget", str(trial / "IMUData"), "--map",
+                 str(trial / "myIMUMappings.xml"), "--rig", str(SOLDIER),
+                 "--heading", "pelvis:+z", "-q", "-o", str(out)]) == 0
+    assert parsed == [SOLDIER.name]
+    a, b = _load(SOLDIER), _load(out)
+    assert len(b.animations) == len(a.animations) + 1 and len(b.nodes) == len(a.nodes)

@@ -29,7 +29,7 @@ from scipy.spatial.transform import Rotation
 from imurig import euler
 from imurig import frames as fr
 from imurig import quat as Q
-from imurig.io.gltf_mesh import xyzw
+from imurig.quat import to_xyzw as xyzw
 
 
 def _axis_rot(axis: str, deg: float) -> np.ndarray:

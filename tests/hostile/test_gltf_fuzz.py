@@ -239,11 +239,12 @@ def _read_and_write(path: str, fmt: str, out: str) -> None:
         anim = read_vrma(path)
         anim.save(out)
         return
-    rig = load_rig(path, require_humanoid=False)
+    # the loader and the writer are under test, not the T-pose normalisation (its own tests)
+    rig = load_rig(path, require_humanoid=False, normalise=False)
     anim = Animation(rig, np.arange(3) / 30.0, np.repeat(rig.rest_local[None], 3, axis=0))
     anim.save(out)
     try:
-        read_gltf_animation(path)
+        read_gltf_animation(path, rig=rig)
     except Exception as e:  # a file without clips is fine; anything else is re-raised
         if "no animations" not in str(e):
             raise

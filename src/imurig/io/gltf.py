@@ -23,7 +23,6 @@ from pathlib import Path
 from urllib.parse import quote
 
 import numpy as np
-import pygltflib as gl
 
 from .. import quat as Q
 from ..animation import Animation
@@ -41,6 +40,7 @@ from .gltf_mesh import (
     repair_mesh_data,
     sample_channel,
     save_document,
+    writable_copy,
 )
 
 _SCALE_TOLERANCE = 1e-3  # relative spread of a node's scale factors still taken as uniform
@@ -50,47 +50,48 @@ _SCALE_TOLERANCE = 1e-3  # relative spread of a node's scale factors still taken
 # node graph
 # --------------------------------------------------------------------------------------------
 def _node_parents(doc: Doc) -> np.ndarray:
-    nodes = doc.gltf.nodes
-    parent = np.full(len(nodes), -1, dtype=np.int64)
-    for i, node in enumerate(nodes):
-        for c in node.children or []:
-            if not 0 <= c < len(nodes) or parent[c] >= 0 or c == i:
-                raise FormatError(f"node {i} has an invalid or shared child {c}", file=doc.path,
-                                  expected="the nodes form a tree", fix=EXPORT_FIX)
-            parent[c] = i
+    """Parent node of every node (-1 for roots); gltf_check made sure the nodes are a forest."""
+    parent = np.full(len(doc.items("nodes")), -1, dtype=np.int64)
+    for i, node in enumerate(doc.items("nodes")):
+        parent[node.get("children") or []] = i
     return parent
 
 
 def _node_order(doc: Doc, parent: np.ndarray) -> list[int]:
     """All nodes, depth first from the scene-graph roots (parents before children)."""
-    nodes = doc.gltf.nodes
-    order, stack = [], [i for i in range(len(nodes)) if parent[i] < 0][::-1]
+    nodes = doc.items("nodes")
+    order, stack = [], np.nonzero(parent < 0)[0][::-1].tolist()
     while stack:
         i = stack.pop()
         order.append(i)
-        stack.extend(reversed(nodes[i].children or []))
-    if len(order) != len(nodes):
-        raise FormatError("the node hierarchy has a cycle", file=doc.path, fix=EXPORT_FIX)
+        stack.extend(reversed(nodes[i].get("children") or []))
     return order
 
 
-def _trs_matrix(t, q_wxyz, s) -> np.ndarray:
-    M = np.eye(4)
-    M[:3, :3] = Q.to_matrix(Q.normalize(q_wxyz)) * np.asarray(s, float)[None, :]
-    M[:3, 3] = t
-    return M
-
-
 def _local_matrices(doc: Doc) -> np.ndarray:
-    out = np.empty((len(doc.gltf.nodes), 4, 4))
-    for i, node in enumerate(doc.gltf.nodes):
-        if node.matrix is not None and len(node.matrix) == 16:
-            out[i] = np.asarray(node.matrix, float).reshape(4, 4).T  # column-major
-        else:
-            r = node.rotation if node.rotation is not None else (0.0, 0.0, 0.0, 1.0)
-            out[i] = _trs_matrix(node.translation if node.translation is not None else (0, 0, 0),
-                                 Q.from_xyzw(r),
-                                 node.scale if node.scale is not None else (1, 1, 1))
+    """Local matrices of all nodes: ``matrix`` (column-major) or T ⊗ R ⊗ S, all at once."""
+    nodes = doc.items("nodes")
+    N = len(nodes)
+    t, s = np.zeros((N, 3)), np.ones((N, 3))
+    r = np.tile([0.0, 0.0, 0.0, 1.0], (N, 1))  # x, y, z, w as stored
+    given, mats = [], []
+    for i, node in enumerate(nodes):
+        if "matrix" in node:
+            given.append(i)
+            mats.append(node["matrix"])
+            continue
+        if "translation" in node:
+            t[i] = node["translation"]
+        if "rotation" in node:
+            r[i] = node["rotation"]
+        if "scale" in node:
+            s[i] = node["scale"]
+    out = np.zeros((N, 4, 4))
+    out[:, :3, :3] = Q.to_matrix(Q.normalize(Q.from_xyzw(r))) * s[:, None, :]
+    out[:, :3, 3] = t
+    out[:, 3, 3] = 1.0
+    if given:
+        out[given] = np.asarray(mats, float).reshape(-1, 4, 4).transpose(0, 2, 1)
     return out
 
 
@@ -114,7 +115,7 @@ def _check_uniform_scale(doc: Doc, local: np.ndarray, nodes) -> None:
     for i in nodes:
         sv = np.linalg.svd(local[i][:3, :3], compute_uv=False)
         if sv[-1] <= 0 or sv[0] / sv[-1] > 1.0 + _SCALE_TOLERANCE:
-            name = doc.gltf.nodes[i].name or f"node {i}"
+            name = doc.items("nodes")[i].get("name") or f"node {i}"
             raise RigError(
                 f"node {name!r} (index {i}) has a non-uniform scale "
                 f"({', '.join(f'{v:.4g}' for v in sv)}); rotations cannot be retargeted "
@@ -123,7 +124,7 @@ def _check_uniform_scale(doc: Doc, local: np.ndarray, nodes) -> None:
                 "armature, Ctrl+A > Scale) and re-export")
 
 
-def _joint_nodes(doc: Doc, skin: gl.Skin, parent: np.ndarray,
+def _joint_nodes(doc: Doc, skin: dict, parent: np.ndarray,
                  order: list[int]) -> tuple[set, list[int]]:
     """The skin's joints plus every node between two of them (so the hierarchy is closed);
     when the joints have several roots under different nodes, the nodes below their lowest
@@ -133,7 +134,7 @@ def _joint_nodes(doc: Doc, skin: gl.Skin, parent: np.ndarray,
     between two joints when it has a joint above it and one below it."""
     n = len(parent)
     is_joint = np.zeros(n, bool)
-    is_joint[list(skin.joints)] = True
+    is_joint[skin["joints"]] = True
     above = np.zeros(n, bool)  # some strict ancestor is a joint
     for i in order:
         p = parent[i]
@@ -162,7 +163,7 @@ def _joint_nodes(doc: Doc, skin: gl.Skin, parent: np.ndarray,
                 count[p] += count[i] + is_root[i]
         member |= (count >= 1) & (count < roots.size)
     members = set(np.nonzero(member)[0].tolist())
-    return members, sorted(members - set(skin.joints))
+    return members, sorted(members - set(skin["joints"]))
 
 
 # --------------------------------------------------------------------------------------------
@@ -179,23 +180,28 @@ def read_gltf_rig(path, *, skin: int = 0, rest: str = "bind") -> Skeleton:
     return _rig_from_doc(load(path), skin=skin, rest=rest)
 
 
+def _keep(doc: Doc, source: dict) -> dict:
+    """``source`` of a rig read from ``doc``, keeping the parsed document for writing (the
+    file is parsed once per run)."""
+    source["document"] = doc
+    return source
+
+
 def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
-    path, g = doc.path, doc.gltf
+    path, skins = doc.path, doc.items("skins")
     if rest not in ("bind", "node"):
         raise ImuRigError(f"unknown rest pose {rest!r}", expected="'bind' or 'node'",
                           fix="use rest='bind' (skinning pose) or rest='node' (node pose)")
-    if not g.skins:
+    if not skins:
         raise RigError(f"{path.name} has no skin: it is not a rigged character", file=path,
                        expected="a mesh skinned to an armature (a glTF skin)",
                        fix="export the character with its armature and skinning enabled, or "
                            "use a built-in rig (--rig a)")
-    if not -len(g.skins) <= skin < len(g.skins):
+    if not -len(skins) <= skin < len(skins):
         raise RigError(f"skin {skin} does not exist", file=path,
-                       expected=f"0..{len(g.skins) - 1}", fix="choose another skin index")
-    skin %= len(g.skins)
-    sk = g.skins[skin]
-    if not sk.joints:
-        raise RigError(f"skin {skin} has no joints", file=path, fix=EXPORT_FIX)
+                       expected=f"0..{len(skins) - 1}", fix="choose another skin index")
+    skin %= len(skins)
+    sk = skins[skin]
     parent = _node_parents(doc)
     order = _node_order(doc, parent)
     local_M = _local_matrices(doc)
@@ -232,17 +238,17 @@ def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
         "root_parent_node": rp, "root_parent_scale": s_rp,
         "bind_space_node": space,
         "bind_space": ("scene" if space is None
-                       else f"mesh node {g.nodes[space].name or space!r}"),
+                       else f"mesh node {doc.items('nodes')[space].get('name') or space!r}"),
         "bind_vs_node_position": float(np.max(np.linalg.norm(p_bind - p_node, axis=-1))),
         "bind_vs_node_deg": float(np.rad2deg(np.max(Q.angle_between(q_bind, q_node)))),
     }
-    humanoid, vrm = _humanoid(g, names, parents, joint_of)
+    humanoid, vrm = _humanoid(doc, names, parents, joint_of)
     if vrm:
         source["vrm"] = vrm
     return Skeleton(names=names, parents=parents, rest_local=rest_local, offsets=offsets,
                     frame="gltf", humanoid=humanoid, root_parent=q_rp,
                     root_parent_position=p_rp, end_sites=end_sites, name=path.stem,
-                    source=source)
+                    source=_keep(doc, source))
 
 
 def joint_frames(doc: Doc, nodes: list[int], parents: np.ndarray, W: np.ndarray,
@@ -251,7 +257,7 @@ def joint_frames(doc: Doc, nodes: list[int], parents: np.ndarray, W: np.ndarray,
     ``W`` (J, 4, 4): unique names, ``rest_local`` (J, 4), ``offsets`` (J, 3), the root parent
     ``(node or -1, q_W,rp (4,), position (3,), uniform scale)`` and end sites (a leaf joint's
     first child node that is not a joint, mesh or camera)."""
-    g, path = doc.gltf, doc.path
+    g, path = doc.items("nodes"), doc.path
     q_W, p_W = _rotation(W, "a joint's transform", path), W[:, :3, 3]
     rp = int(parent[nodes[int(np.nonzero(parents < 0)[0][0])]])
     if rp >= 0:
@@ -263,12 +269,14 @@ def joint_frames(doc: Doc, nodes: list[int], parents: np.ndarray, W: np.ndarray,
     p_P = np.where((parents < 0)[:, None], p_rp, p_W[np.maximum(parents, 0)])
     rest_local = Q.mul(Q.conj(q_P), q_W)
     offsets = Q.rotate(Q.conj(q_P), p_W - p_P)
-    names = _unique_names([g.nodes[n].name or f"node{n}" for n in nodes], nodes)
+    names = _unique_names([g[n].get("name") or f"node{n}" for n in nodes], nodes)
     end_sites = {}
+    has_child = np.zeros(len(nodes), bool)
+    has_child[parents[parents >= 0]] = True
     for j, n in enumerate(nodes):
-        tips = [c for c in g.nodes[n].children or [] if c not in members and
-                g.nodes[c].mesh is None and g.nodes[c].camera is None]
-        if tips and not np.any(parents == j):
+        tips = [c for c in g[n].get("children") or [] if c not in members and
+                g[c].get("mesh") is None and g[c].get("camera") is None]
+        if tips and not has_child[j]:
             d = (W[j] @ local_M[tips[0]])[:3, 3] - p_W[j]
             end_sites[j] = Q.rotate(Q.conj(q_W[j]), d)
     return names, rest_local, offsets, (rp, q_rp, p_rp, s_rp), end_sites
@@ -279,22 +287,23 @@ def _bind_matrices(doc: Doc, skin: int, nodes: list[int], parents: np.ndarray,
     """World matrices of the joints in the bind pose and the bind space node (see
     :func:`_bind_space`), or ``(None, None)`` for a skin without IBMs (identity IBMs: no pose
     of its own). Nodes added between joints (no IBM) ride on their parent's bind pose."""
-    sk = doc.gltf.skins[skin]
-    if sk.inverseBindMatrices is None:
+    sk = doc.items("skins")[skin]
+    joints = sk["joints"]
+    if sk.get("inverseBindMatrices") is None:
         return None, None
-    ibm = accessor(doc, sk.inverseBindMatrices).reshape(-1, 4, 4).transpose(0, 2, 1)
-    ibm = ibm[:len(sk.joints)]  # the checks made sure there is one per joint (or more)
+    ibm = accessor(doc, sk["inverseBindMatrices"]).reshape(-1, 4, 4).transpose(0, 2, 1)
+    ibm = ibm[:len(joints)]  # the checks made sure there is one per joint (or more)
     if not np.isfinite(ibm).all():
         raise FormatError(f"skins[{skin}].inverseBindMatrices: accessor "
-                          f"{sk.inverseBindMatrices} holds NaN or infinite values",
+                          f"{sk['inverseBindMatrices']} holds NaN or infinite values",
                           file=doc.path, expected="finite matrices", fix=EXPORT_FIX)
     try:
         inv_ibm = np.linalg.inv(ibm)
     except np.linalg.LinAlgError:
         raise RigError(f"skin {skin} has a singular inverse bind matrix", file=doc.path,
                        fix=EXPORT_FIX) from None
-    space = _bind_space(doc.gltf, skin, nodes, inv_ibm, node_W)
-    bind = dict(zip(sk.joints, inv_ibm if space is None else node_W[space] @ inv_ibm,
+    space = _bind_space(doc, skin, nodes, inv_ibm, node_W)
+    bind = dict(zip(joints, inv_ibm if space is None else node_W[space] @ inv_ibm,
                     strict=True))
     W = np.empty((len(nodes), 4, 4))
     for j, n in enumerate(nodes):
@@ -305,7 +314,7 @@ def _bind_matrices(doc: Doc, skin: int, nodes: list[int], parents: np.ndarray,
     return W, space
 
 
-def _bind_space(g: gl.GLTF2, skin: int, nodes: list[int], inv_ibm: np.ndarray,
+def _bind_space(doc: Doc, skin: int, nodes: list[int], inv_ibm: np.ndarray,
                 node_W: np.ndarray) -> int | None:
     """The node whose world matrix the bind matrices are relative to: ``None`` for scene
     space (what the glTF specification says), or the mesh node that uses the skin.
@@ -316,10 +325,12 @@ def _bind_space(g: gl.GLTF2, skin: int, nodes: list[int], inv_ibm: np.ndarray,
     rotating joints, so its scale has to match the node tree's; among the spaces that pass,
     the one where the topmost skin joint's bind and node transforms agree best wins.
     """
-    joints = g.skins[skin].joints
-    users = [i for i, n in enumerate(g.nodes) if n.skin == skin and n.mesh is not None]
+    joints = doc.items("skins")[skin]["joints"]
+    users = [i for i, n in enumerate(doc.items("nodes"))
+             if n.get("skin") == skin and n.get("mesh") is not None]
     cands = [None] + [u for u in users[:1] if not np.allclose(node_W[u], np.eye(4))]
-    k = next(joints.index(n) for n in nodes if n in joints)
+    slot = {n: k for k, n in enumerate(joints)}
+    k = next(slot[n] for n in nodes if n in slot)
     N = node_W[joints[k]]
     size = max(float(np.ptp(node_W[nodes][:, :3, 3], axis=0).max()), 1e-9)
 
@@ -340,12 +351,12 @@ def _unique_names(names: list[str], nodes: list[int]) -> list[str]:
     return [nm if seen[nm] == 1 else f"{nm}#{n}" for nm, n in zip(names, nodes, strict=True)]
 
 
-def _humanoid(g: gl.GLTF2, names, parents, joint_of) -> tuple[dict[str, int], str | None]:
+def _humanoid(doc: Doc, names, parents, joint_of) -> tuple[dict[str, int], str | None]:
     """Canonical bone -> joint index: from the VRM extension when present, else detected."""
     from .. import humanoid as H
 
-    ext = g.extensions or {}
-    node_names = [n.name or "" for n in g.nodes]
+    ext = doc.gltf.get("extensions") or {}
+    node_names = [n.get("name") or "" for n in doc.items("nodes")]
     if isinstance(ext.get("VRMC_vrm"), dict) and "humanoid" in ext["VRMC_vrm"]:
         by_node, vrm = H.from_vrm1(ext["VRMC_vrm"]["humanoid"], node_names), "1.0"
     elif isinstance(ext.get("VRM"), dict) and "humanoid" in ext["VRM"]:
@@ -414,28 +425,31 @@ def _original_document(sk: Skeleton, out: Path):
         raise RigError(f"rig {sk.name!r} has {sk.n_joints} joints but its glTF source lists "
                        f"{len(nodes)} nodes", file=src,
                        fix="load the rig again with read_gltf_rig")
-    try:
-        doc = load(src)
-    except FormatError as e:
-        raise ImuRigError(f"cannot reopen the rig's original file: {e.message}", file=src,
-                          fix="keep the character file where it was loaded from, or load "
-                              "the rig again") from None
-    g = doc.gltf
-    blob = bytearray(doc.buffers[0][:g.buffers[0].byteLength] if g.buffers else b"")
-    if not g.buffers:
-        g.buffers.append(gl.Buffer(byteLength=0))
+    doc = sk.source.get("document")
+    if not isinstance(doc, Doc):  # a rig made by hand that names its file
+        try:
+            doc = load(src)
+        except FormatError as e:
+            raise ImuRigError(f"cannot reopen the rig's original file: {e.message}", file=src,
+                              fix="keep the character file where it was loaded from, or load "
+                                  "the rig again") from None
+    g = writable_copy(doc.gltf)
+    buffers = g.setdefault("buffers", [])
+    blob = bytearray(doc.buffers[0] if buffers else b"")
+    if not buffers:
+        buffers.append({"byteLength": 0})
     # the other buffers and images keep working from the new location: relative to it, from
     # the paths the loader checked (inside the rig's folder)
-    items = [(f"buffers[{i}]", b) for i, b in enumerate(g.buffers)][1:] + \
-        [(f"images[{i}]", im) for i, im in enumerate(g.images)]
+    items = [(f"buffers[{i}]", b) for i, b in enumerate(buffers)][1:] + \
+        [(f"images[{i}]", im) for i, im in enumerate(g.get("images") or [])]
     for key, item in items:
         if key in doc.files:
-            item.uri = quote(Path(os.path.relpath(doc.files[key], out.parent.resolve()))
-                             .as_posix())
+            item["uri"] = quote(Path(os.path.relpath(doc.files[key], out.parent.resolve()))
+                                .as_posix())
     return g, blob, nodes, float(sk.source.get("root_parent_scale", 1.0)), doc
 
 
-def _add_animation(g: gl.GLTF2, blob: bytearray, anim: Animation, nodes: list[int],
+def _add_animation(g: dict, blob: bytearray, anim: Animation, nodes: list[int],
                    name: str, root_scale: float | None) -> None:
     t = (anim.times - anim.times[0]).astype(np.float32)
     if t.size == 0 or np.any(np.diff(t) <= 0):
@@ -445,29 +459,27 @@ def _add_animation(g: gl.GLTF2, blob: bytearray, anim: Animation, nodes: list[in
     pk = Packer(g, blob)
     inp = pk.add(t, "SCALAR", minmax=True)
     local = Q.continuous(Q.normalize(anim.local), axis=0)
-    out = gl.Animation(name=name, samplers=[], channels=[])
+    samplers, channels = [], []
+    out = {"name": name, "samplers": samplers, "channels": channels}
     if anim.driven_bones is not None:  # what imurig evaluate compares by default
-        out.extras = {"imurig": {"driven_bones": anim.driven_bones}}
+        out["extras"] = {"imurig": {"driven_bones": anim.driven_bones}}
     done = set()
     for j, n in enumerate(nodes):
         if (n, "rotation") in done:
             continue
         done.add((n, "rotation"))
         q = Q.to_xyzw(local[:, j]).astype(np.float32)
-        out.samplers.append(gl.AnimationSampler(input=inp, output=pk.add(q, "VEC4"),
-                                                interpolation="LINEAR"))
-        out.channels.append(gl.AnimationChannel(
-            sampler=len(out.samplers) - 1,
-            target=gl.AnimationChannelTarget(node=n, path="rotation")))
+        samplers.append({"input": inp, "output": pk.add(q, "VEC4"), "interpolation": "LINEAR"})
+        channels.append({"sampler": len(samplers) - 1,
+                         "target": {"node": n, "path": "rotation"}})
     if root_scale is not None:
         for j in np.nonzero(anim.skeleton.parents < 0)[0]:
             v = (anim.root_translation / root_scale).astype(np.float32)
-            out.samplers.append(gl.AnimationSampler(input=inp, output=pk.add(v, "VEC3"),
-                                                    interpolation="LINEAR"))
-            out.channels.append(gl.AnimationChannel(
-                sampler=len(out.samplers) - 1,
-                target=gl.AnimationChannelTarget(node=nodes[j], path="translation")))
-    g.animations.append(out)
+            samplers.append({"input": inp, "output": pk.add(v, "VEC3"),
+                             "interpolation": "LINEAR"})
+            channels.append({"sampler": len(samplers) - 1,
+                             "target": {"node": nodes[j], "path": "translation"}})
+    g.setdefault("animations", []).append(out)
 
 
 # --------------------------------------------------------------------------------------------
@@ -485,14 +497,16 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     are the same either way, but motion relative to imurig's T-pose reference (what
     :mod:`imurig.evaluate` compares) needs ``rig=load_rig(path)``.
     """
-    doc = load(path)
-    g, path = doc.gltf, doc.path
+    kept = rig.source.get("document") if rig is not None else None
+    same_file = isinstance(kept, Doc) and Path(kept.path).resolve() == Path(path).resolve()
+    doc = kept if same_file else load(path)  # a rig read from this file brings it parsed
+    path, anims = doc.path, doc.items("animations")
     if rig is None:
         rig = _rig_from_doc(doc, skin=0, rest="bind")
-    if not g.animations:
+    if not anims:
         raise ImuRigError(f"{path.name} has no animations", file=path,
                           fix="export the file with its animation clips")
-    names = [a.name or f"animation {i}" for i, a in enumerate(g.animations)]
+    names = [a.get("name") or f"animation {i}" for i, a in enumerate(anims)]
     if isinstance(animation, str):
         if animation not in names:
             raise ImuRigError(f"no animation named {animation!r}", file=path,
@@ -504,7 +518,7 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     else:
         raise ImuRigError(f"animation {animation} does not exist", file=path,
                           expected=f"an index in 0..{len(names) - 1}", fix="pass another index")
-    a = g.animations[k]
+    a = anims[k]
     frame = rig.frame
     rig = rig.in_frame("gltf")
     same = (rig.source.get("kind") == "gltf" and rig.source.get("path")
@@ -512,18 +526,22 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     if same:
         joint_of = {n: j for j, n in enumerate(rig.source["nodes"])}
     else:
-        joint_of = {i: rig.names.index(n.name) for i, n in enumerate(g.nodes)
-                    if n.name in rig.names}
+        first: dict[str, int] = {}
+        for j, nm in enumerate(rig.names):
+            first.setdefault(nm, j)
+        joint_of = {i: first[n.get("name")] for i, n in enumerate(doc.items("nodes"))
+                    if n.get("name") in first}
     chans = []
-    for ch in a.channels:
-        j = joint_of.get(ch.target.node) if ch.target is not None else None
-        is_root_t = ch.target is not None and ch.target.path == "translation" and \
-            j is not None and rig.parents[j] < 0
-        if j is None or not (ch.target.path == "rotation" or is_root_t):
+    for ch in a["channels"]:
+        target = ch["target"]
+        j = joint_of.get(target.get("node"))
+        what = target["path"]
+        is_root_t = what == "translation" and j is not None and rig.parents[j] < 0
+        if j is None or not (what == "rotation" or is_root_t):
             continue
-        s = a.samplers[ch.sampler]
-        t_key, values = accessor(doc, s.input)[:, 0], accessor(doc, s.output)
-        where = f"animations[{k}].samplers[{ch.sampler}]"
+        s = a["samplers"][ch["sampler"]]
+        t_key, values = accessor(doc, s["input"])[:, 0], accessor(doc, s["output"])
+        where = f"animations[{k}].samplers[{ch['sampler']}]"
         if not np.all(np.diff(t_key) > 0) or not np.isfinite(t_key).all():
             raise FormatError(f"{where}.input: the key times are not finite and strictly "
                               "increasing", file=path, expected="increasing times in seconds",
@@ -531,7 +549,7 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
         if not np.isfinite(values).all():
             raise FormatError(f"{where}.output holds NaN or infinite values", file=path,
                               expected="finite values", fix=EXPORT_FIX)
-        chans.append((j, ch.target.path, t_key, values, s.interpolation or "LINEAR"))
+        chans.append((j, what, t_key, values, s.get("interpolation") or "LINEAR"))
     if not chans:
         raise ImuRigError(f"animation {names[k]!r} moves none of the "
                           f"rig's {rig.n_joints} joints", file=path,
@@ -547,7 +565,8 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
         else:
             root_t = v * scale
     report = {"source": str(path), "animation": names[k]}
-    mine = a.extras.get("imurig") if isinstance(a.extras, dict) else None  # untrusted JSON
+    extras = a.get("extras")
+    mine = extras.get("imurig") if isinstance(extras, dict) else None  # untrusted JSON
     driven = mine.get("driven_bones") if isinstance(mine, dict) else None
     if isinstance(driven, list) and all(isinstance(b, str) for b in driven):
         report["driven_bones"] = driven

@@ -1,6 +1,9 @@
-"""glTF data for :mod:`imurig.io.gltf`: the GLB/JSON container, reading accessors and
-sampling animation channels, appending bufferViews/accessors and writing GLB, and a new
-document (nodes, skin, capsule body) for rigs that do not come from a glTF file.
+"""glTF data for :mod:`imurig.io.gltf`: the checked document, reading accessors and sampling
+animation channels, appending bufferViews/accessors and writing GLB, and a new document (nodes,
+skin, capsule body) for rigs that do not come from a glTF file.
+
+A document is the plain JSON (dicts and lists, checked by :mod:`imurig.io.gltf_check`) with
+numpy views into its buffers: no per-object decoding, so a character loads in milliseconds.
 
 Capsule body: one capsule per bone, from each joint to each child joint (and to its end site
 for leaves), in the rig's rest pose (world coordinates, the skeleton's units). Every vertex of
@@ -10,6 +13,8 @@ a capsule is fully weighted to the bone's parent joint, so the body moves rigidl
 from __future__ import annotations
 
 import base64
+import copy
+import json
 import os
 import stat
 import struct
@@ -17,10 +22,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pygltflib as gl
 
 from .. import quat as Q
-from ..errors import FormatError
+from ..errors import FormatError, ImuRigError
 from ..skeleton import Skeleton
 from .atomic import write_bytes, write_text
 from .gltf_check import check_document
@@ -37,50 +41,51 @@ from .gltf_file import (
 _COMPONENT = {5120: "i1", 5121: "u1", 5122: "<i2", 5123: "<u2", 5125: "<u4", 5126: "<f4"}
 _CODE = {np.dtype(v).newbyteorder("<"): k for k, v in _COMPONENT.items()}
 _N = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4, "MAT2": 4, "MAT3": 9, "MAT4": 16}
+ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, TRIANGLES = 34962, 34963, 4
 
 
 # --------------------------------------------------------------------------------------------
-# container and accessors
+# the document and its accessors
 # --------------------------------------------------------------------------------------------
-@dataclass
+@dataclass(eq=False, repr=False)
 class Doc:
-    """A parsed, checked file: the pygltflib document, the JSON it came from, the bytes of
-    each buffer (exactly ``byteLength``) and the checked paths of the files its buffers and
-    images name (``{"images[0]": Path}``)."""
+    """A parsed, checked file: its JSON (``gltf``), the bytes of each buffer (exactly
+    ``byteLength``) and the checked paths of the files its buffers and images name
+    (``{"images[0]": Path}``). Kept with a rig read from it (``source["document"]``), so
+    writing the rig's GLB does not read the file again."""
 
-    gltf: gl.GLTF2
+    gltf: dict
     buffers: list
     path: Path
-    raw: dict = field(default_factory=dict)
     files: dict = field(default_factory=dict)
+
+    def __repr__(self) -> str:  # a rig's repr names its file, not megabytes of buffers
+        return f"Doc({str(self.path)!r})"
+
+    def items(self, key: str) -> list:
+        """A top-level array (``nodes``, ``skins``...), empty when absent."""
+        return self.gltf.get(key) or []
 
 
 def load(path) -> Doc:
     """Parse and check a .glb/.vrm (GLB container) or .gltf (JSON) file; FormatError when it
     is not one, or when it is broken or names files outside its folder."""
     path = Path(path)
-    raw, blob = read_json(path)
-    check_document(raw, path)
+    g, blob = read_json(path)
+    check_document(g, path)
     files = {}
-    for i, im in enumerate(raw.get("images") or []):
+    for i, im in enumerate(g.get("images") or []):
         uri = im.get("uri")
         if uri is not None and not uri.startswith("data:"):
             files[f"images[{i}]"] = _checked_image(uri, i, path)
     buffers = []
-    for i, b in enumerate(raw.get("buffers") or []):
+    for i, b in enumerate(g.get("buffers") or []):
         buffers.append(buffer_bytes(b, i, blob, path))
         uri = b.get("uri")
         if uri is not None and not uri.startswith("data:"):
             files[f"buffers[{i}]"] = resolve_uri(uri, path.parent, where=f"buffers[{i}].uri",
                                                  file=path)
-    try:
-        doc = gl.GLTF2.from_dict(raw, infer_missing=True)
-    except RecursionError:
-        raise FormatError("glTF JSON nests too deeply", file=path, fix=EXPORT_FIX) from None
-    except Exception as e:  # pygltflib raises whatever its decoder meets
-        raise FormatError(f"glTF JSON does not follow the glTF 2.0 schema ({e})", file=path,
-                          fix=EXPORT_FIX) from None
-    return Doc(doc, buffers, path, raw, files)
+    return Doc(g, buffers, path, files)
 
 
 def _checked_image(uri: str, i: int, path: Path) -> Path:
@@ -100,43 +105,35 @@ def _checked_image(uri: str, i: int, path: Path) -> Path:
 def accessor(doc: Doc, index: int) -> np.ndarray:
     """Accessor ``index`` as an array ``(count, components)``; float64 for float and
     normalised accessors, the stored integer type otherwise. Handles byteOffset, byteStride,
-    matrix column padding and sparse substitution."""
+    matrix column padding and sparse substitution (ranges checked by gltf_check)."""
     g = doc.gltf
-    try:
-        acc = g.accessors[index]
-        dtype = np.dtype(_COMPONENT[acc.componentType])
-        n = _N[acc.type]
-    except (IndexError, KeyError, TypeError):
-        raise FormatError(f"accessor {index} is missing or has an unknown type", file=doc.path,
-                          fix=EXPORT_FIX) from None
-    count, size = acc.count, dtype.itemsize
-    if acc.type.startswith("MAT"):
-        rows = int(acc.type[3])
+    acc = g["accessors"][index]
+    dtype, n, count = np.dtype(_COMPONENT[acc["componentType"]]), _N[acc["type"]], acc["count"]
+    size = dtype.itemsize
+    if acc["type"].startswith("MAT"):
+        rows = int(acc["type"][3])
         col = rows * size + (-(rows * size) % 4)  # columns start on 4-byte boundaries
         shape, strides, elem = (count, rows, rows), [0, col, size], col * rows
     else:
         shape, strides, elem = (count, n), [0, size], n * size
-    if acc.bufferView is None:
+    if acc.get("bufferView") is None:
         out = np.zeros((count, n), dtype)
     else:
-        bv = g.bufferViews[acc.bufferView]
-        buf = doc.buffers[bv.buffer]
-        start = (bv.byteOffset or 0) + (acc.byteOffset or 0)
-        stride = bv.byteStride or elem
-        end = start + stride * (count - 1) + elem if count else start
-        if end > (bv.byteOffset or 0) + bv.byteLength or end > len(buf):
-            raise FormatError(f"accessor {index} reads past the end of its bufferView",
-                              file=doc.path, fix=EXPORT_FIX)
-        strides[0] = stride
+        bv = g["bufferViews"][acc["bufferView"]]
+        buf = doc.buffers[bv["buffer"]]
+        start = bv.get("byteOffset", 0) + acc.get("byteOffset", 0)
+        strides[0] = bv.get("byteStride") or elem
         out = np.ndarray(shape, dtype, buffer=buf, offset=start, strides=tuple(strides))
         out = out.reshape(count, n).copy()
-    if acc.sparse is not None and acc.sparse.count:
-        sp = acc.sparse
-        ivw, vvw = g.bufferViews[sp.indices.bufferView], g.bufferViews[sp.values.bufferView]
-        idx = np.frombuffer(doc.buffers[ivw.buffer], np.dtype(_COMPONENT[sp.indices.componentType]),
-                            sp.count, (ivw.byteOffset or 0) + (sp.indices.byteOffset or 0))
-        val = np.frombuffer(doc.buffers[vvw.buffer], dtype, sp.count * n,
-                            (vvw.byteOffset or 0) + (sp.values.byteOffset or 0))
+    sp = acc.get("sparse")
+    if sp is not None:
+        ivw = g["bufferViews"][sp["indices"]["bufferView"]]
+        vvw = g["bufferViews"][sp["values"]["bufferView"]]
+        idx = np.frombuffer(doc.buffers[ivw["buffer"]],
+                            np.dtype(_COMPONENT[sp["indices"]["componentType"]]), sp["count"],
+                            ivw.get("byteOffset", 0) + sp["indices"].get("byteOffset", 0))
+        val = np.frombuffer(doc.buffers[vvw["buffer"]], dtype, sp["count"] * n,
+                            vvw.get("byteOffset", 0) + sp["values"].get("byteOffset", 0))
         if idx.size and int(idx.max()) >= count:
             raise FormatError(f"accessors[{index}].sparse.indices: index {int(idx.max())} is "
                               f"past the accessor's {count} elements", file=doc.path,
@@ -144,7 +141,7 @@ def accessor(doc: Doc, index: int) -> np.ndarray:
         out[idx.astype(np.int64)] = val.reshape(-1, n)
     if dtype.kind == "f":
         return out.astype(np.float64)
-    if acc.normalized:
+    if acc.get("normalized"):
         top = float(np.iinfo(dtype).max)
         return np.maximum(out / top, -1.0)
     return out
@@ -192,35 +189,64 @@ def sample_channel(t_key: np.ndarray, values: np.ndarray, t: np.ndarray, interp:
 class Packer:
     """Appends arrays to the binary of buffer 0 as new bufferViews and accessors."""
 
-    def __init__(self, g: gl.GLTF2, blob: bytearray):
+    def __init__(self, g: dict, blob: bytearray):
         self.g, self.blob = g, blob
 
     def add(self, array, type_: str, *, target: int | None = None, minmax: bool = False) -> int:
         a = np.ascontiguousarray(array)
         a = a.astype(a.dtype.newbyteorder("<"), copy=False)
         self.blob.extend(b"\0" * (-len(self.blob) % 4))
-        self.g.bufferViews.append(gl.BufferView(buffer=0, byteOffset=len(self.blob),
-                                                byteLength=a.nbytes, target=target))
+        view = {"buffer": 0, "byteOffset": len(self.blob), "byteLength": a.nbytes}
+        if target is not None:
+            view["target"] = target
+        views = self.g.setdefault("bufferViews", [])
+        views.append(view)
         self.blob.extend(a.tobytes())
         flat = a.reshape(a.shape[0], -1)
-        acc = gl.Accessor(bufferView=len(self.g.bufferViews) - 1,
-                          componentType=_CODE[a.dtype], count=int(a.shape[0]), type=type_)
+        acc = {"bufferView": len(views) - 1, "componentType": _CODE[a.dtype],
+               "count": int(a.shape[0]), "type": type_}
         if minmax:
-            acc.min = [v.item() for v in flat.min(axis=0)]
-            acc.max = [v.item() for v in flat.max(axis=0)]
-        self.g.accessors.append(acc)
-        return len(self.g.accessors) - 1
+            acc["min"] = [v.item() for v in flat.min(axis=0)]
+            acc["max"] = [v.item() for v in flat.max(axis=0)]
+        accs = self.g.setdefault("accessors", [])
+        accs.append(acc)
+        return len(accs) - 1
 
 
-def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
-    g.buffers[0].byteLength = len(blob)
+def writable_copy(g: dict) -> dict:
+    """A copy of a loaded document that writing may change (it appends bufferViews, accessors
+    and animations, sets buffer 0 and image URIs, repairs mesh attributes) while the original,
+    kept with the rig, stays as read."""
+    out = dict(g)
+    for key in ("accessors", "animations", "bufferViews", "buffers", "images"):
+        if key in out:
+            out[key] = [dict(x) for x in out[key]]
+    if "meshes" in out:
+        out["meshes"] = copy.deepcopy(out["meshes"])
+    return out
+
+
+def document_json(g: dict, *, compact: bool = True) -> str:
+    """The JSON text of a document; empty top-level arrays are left out (glTF forbids them)."""
+    g = {k: v for k, v in g.items() if not (isinstance(v, list) and not v)}
+    try:
+        if compact:
+            return json.dumps(g, separators=(",", ":"), allow_nan=False)
+        return json.dumps(g, indent=1, allow_nan=False)
+    except (RecursionError, ValueError) as e:
+        raise ImuRigError(f"cannot write the glTF JSON ({type(e).__name__})",
+                          fix="re-export the character without deeply nested extras") from None
+
+
+def save_document(g: dict, blob: bytearray, path: Path) -> None:
+    g["buffers"][0]["byteLength"] = len(blob)
     if path.suffix.lower() == ".gltf":
-        g.buffers[0].uri = ("data:application/octet-stream;base64,"
-                            + base64.b64encode(bytes(blob)).decode("ascii"))
-        write_text(path, g.gltf_to_json())
+        g["buffers"][0]["uri"] = ("data:application/octet-stream;base64,"
+                                  + base64.b64encode(bytes(blob)).decode("ascii"))
+        write_text(path, document_json(g, compact=False))
         return
-    g.buffers[0].uri = None
-    js = g.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
+    g["buffers"][0].pop("uri", None)
+    js = document_json(g).encode("utf-8")
     js += b" " * (-len(js) % 4)
     bin_ = bytes(blob) + b"\0" * (-len(blob) % 4)
     chunks = struct.pack("<II", len(js), JSON_CHUNK) + js
@@ -232,25 +258,29 @@ def save_document(g: gl.GLTF2, blob: bytearray, path: Path) -> None:
 def new_document(sk: Skeleton):
     """A glTF with a node per joint under an armature node, a skin and a capsule body."""
     J = sk.n_joints
-    g = gl.GLTF2(asset=gl.Asset(version="2.0", generator="imurig"))
-    g.buffers.append(gl.Buffer(byteLength=0))
+    g = {"asset": {"version": "2.0", "generator": "imurig"}, "buffers": [{"byteLength": 0}],
+         "bufferViews": [], "accessors": [], "nodes": [], "skins": [], "meshes": [],
+         "materials": [], "scenes": [], "animations": []}
     blob = bytearray()
     pk = Packer(g, blob)
     roots = [int(j) for j in np.nonzero(sk.parents < 0)[0]]
-    g.nodes.append(gl.Node(name=sk.name, rotation=Q.to_xyzw(sk.root_parent).tolist(),
-                           translation=sk.root_parent_position.tolist(),
-                           children=[1 + j for j in roots]))
+    g["nodes"].append({"name": sk.name, "rotation": Q.to_xyzw(sk.root_parent).tolist(),
+                       "translation": sk.root_parent_position.tolist(),
+                       "children": [1 + j for j in roots]})
     for j in range(J):
-        g.nodes.append(gl.Node(name=sk.names[j], rotation=Q.to_xyzw(sk.rest_local[j]).tolist(),
-                               translation=sk.offsets[j].tolist(),
-                               children=[1 + c for c in sk.children(j)] or None))
+        node = {"name": sk.names[j], "rotation": Q.to_xyzw(sk.rest_local[j]).tolist(),
+                "translation": sk.offsets[j].tolist()}
+        kids = [1 + c for c in sk.children(j)]
+        if kids:
+            node["children"] = kids
+        g["nodes"].append(node)
     M = np.zeros((J, 4, 4))
     M[:, :3, :3] = Q.to_matrix(sk.rest_world())
     M[:, :3, 3] = sk.rest_positions()
     M[:, 3, 3] = 1.0
     ibm = np.linalg.inv(M).transpose(0, 2, 1).reshape(J, 16).astype(np.float32)
-    g.skins.append(gl.Skin(name=sk.name, joints=list(range(1, J + 1)), skeleton=0,
-                           inverseBindMatrices=pk.add(ibm, "MAT4")))
+    g["skins"].append({"name": sk.name, "joints": list(range(1, J + 1)), "skeleton": 0,
+                       "inverseBindMatrices": pk.add(ibm, "MAT4")})
     pos, nrm, joint, tri = body_mesh(sk)
     if len(pos):
         jt = np.zeros((len(pos), 4), np.uint8 if J < 256 else np.uint16)
@@ -258,21 +288,20 @@ def new_document(sk: Skeleton):
         wt = np.zeros((len(pos), 4), np.float32)
         wt[:, 0] = 1.0
         idx = tri.reshape(-1).astype(np.uint16 if len(pos) < 65535 else np.uint32)
-        attrs = gl.Attributes(
-            POSITION=pk.add(pos, "VEC3", target=gl.ARRAY_BUFFER, minmax=True),
-            NORMAL=pk.add(nrm, "VEC3", target=gl.ARRAY_BUFFER),
-            JOINTS_0=pk.add(jt, "VEC4", target=gl.ARRAY_BUFFER),
-            WEIGHTS_0=pk.add(wt, "VEC4", target=gl.ARRAY_BUFFER))
-        g.materials.append(gl.Material(
-            name="body", pbrMetallicRoughness=gl.PbrMetallicRoughness(
-                baseColorFactor=[0.72, 0.74, 0.78, 1.0], metallicFactor=0.0,
-                roughnessFactor=0.6)))
-        g.meshes.append(gl.Mesh(name=f"{sk.name}_body", primitives=[gl.Primitive(
-            attributes=attrs, indices=pk.add(idx, "SCALAR", target=gl.ELEMENT_ARRAY_BUFFER),
-            material=0, mode=gl.TRIANGLES)]))
-        g.nodes.append(gl.Node(name=f"{sk.name}_body", mesh=0, skin=0))
-    g.scenes.append(gl.Scene(name=sk.name, nodes=[0] + ([J + 1] if len(pos) else [])))
-    g.scene = 0
+        attrs = {"POSITION": pk.add(pos, "VEC3", target=ARRAY_BUFFER, minmax=True),
+                 "NORMAL": pk.add(nrm, "VEC3", target=ARRAY_BUFFER),
+                 "JOINTS_0": pk.add(jt, "VEC4", target=ARRAY_BUFFER),
+                 "WEIGHTS_0": pk.add(wt, "VEC4", target=ARRAY_BUFFER)}
+        g["materials"].append({"name": "body", "pbrMetallicRoughness": {
+            "baseColorFactor": [0.72, 0.74, 0.78, 1.0], "metallicFactor": 0.0,
+            "roughnessFactor": 0.6}})
+        g["meshes"].append({"name": f"{sk.name}_body", "primitives": [{
+            "attributes": attrs,
+            "indices": pk.add(idx, "SCALAR", target=ELEMENT_ARRAY_BUFFER),
+            "material": 0, "mode": TRIANGLES}]})
+        g["nodes"].append({"name": f"{sk.name}_body", "mesh": 0, "skin": 0})
+    g["scenes"].append({"name": sk.name, "nodes": [0] + ([J + 1] if len(pos) else [])})
+    g["scene"] = 0
     return g, blob, [1 + j for j in range(J)]
 
 
@@ -283,7 +312,7 @@ REPAIRS = ("normals", "weights")
 UNIT_TOLERANCE = 1e-6  # a length or weight sum further from 1 than this is rescaled
 
 
-def repair_mesh_data(doc: Doc, g: gl.GLTF2, blob: bytearray, what) -> dict[str, int]:
+def repair_mesh_data(doc: Doc, g: dict, blob: bytearray, what) -> dict[str, int]:
     """Replace a character's out-of-spec mesh attributes by fixed copies (new accessors; the
     old ones stay in the buffer, unreferenced): ``"normals"`` scales float NORMALs to unit
     length (renderers normalise them anyway), ``"weights"`` divides float WEIGHTS_0 by
@@ -298,16 +327,17 @@ def repair_mesh_data(doc: Doc, g: gl.GLTF2, blob: bytearray, what) -> dict[str, 
     pk = Packer(g, blob)
     done: dict[int, int] = {}
     count = {w: 0 for w in what}
-    for mesh in g.meshes:
-        for prim in mesh.primitives:
+    accs = doc.items("accessors")
+    for mesh in g.get("meshes") or []:
+        for prim in mesh["primitives"]:
+            attrs = prim["attributes"]
             names = ["NORMAL"] if "normals" in what else []
-            if "weights" in what:
-                if getattr(prim.attributes, "WEIGHTS_1", None) is None:
-                    names.append("WEIGHTS_0")
+            if "weights" in what and "WEIGHTS_1" not in attrs:
+                names.append("WEIGHTS_0")
             for attr in names:
-                i = getattr(prim.attributes, attr, None)
-                if i is None or g.accessors[i].componentType != 5126 or \
-                        g.accessors[i].sparse is not None:
+                i = attrs.get(attr)
+                if i is None or accs[i]["componentType"] != 5126 or \
+                        accs[i].get("sparse") is not None:
                     continue
                 if i not in done:
                     v = accessor(doc, i)
@@ -322,10 +352,10 @@ def repair_mesh_data(doc: Doc, g: gl.GLTF2, blob: bytearray, what) -> dict[str, 
                     if not off.any():
                         done[i] = i
                     else:
-                        done[i] = pk.add(fixed.astype(np.float32), g.accessors[i].type,
-                                         target=gl.ARRAY_BUFFER, minmax=attr == "NORMAL")
+                        done[i] = pk.add(fixed.astype(np.float32), accs[i]["type"],
+                                         target=ARRAY_BUFFER, minmax=attr == "NORMAL")
                         count["normals" if attr == "NORMAL" else "weights"] += 1
-                setattr(prim.attributes, attr, done[i])
+                attrs[attr] = done[i]
     return count
 
 

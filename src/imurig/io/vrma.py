@@ -33,13 +33,13 @@ EXTENSION = "VRMC_vrm_animation"
 def read_vrma_rig(path) -> Skeleton:
     """The skeleton of a .vrma file (module docstring); ``source["vrm"] = "animation"``."""
     doc = load(path)
-    g, path = doc.gltf, doc.path
-    ext = (g.extensions or {}).get(EXTENSION)
+    path, g = doc.path, doc.items("nodes")
+    ext = (doc.gltf.get("extensions") or {}).get(EXTENSION)
     if not isinstance(ext, dict) or "humanoid" not in ext:
         raise FormatError(f"not a VRM animation: no {EXTENSION} humanoid", file=path,
                           expected="a .vrma file (VRM Animation 1.0)",
                           fix="export the motion as VRMA, or give a .glb/.bvh clip")
-    node_names = [n.name or "" for n in g.nodes]
+    node_names = [n.get("name") or "" for n in g]
     by_node = H.from_vrm1(ext["humanoid"], node_names)
     if "hips" not in by_node:
         raise FormatError("the VRM animation's humanoid has no hips", file=path,
@@ -53,7 +53,7 @@ def read_vrma_rig(path) -> Skeleton:
     for i in order:
         if parent[i] in below:
             below.add(i)
-    members = {n for n in below if n in bone_nodes or g.nodes[n].children}
+    members = {n for n in below if n in bone_nodes or g[n].get("children")}
     nodes = [i for i in order if i in members]
     joint_of = {n: j for j, n in enumerate(nodes)}
     parents = np.array([joint_of.get(int(parent[n]), -1) for n in nodes], dtype=np.int64)
@@ -66,7 +66,8 @@ def read_vrma_rig(path) -> Skeleton:
                     root_parent=q_rp, root_parent_position=p_rp, end_sites=end_sites,
                     name=Path(path).stem,
                     source={"kind": "gltf", "path": str(path), "nodes": nodes, "rest": "node",
-                            "root_parent_node": rp, "root_parent_scale": s_rp, "vrm": "animation"})
+                            "root_parent_node": rp, "root_parent_scale": s_rp, "vrm": "animation",
+                            "document": doc})
 
 
 def read_vrma(path, *, rig: Skeleton | None = None) -> Animation:

@@ -136,3 +136,91 @@ def test_every_module_sits_in_one_layer_of_the_contract():
                    or (p.is_dir() and (p / "__init__.py").exists())})
     assert sorted(placed) == sorted(set(placed)), "a module is in two layers"
     assert sorted(placed) == tops
+
+
+# --------------------------------------------------------------------------------------------
+# ARCHITECTURE.md tells the truth
+
+DOC = REPO / "ARCHITECTURE.md"
+EXAMPLE = "io/quat1"  # the worked reader: a module the page shows, not one of the tree
+
+
+def _code_names(text: str) -> list[str]:
+    """The backticked names that spell a module of imurig and maybe an attribute:
+    ``io/gltf.read_gltf_rig``, ``formats.Registry.claimants``, ``commands/outputs.py``."""
+    import re
+
+    out = []
+    for tok in re.findall(r"`([A-Za-z_][\w./]*)`", text):
+        name = tok.removeprefix("src/").removeprefix("imurig/").removesuffix(".py")
+        name = name.removesuffix("/").removesuffix("/__init__")
+        if name in ("", "__main__", "__init__", EXAMPLE) or name.startswith(("tests/", "docs/")):
+            continue  # the package, the command line (importing it runs it), the example
+        if "/" in tok or (SRC / f"{name.split('.')[0]}.py").exists() \
+                or (SRC / name.split(".")[0] / "__init__.py").exists():
+            out.append(name.replace("/", "."))
+    return out
+
+
+def test_the_names_in_architecture_md_exist():
+    import importlib
+
+    names = _code_names(DOC.read_text(encoding="utf-8"))
+    assert len(names) > 40
+    missing = []
+    for name in names:
+        parts = name.split(".")
+        for k in range(len(parts), 0, -1):  # the longest prefix that is a module
+            try:
+                obj = importlib.import_module("imurig." + ".".join(parts[:k]))
+                break
+            except ModuleNotFoundError:
+                continue
+        else:
+            missing.append(name)
+            continue
+        for attr in parts[k:]:
+            if not hasattr(obj, attr):
+                missing.append(name)
+                break
+            obj = getattr(obj, attr)
+    assert not missing, "ARCHITECTURE.md names what the code does not have: " + ", ".join(
+        missing)
+
+
+def test_the_worked_reader_of_architecture_md_reads(tmp_path, monkeypatch):
+    """The example module, as written in the page, placed in imurig.io: read_recording reads
+    its files and the error texts name it."""
+    import importlib.util
+    import re
+
+    from imurig.formats import REGISTRY
+    from imurig.recording import read_recording
+
+    code = re.search(r"```python\n(.*?)```", DOC.read_text(encoding="utf-8"), re.S).group(1)
+    (tmp_path / "quat1.py").write_text(code, encoding="utf-8")
+    REGISTRY.ready()
+    monkeypatch.setattr(REGISTRY, "_readers", list(REGISTRY._readers))
+    spec = importlib.util.spec_from_file_location("imurig.io.quat1", tmp_path / "quat1.py")
+    spec.loader.exec_module(importlib.util.module_from_spec(spec))
+    f = tmp_path / "take.q1"
+    f.write_text("QUAT1 50\n1 0 0 0\n0 0 0 1\n0 1 0 0\n", encoding="utf-8")
+    rec = read_recording(f)
+    assert rec.sensors == ["imu"] and rec.n_frames == 3 and rec.rate == pytest.approx(50.0)
+    assert rec.q_GS[1, 0].tolist() == [0.0, 0.0, 0.0, 1.0]
+    assert "QUAT1 .q1 files" in REGISTRY.readers_text()
+
+
+def test_the_layer_table_of_architecture_md_is_the_contract():
+    import re
+
+    config = tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))
+    layers = next(c for c in config["tool"]["importlinter"]["contracts"]
+                  if c["type"] == "layers")["layers"]
+    groups = [layers[0] + ":" + layers[1]] + layers[2:]  # apps, io, algorithms, model, math
+    contract = [sorted(n.strip() for n in g.replace("|", ":").split(":")) for g in groups]
+    rows = re.findall(r"^\| (apps|io|algorithms|model|math) \| (.*?) \|",
+                      DOC.read_text(encoding="utf-8"), re.M)
+    assert [r[0] for r in rows] == ["apps", "io", "algorithms", "model", "math"]
+    doc = [sorted(n.rstrip("/") for n in re.findall(r"`([\w/]+)`", r[1])) for r in rows]
+    assert doc == contract

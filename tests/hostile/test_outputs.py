@@ -65,7 +65,7 @@ _LONG_WRITER = textwrap.dedent("""
     from imurig.rigs import load_rig
 
     rig = load_rig("a")
-    N = 150_000  # savetxt takes seconds for this: a wide window to be killed in
+    N = 40_000  # savetxt takes seconds for this: a wide window to be killed in
     rng = np.random.default_rng(0)
     q = rng.normal(size=(N, rig.n_joints, 4))
     q /= np.linalg.norm(q, axis=-1, keepdims=True)

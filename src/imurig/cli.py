@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import math
 import os
 import sys
 import traceback
@@ -42,7 +43,64 @@ def build_parser() -> argparse.ArgumentParser:
     for command in sub.choices.values():  # one flag for every command's progress bars
         command.add_argument("-q", "--quiet", action="store_true",
                              help="no progress bars (they show only on a terminal anyway)")
+    for command in sub.choices.values():
+        for action in command._actions:
+            if action.type in (int, float):
+                action.type = checked(action.type, action.dest)
     return p
+
+
+#: No number an option of imurig takes means anything beyond this (seconds: 30 years; Hz,
+#: degrees, ports far less): nan, inf and 1e300 are refused as the parser reads them.
+LIMIT = 1e9
+POSITIVE = {"rate", "duration", "fps", "timeout", "resample", "dropout_burst"}
+NONNEGATIVE = {"noise_deg", "tpose_seconds", "blend_seconds", "start", "fail_above",
+               "drift_deg_per_min", "heading_drift_deg_per_min", "animation_index"}
+PROBABILITY = {"dropout_rate"}
+PORTS = {"port", "ws_port", "control_port", "view"}
+
+
+def checked(kind, dest: str):
+    """``kind`` (int or float) as an argparse type that also refuses what option ``dest``
+    cannot mean: a non-finite or huge number, a rate or duration that is not positive, a
+    negative amount, a probability outside [0, 1), a port outside 0..65535."""
+
+    def convert(text: str):
+        v = kind(text)  # ValueError: argparse says "invalid float value"
+        if kind is float and not (math.isfinite(v) and abs(v) <= LIMIT):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number within "
+                                              f"±{LIMIT:g}")
+        if dest in POSITIVE and not v > 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: must be greater than 0")
+        if dest in NONNEGATIVE and v < 0:
+            raise argparse.ArgumentTypeError(f"{text!r}: must not be negative")
+        if dest in PROBABILITY and not 0 <= v < 1:
+            raise argparse.ArgumentTypeError(f"{text!r}: a probability, 0 <= P < 1")
+        if dest in PORTS and not 0 <= v <= 65535:
+            raise argparse.ArgumentTypeError(f"{text!r}: a port is 0..65535 (0: any free one)")
+        return v
+
+    convert.__name__ = kind.__name__  # argparse names the type in its message
+    return convert
+
+
+def refuse_special_files(args) -> None:
+    """Refuse any argument that names an existing FIFO, device or socket before a command
+    opens it (reading one would wait forever or never end); ``--source`` is a live stream's
+    address and may name a serial device."""
+    from .errors import FormatError
+    from .validate import regular_file
+
+    for dest, value in vars(args).items():
+        if dest in ("source", "func", "command"):
+            continue
+        for v in value if isinstance(value, list) else [value]:
+            if isinstance(v, str) and v:
+                try:
+                    regular_file(v, folder_ok=True)
+                except FormatError as e:
+                    raise FormatError(f"{e.message} (given as {dest.replace('_', '-')})",
+                                      file=v, expected=e.expected, fix=e.fix) from None
 
 
 def main(argv=None) -> int:
@@ -51,6 +109,7 @@ def main(argv=None) -> int:
 
     progress.enable(not args.quiet)
     try:
+        refuse_special_files(args)
         return progress.run(args.func, args)
     except ImuRigError as e:
         print(f"imurig {args.command}: error: {e}", file=sys.stderr)

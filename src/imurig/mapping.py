@@ -69,13 +69,18 @@ class Heading:
     def parse(cls, spec) -> Heading:
         if isinstance(spec, Heading):
             return spec
-        if isinstance(spec, (int, float)):
-            return cls(degrees=float(spec))
         s = str(spec).strip()
         try:
-            return cls(degrees=float(s))
+            deg = float(spec) if isinstance(spec, (int, float)) else float(s)
         except ValueError:
-            pass
+            deg = None
+        if deg is not None:
+            if not -360.0 <= deg <= 360.0:  # also nan and inf: an azimuth is an angle
+                raise MappingError(f"the heading {spec!r} is not a compass azimuth",
+                                   expected="degrees from -360 to 360, or a sensor axis such "
+                                            "as pelvis:+x",
+                                   fix="write e.g. --heading 90")
+            return cls(degrees=deg)
         m = _AXIS.match(s)
         if not m:
             raise MappingError(f"cannot read the heading {spec!r}",
@@ -88,8 +93,9 @@ class Heading:
             axis = np.array(_UNIT[vec[-1]]) * (-1.0 if vec[0] == "-" else 1.0)
         else:
             axis = np.array([float(c) for c in vec.split(",")])
-            if np.linalg.norm(axis) == 0:
-                raise MappingError("the heading axis is zero", fix="give a non-zero axis")
+            if not (np.all(np.isfinite(axis)) and 0 < np.linalg.norm(axis) < np.inf):
+                raise MappingError(f"the heading axis {vec!r} is zero or not finite",
+                                   fix="give a non-zero axis, e.g. pelvis:0,0.7,0.7")
         return cls(bone=bone, sensor_axis=tuple(axis / np.linalg.norm(axis)))
 
 

@@ -105,6 +105,9 @@ def _read_map(path) -> tuple[dict[str, str], str | None, str | None]:
     if read_map is not None:  # another tool's map format (OpenSense XML)
         ids, prefix = read_map(path)
         return ids, None, prefix
+    from .validate import regular_file
+
+    regular_file(path)  # a FIFO or /dev/zero as --map would never end
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError:

@@ -180,12 +180,19 @@ def read_humanoid_map(path) -> dict[str, str]:
     """Canonical bone -> joint name from a TOML file with a ``[bones]`` table."""
     import tomllib
 
+    from .validate import regular_file
+
     path = Path(path)
+    regular_file(path)  # a FIFO or a device would never end
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except OSError as e:
         raise RigError(f"cannot read the humanoid map: {e.strerror or e}", file=path,
                        fix="check the path of --humanoid-map") from None
+    except UnicodeDecodeError as e:
+        raise RigError(f"the humanoid map is not UTF-8 text (byte {e.start})", file=path,
+                       fix="give a TOML text file (`imurig info RIG --write-humanoid-map F` "
+                           "writes a template)") from None
     except tomllib.TOMLDecodeError as e:
         raise RigError(f"the humanoid map is not valid TOML ({e})", file=path,
                        expected='[bones] then lines like leftUpperArm = "Arm_L"',

@@ -36,6 +36,9 @@ def parse(spec, what: str = "T-pose"):
     if np.ndim(spec) == 0:
         return float(spec)
     t0, t1 = map(float, spec)
+    if not (np.isfinite(t0) and np.isfinite(t1)):  # 0:inf would take any length of recording
+        raise MappingError(f"the {what} window {t0:g}:{t1:g} is not finite",
+                           expected="a window t0:t1 in seconds", fix="write e.g. 0:1")
     return t0, t1
 
 

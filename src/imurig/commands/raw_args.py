@@ -17,7 +17,26 @@ def add_unit_flags(group, when: str) -> None:
     """``--acc-unit``, ``--gyr-unit``, ``--mag-unit``; ``when`` ends each help text (e.g.
     "when the file does not say")."""
     for kind, units in UNITS.items():
-        group.add_argument(f"--{kind}-unit", help=f"{WHAT[kind]} unit {when} ({units})")
+        group.add_argument(f"--{kind}-unit", type=_unit(kind),
+                           help=f"{WHAT[kind]} unit {when} ({units})")
+
+
+def _unit(kind: str):
+    """An argparse type: the unit's canonical name, a misspelt one refused when parsed
+    (also where the input turns out to need no unit)."""
+    import argparse
+
+    from ..errors import FormatError
+    from ..raw import parse_unit
+
+    def convert(text: str) -> str:
+        try:
+            return parse_unit(kind, text)
+        except FormatError as e:
+            raise argparse.ArgumentTypeError(f"{e.message}; {e.fix}") from None
+
+    convert.__name__ = f"{kind} unit"
+    return convert
 
 
 def units_of(args) -> dict[str, str]:

@@ -649,10 +649,13 @@ function wireHud() {
   for (const el of document.querySelectorAll('[data-needs="two"]')) {
     el.hidden = models.length < 2;
   }
+  // live: the stream drives the pose, so the clip's play, timeline and speed mean nothing
+  for (const el of document.querySelectorAll('[data-needs="clip"]')) el.hidden = !!cfg.live;
   window.addEventListener('keydown', (e) => {
     if (e.target.tagName === 'INPUT' && e.target.type === 'range') return;
-    if (e.key === ' ') { setPlaying(!playing); e.preventDefault(); }
     if (e.key === 'h') setOption('ui', !show.ui);
+    if (cfg.live) return;
+    if (e.key === ' ') { setPlaying(!playing); e.preventDefault(); }
     if (e.key === 'ArrowRight') { setPlaying(false); setFrame(frameIndex + 1); }
     if (e.key === 'ArrowLeft') { setPlaying(false); setFrame(frameIndex - 1); }
   });

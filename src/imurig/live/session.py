@@ -207,6 +207,15 @@ class RawFusion:
                                   "stamps (seconds)")
 
 
+def latency_text(latency) -> str:
+    """``p50 X ms p99 Y ms`` of the latencies so far (seconds), ``–`` before the first frame
+    (no percentile of nothing, and no numpy warning on the terminal)."""
+    if not latency:
+        return "–"
+    p50, p99 = np.percentile(np.asarray(latency, float) * 1e3, [50, 99])
+    return f"p50 {p50:.2f} ms p99 {p99:.2f} ms"
+
+
 class Session:
     """Wire a :class:`Source` to mappers and sinks. ``rig`` drives the viewer and the
     recorder's frames; VMC always gets the normalised humanoid. ``rate``, ``units`` and
@@ -447,7 +456,6 @@ class Session:
             self._rate_ref = (now, m.counts.copy())
         seen = int(np.sum(m.counts > 0))
         rates = " ".join(f"{s}:{r:.0f}" for s, r in zip(m.sensors, rate, strict=True))
-        lat = np.array(self.latency) * 1e3 if self.latency else np.array([np.nan])
         silent = m.silent(now)
         state = self._state_text(m)
         return (f"{state} | sensors {seen}/{len(m.sensors)} | Hz {rates} | frames {self.frames}"
@@ -460,8 +468,7 @@ class Session:
                 + (f" errors {self.source.errors}" if self.source.errors else "")
                 + (f" | clock resets {self.clocks.rebased}" if self.clocks and
                    self.clocks.rebased else "")
-                + " | latency p50 "
-                f"{np.nanpercentile(lat, 50):.2f} ms p99 {np.nanpercentile(lat, 99):.2f} ms"
+                + " | latency " + latency_text(self.latency)
                 + (f" | silent: {', '.join(silent)}" if silent and m.mapper is not None else ""))
 
     def run(self, duration: float | None = None, status_every: float = 0.5, out=sys.stderr,

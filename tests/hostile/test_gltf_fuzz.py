@@ -214,7 +214,7 @@ def _run_case(path: str, fmt: str, out: str) -> None:
     def audit(event, args):
         if event == "open" and isinstance(args[0], (str, bytes, os.PathLike)):
             p = os.path.realpath(os.fsdecode(args[0]))
-            if not (p.startswith(case + os.sep) or p.startswith(_ALLOWED_ROOTS)
+            if not (p == case or p.startswith(case + os.sep) or p.startswith(_ALLOWED_ROOTS)
                     or p.startswith(os.path.realpath(os.path.dirname(out)))):
                 outside.append(p)
 
@@ -264,7 +264,10 @@ def _fuzz(fmt: str, cases: int, tmp_path: Path, seed: int = 0) -> Tally:
             doc["buffers"][0]["uri"] = "rig.bin"
         raw, what = None, []
         for _ in range(rng.choice([1, 1, 1, 2, 3])):
-            what.append(_mutate_json(rng, doc, canary))
+            try:
+                what.append(_mutate_json(rng, doc, canary))
+            except (AttributeError, IndexError, KeyError, TypeError, ValueError):
+                pass  # an earlier mutation already broke the place this one picked
         if fmt != "gltf" and rng.random() < 0.2:
             raw, w = _mutate_bytes(rng, _glb(doc, blob0))
             what.append(w)
@@ -279,6 +282,8 @@ def _fuzz(fmt: str, cases: int, tmp_path: Path, seed: int = 0) -> Tally:
         if out.exists():
             out.unlink()
         path.unlink()
+        if (k + 1) % 1000 == 0:  # long runs report as they go (pytest -s)
+            print(tally.line(), flush=True)
     return tally
 
 

@@ -34,7 +34,7 @@ class _Checker:
     def __init__(self, g: dict, path: Path):
         self.g, self.path = g, path
         for k in _ARRAYS:
-            if g.get(k) is not None:
+            if self.present(g, k, ""):
                 self.array(g[k], k)
         self.n = {k: len(g.get(k) or []) for k in _ARRAYS}
 
@@ -44,6 +44,15 @@ class _Checker:
                           fix=EXPORT_FIX)
 
     # -- values ------------------------------------------------------------------------------
+    # An optional property is absent or of its type: an explicit null is refused (the schema
+    # does), so that later code can read ``d.get(key, default)`` without meeting None.
+    def present(self, d: dict, key: str, where: str) -> bool:
+        if key not in d:
+            return False
+        if d[key] is None:
+            self.fail(f"{where}.{key}", "is null", "the property left out, or a value")
+        return True
+
     def obj(self, v, where: str) -> dict:
         if not isinstance(v, dict):
             self.fail(where, f"is {_kind(v)}", "a JSON object")
@@ -57,11 +66,11 @@ class _Checker:
 
     def integer(self, d: dict, key: str, where: str, *, lo: int = 0, hi: int | None = None,
                 default=None, required: bool = False):
-        v = d.get(key, default)
-        if v is None:
+        if not self.present(d, key, where):
             if required:
                 self.fail(f"{where}.{key}", "is missing", "an integer")
-            return None
+            return default
+        v = d[key]
         if type(v) is not int or v < lo or (hi is not None and v > hi):
             rng = f"{lo}..{hi}" if hi is not None else f">= {lo}"
             self.fail(f"{where}.{key}", f"is {_show(v)}", f"an integer {rng}")
@@ -69,9 +78,9 @@ class _Checker:
 
     def index(self, d: dict, key: str, kind: str, where: str, *, required: bool = False):
         n = self.n[kind]
-        v = d.get(key)
-        if v is None and not required:
+        if not self.present(d, key, where) and not required:
             return None
+        v = d.get(key)
         if type(v) is not int or not 0 <= v < n:
             self.fail(f"{where}.{key}", f"is {_show(v)}, not one of the {n} {kind}",
                       f"an index into {kind} (0..{n - 1})" if n else f"no reference: the "
@@ -80,10 +89,9 @@ class _Checker:
 
     def indices(self, d: dict, key: str, kind: str, where: str, *, min_items: int = 0,
                 unique: bool = True) -> list:
-        v = d.get(key)
-        if v is None and not min_items:
+        if not self.present(d, key, where) and not min_items:
             return []
-        items = self.array(v, f"{where}.{key}", min_items=min_items)
+        items = self.array(d.get(key), f"{where}.{key}", min_items=min_items)
         n = self.n[kind]
         for k, x in enumerate(items):
             if type(x) is not int or not 0 <= x < n:
@@ -94,9 +102,9 @@ class _Checker:
         return items
 
     def numbers(self, d: dict, key: str, where: str, size: int | None = None):
-        v = d.get(key)
-        if v is None:
+        if not self.present(d, key, where):
             return None
+        v = d[key]
         ok = isinstance(v, list) and (size is None or len(v) == size) and all(
             type(x) in (int, float) and math.isfinite(x) for x in v)
         if not ok:
@@ -105,9 +113,9 @@ class _Checker:
         return v
 
     def string(self, d: dict, key: str, where: str, *, choices=None, required=False):
-        v = d.get(key)
-        if v is None and not required:
+        if not self.present(d, key, where) and not required:
             return None
+        v = d.get(key)
         if not isinstance(v, str) or (choices is not None and v not in choices):
             self.fail(f"{where}.{key}", f"is {_show(v)}",
                       "one of " + ", ".join(choices) if choices else "a string")
@@ -127,7 +135,7 @@ class _Checker:
             self.fail("nodes", f"has {self.n['nodes']} nodes, more than imurig reads "
                       f"({MAX_NODES})", f"at most {MAX_NODES} nodes (a character has a few "
                       "thousand at most)")
-        if "extensions" in g:
+        if self.present(g, "extensions", ""):
             self.obj(g["extensions"], "extensions")
         self.index(g, "scene", "scenes", "")
         self.buffers()
@@ -140,8 +148,7 @@ class _Checker:
             self.indices(sc, "nodes", "nodes", f"scenes[{i}]")
         self.animations()
         for i, im in self.items("images"):
-            if im.get("uri") is not None:
-                self.string(im, "uri", f"images[{i}]")
+            self.string(im, "uri", f"images[{i}]")
             self.index(im, "bufferView", "bufferViews", f"images[{i}]")
         for i, tx in self.items("textures"):
             self.index(tx, "source", "images", f"textures[{i}]")
@@ -174,13 +181,13 @@ class _Checker:
         for i, a in self.items("accessors"):
             w = f"accessors[{i}]"
             ct = a.get("componentType")
-            if ct not in COMPONENT_SIZE or type(ct) is not int:
+            if type(ct) is not int or ct not in COMPONENT_SIZE:
                 self.fail(f"{w}.componentType", f"is {_show(ct)}",
                           "one of 5120, 5121, 5122, 5123, 5125, 5126")
             tp = self.string(a, "type", w, choices=tuple(N_COMPONENTS), required=True)
             count = self.integer(a, "count", w, lo=1, required=True)
             off = self.integer(a, "byteOffset", w, default=0)
-            if "normalized" in a and not isinstance(a["normalized"], bool):
+            if self.present(a, "normalized", w) and not isinstance(a["normalized"], bool):
                 self.fail(f"{w}.normalized", f"is {_show(a['normalized'])}", "true or false")
             elem = element_size(ct, tp)
             bv = self.index(a, "bufferView", "bufferViews", w)
@@ -201,7 +208,7 @@ class _Checker:
                               f"byte {end}, past the end of bufferView {bv} "
                               f"({view['byteLength']} bytes)", "count, byteOffset and "
                               "stride that fit in the bufferView")
-            if a.get("sparse") is not None:
+            if self.present(a, "sparse", w):
                 self.sparse(a, w, count, elem)
 
     def sparse(self, a: dict, w: str, count: int, elem: int) -> None:
@@ -215,7 +222,7 @@ class _Checker:
             off = self.integer(p, "byteOffset", pw, default=0)
             if part == "indices":
                 ct = p.get("componentType")
-                if ct not in (5121, 5123, 5125) or type(ct) is not int:
+                if type(ct) is not int or ct not in (5121, 5123, 5125):
                     self.fail(f"{pw}.componentType", f"is {_show(ct)}", "5121, 5123 or 5125")
                 size = COMPONENT_SIZE[ct]
             else:

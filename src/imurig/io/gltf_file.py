@@ -175,7 +175,9 @@ def resolve_uri(uri, folder: Path, *, where: str, file: Path) -> Path:
         raise refuse("leads outside the glTF's folder")
     root = folder.resolve()
     target = (root / rel).resolve()
-    if target != root and root not in target.parents:
+    if target == root:
+        raise refuse("names the glTF's folder, not a file in it")
+    if root not in target.parents:
         raise refuse("is a link that leads outside the glTF's folder")
     return target
 

@@ -251,6 +251,10 @@ def _read_and_write(path: str, fmt: str, out: str) -> None:
 
 
 def _fuzz(fmt: str, cases: int, tmp_path: Path, seed: int = 0) -> Tally:
+    import imurig.io.gltf  # noqa: F401 - imported once here, not in every forked case
+    import imurig.io.vrma  # noqa: F401
+    import imurig.rigs  # noqa: F401
+
     doc0, blob0 = _seed(fmt)
     text0 = json.dumps(doc0)
     case, canary = _prepare(tmp_path)

@@ -11,6 +11,7 @@ EXAMPLE = """example:
   imurig view truth.glb result.glb --errors eval.json --layout overlay
   imurig view anim.csv --rig character.glb
   imurig view walk.bvh --no-browser
+  imurig view walk.glb --duration 60        (serves for a minute, then exits)
 
 FILE is a .glb/.vrm/.gltf character (mesh, skin and animation), a .bvh (drawn as a skeleton)
 or an animation .csv from `imurig retarget` (needs --rig). With --recording the sensors are

@@ -117,6 +117,8 @@ class WebSocketSink:
     page's, added once it is served); a foreign or ``null`` Origin is answered 403, so no web
     page elsewhere can read the motion stream."""
 
+    open_timeout = 10.0  # seconds for a client's opening handshake; then it is dropped
+
     def __init__(self, names: list[str], host: str = "127.0.0.1", port: int = 0,
                  flag: str = "--ws-port"):
         import websockets.asyncio.server as ws_server
@@ -148,7 +150,8 @@ class WebSocketSink:
         async def main():
             try:
                 self.server = await ws_server.serve(handler, host, port, process_request=guard,
-                                                    max_size=4096, open_timeout=10)
+                                                    max_size=4096,
+                                                    open_timeout=self.open_timeout)
             except OSError as e:
                 failed.append(e)
                 ready.set()

@@ -38,3 +38,51 @@ def test_moderate_gap_is_still_fused(tmp_path):
     gap = raw.__class__(times, raw.sensors, raw.acc, raw.gyr, raw.mag, units=raw.units)
     rec = read_fused(write_raw_csv(gap, tmp_path / "pause.csv"))
     assert rec.meta["fusion"]["resampled"] and np.isfinite(rec.q_GS).all()
+
+
+SENSORS = ["hips", "spine", "head", "leftUpperArm", "leftLowerArm", "rightUpperArm",
+           "rightLowerArm", "leftUpperLeg", "rightUpperLeg"]
+PEAK = """
+import sys
+from imurig.cli import main
+rc = main(sys.argv[1:])
+hwm = next(ln for ln in open("/proc/self/status") if ln.startswith("VmHWM"))
+print("VmHWM", rc, int(hwm.split()[1]) * 1024)
+"""
+
+
+def _big_csv(path, rows: int):
+    """A valid orientation CSV of nine sensors (random unit quaternions, 100 Hz)."""
+    rng = np.random.default_rng(0)
+    q = rng.normal(size=(rows, len(SENSORS), 4))
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    cols = ["time"] + [f"{s}.{c}" for s in SENSORS for c in "wxyz"]
+    data = np.concatenate([np.arange(rows)[:, None] / 100.0, q.reshape(rows, -1)], axis=1)
+    with open(path, "w") as f:
+        f.write("# frame: xsens-nwu\n" + ",".join(cols) + "\n")
+        np.savetxt(f, data, fmt="%.6f", delimiter=",")
+    return path
+
+
+def _peak(*argv) -> int:
+    """Peak resident memory (bytes, VmHWM) of ``imurig ARGV`` in a fresh interpreter."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", PEAK, *map(str, argv)], capture_output=True,
+                         text=True, timeout=600)
+    line = next(ln for ln in out.stdout.splitlines() if ln.startswith("VmHWM"))
+    _, rc, peak = line.split()
+    assert rc == "0", out.stderr
+    return int(peak)
+
+
+def test_reading_a_large_csv_needs_memory_proportional_to_its_size(tmp_path):
+    """The text, the parsed numbers and the recording, not copies of the text per parse
+    step: the peak above the interpreter's stays under 5x the file (measured 3.2x; 6.8x
+    when the parser took the whole text at once)."""
+    small = _big_csv(tmp_path / "small.csv", 100)
+    big = _big_csv(tmp_path / "big.csv", 150_000)
+    size = big.stat().st_size
+    extra = _peak("info", big) - _peak("info", small)
+    assert extra < 5 * size, f"{extra / 1e6:.0f} MB for a {size / 1e6:.0f} MB file"

@@ -467,7 +467,10 @@ class OnlineFusion:
         ok = _readable(g, "gyr") & _readable(a, "acc")
         self._fed.update([sensor] if ok.any() else [])
         ok_m = None if m is None else _readable(m, "mag") & np.any(m != 0.0, axis=-1)
-        if ok.all() and (ok_m is None or ok_m.all()):
+        # VQF's batch call gives no 9D quaternion without magnetometer samples: a 9D sensor's
+        # batch without them goes sample by sample (getQuat9D), as a live packet may omit mag
+        if ok.all() and (ok_m is None or ok_m.all()) and (m is not None or
+                                                           sensor not in self._nine):
             res = f.updateBatch(g, a, m)
             if m is not None:
                 self._nine.add(sensor)

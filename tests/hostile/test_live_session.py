@@ -407,3 +407,43 @@ def test_a_map_id_that_would_break_the_take_is_refused(sid, tmp_path):
     finally:
         src.sock.close()
     assert not (tmp_path / "take.csv").exists()
+
+
+def test_a_nine_axis_sensor_may_leave_out_the_magnetometer(tmp_path):
+    """A raw packet without "mag" from a sensor that sent one before used to end the session
+    (no 9D quaternion in the filter's batch result)."""
+    from imurig.fusion import OnlineFusion
+
+    rng = np.random.default_rng(7)
+    n = 60
+    acc = np.array([0.0, 0.0, 9.81]) + rng.normal(scale=0.05, size=(n, 3))
+    gyr = rng.normal(scale=0.02, size=(n, 3))
+    mag = np.array([20.0, 0.0, -40.0]) + rng.normal(scale=0.3, size=(n, 3))
+    without = {20, 21, 40}  # packets that leave the magnetometer out
+    src = UdpSource("127.0.0.1", 0, parse_json)
+    session = Session(src, {"hips": "hips"}, "enu", rate=100.0, tpose_first=True)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    src.start()
+    try:
+        for i in range(n):
+            raw = {"acc": acc[i].tolist(), "gyr": gyr[i].tolist()}
+            if i not in without:
+                raw["mag"] = mag[i].tolist()
+            sock.sendto(json.dumps({"t": i / 100, "sensors": {"hips": raw}}).encode(),
+                        src.address)
+            time.sleep(0.001)
+        deadline = time.monotonic() + DEADLINE
+        while session.raw.fused < n and time.monotonic() < deadline:
+            if not session.step():
+                time.sleep(0.005)
+    finally:
+        session.close()
+        sock.close()
+    assert session.raw.fused == n and session.frames == n
+    expect = OnlineFusion(100.0, frame="enu")
+    for i in range(n):  # the filter fed sample by sample, each with what its packet held
+        q = expect.update_batch("hips", gyr[i:i + 1], acc[i:i + 1],
+                                None if i in without else mag[i:i + 1])
+    err = (Rotation.from_quat(session.rig_mapper.q[0], scalar_first=True).inv()
+           * Rotation.from_quat(q[0], scalar_first=True)).magnitude()
+    assert np.rad2deg(err) < 1e-9

@@ -53,13 +53,14 @@ class RawFusion:
     (feeding it would integrate its rate twice); with ``mag=True`` one without a magnetometer
     is dropped and counted ``no_mag``; ids outside ``known`` are not fused (the mapper counts
     them unknown). Without ``rate``, or in a session frame that is no earth frame, raw samples
-    cannot be fused: they are dropped and counted ``unfused``. After about a second of a
-    sensor's samples its units are checked (:func:`imurig.fusion.check_stated_units`) and,
-    when the packets carry the sender's time stamps, ``rate`` is checked against them: off by
-    more than 10 % (the filter would turn every motion by the wrong angle), or units that do
-    not fit, and that sensor is refused: its later raw samples are dropped and counted
-    ``unfused`` too. Each reason is put once in :attr:`notes` for the session to say: a
-    stream never stops the session.
+    cannot be fused: they are dropped and counted ``unfused``, as are samples the filter
+    gives no orientation for (a sensor's first samples, when no sensor could read them).
+    After about a second of a sensor's samples its units are checked
+    (:func:`imurig.fusion.check_stated_units`) and, when the packets carry the sender's time
+    stamps, ``rate`` is checked against them: off by more than 10 % (the filter would turn
+    every motion by the wrong angle), or units that do not fit, and that sensor is refused:
+    its later raw samples are dropped and counted ``unfused`` too. Each reason is put once in
+    :attr:`notes` for the session to say: a stream never stops the session.
     """
 
     CHECK_S = 1.0      # seconds of samples per sensor before the unit and rate checks
@@ -158,14 +159,19 @@ class RawFusion:
                 mag = np.array([samples[i][2].mag for i in idx], dtype=np.float64) \
                     if has else None
                 q_GS = fusion.update_batch(sid, gyr, acc, mag)
-                for i, q in zip(idx, q_GS.tolist(), strict=True):
-                    out[i] = (samples[i][0], sid, tuple(q), samples[i][3])
-                self.fused += len(idx)
+                # no orientation yet: a sensor's first samples were ones no sensor can read
+                good = np.all(np.isfinite(q_GS), axis=1)
+                for i, q, ok in zip(idx, q_GS.tolist(), good, strict=True):
+                    out[i] = (samples[i][0], sid, tuple(q), samples[i][3]) if ok else None
+                self.fused += int(good.sum())
+                self.unfused += int(good.size - good.sum())
                 if has or sid not in self.sensors:
                     self.sensors[sid] = "9D" if has else self.sensors.get(sid, "6D")
-                if sid not in self._checked:
-                    self._probe_add(sid, [samples[i][0] for i in idx],
-                                    [samples[i][0] != samples[i][3] for i in idx], acc, gyr)
+                if sid not in self._checked and good.any():
+                    kept = [i for i, ok in zip(idx, good, strict=True) if ok]
+                    self._probe_add(sid, [samples[i][0] for i in kept],
+                                    [samples[i][0] != samples[i][3] for i in kept], acc[good],
+                                    gyr[good])
         return [s for s in out if s is not None]
 
     def _probe_add(self, sid, times, stamped, acc, gyr) -> None:
@@ -205,6 +211,15 @@ class RawFusion:
                               expected=f"time stamps in seconds, {1 / self.rate:.4g} s apart",
                               fix=f"pass --rate {rates[1]:.4g}, or fix the sensor's time "
                                   "stamps (seconds)")
+
+
+def latency_text(latency) -> str:
+    """``p50 X ms p99 Y ms`` of the latencies so far (seconds), ``–`` before the first frame
+    (no percentile of nothing, and no numpy warning on the terminal)."""
+    if not latency:
+        return "–"
+    p50, p99 = np.percentile(np.asarray(latency, float) * 1e3, [50, 99])
+    return f"p50 {p50:.2f} ms p99 {p99:.2f} ms"
 
 
 def latency_text(latency) -> str:

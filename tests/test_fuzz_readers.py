@@ -21,6 +21,7 @@ from imurig.io.csv import read_recording_csv, write_recording_csv
 from imurig.io.opensense import read_imu_mappings, read_sto
 from imurig.io.table import read_table
 from imurig.io.xsens import read_xsens
+from imurig.raw import RawRecording, read_raw
 from imurig.recording import Recording, read_recording
 
 from .conftest import shared
@@ -73,7 +74,24 @@ def seeds(kind):
     if kind == "xml":
         p = shared("data", "opensense_walking_xsens8", "myIMUMappings.xml")
         return [(p.name, p.read_bytes(), {})]
+    if kind == "raw":  # raw signals: Xsens exports with Acc/Gyr/Mag, RepoIMU, native raw CSV
+        xs = [(n, _head(shared(*fx, "Xsens", n), 40), {"rate": 100.0})
+              for n in ("MT_012005D6_031-000_00B421AF.txt", "MT46_01-000_00B42D4D.txt")]
+        p = shared("data", "repoimu_subset", "Pendulum", "Pendulum_Test03_Trial1_Segment_1.csv")
+        return xs + [(p.name, _head(p, 40), {}), ("raw.csv", _raw_seed(), {})]
     raise KeyError(kind)
+
+
+def _raw_seed() -> bytes:
+    from imurig.io.raw_csv import write_raw_csv
+
+    rng = np.random.default_rng(0)
+    n = 40
+    raw = RawRecording(np.arange(n) / 100.0, ["hips", "hand"],
+                       rng.normal([0, 0, 9.8], 0.1, (n, 2, 3)), rng.normal(0, 0.5, (n, 2, 3)),
+                       rng.normal([20, 0, -40], 1.0, (n, 2, 3)))
+    with tempfile.TemporaryDirectory() as d:
+        return write_raw_csv(raw, Path(d) / "raw.csv").read_bytes()
 
 
 READERS = {
@@ -83,6 +101,7 @@ READERS = {
     "table": read_table,
     "csv": read_recording_csv,
     "xml": read_imu_mappings,
+    "raw": read_raw,  # raw signals, through the checks every raw reader's output passes
     "any": read_recording,  # the dispatcher, over every seed
 }
 
@@ -169,6 +188,9 @@ def check(reader, path, kw):
         if ROW_WORDS.search(e.message):
             assert e.line is not None, f"no line for: {e}"
         return "error"
+    if isinstance(out, RawRecording):  # what reaches the fusion: no value a sensor cannot read
+        for sig in (out.acc, out.gyr, out.mag):
+            assert not np.any(np.isinf(sig)), "an infinite raw value passed the checks"
     if isinstance(out, Recording):
         assert out.q_GS.shape == (out.n_frames, len(out.sensors), 4)
         v = out.valid

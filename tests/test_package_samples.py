@@ -121,3 +121,17 @@ def test_an_output_that_is_a_file_is_refused(tmp_path):
 def test_help_shows_an_example():
     r = imurig("samples", "--help")
     assert r.returncode == 0 and "imurig samples -o samples" in r.stdout
+
+
+def test_links_in_the_output_folder_are_never_written_through(tmp_path):
+    out, elsewhere = tmp_path / "samples", tmp_path / "elsewhere"
+    out.mkdir()
+    elsewhere.mkdir()
+    victim = elsewhere / "victim.txt"
+    victim.write_text("keep")
+    (out / "README.md").symlink_to(victim)
+    (out / "walking").symlink_to(elsewhere, target_is_directory=True)
+    for extra in ((), ("--force",)):
+        r = imurig("samples", "-o", out, *extra)
+        assert r.returncode == 2 and "symbolic link" in r.stderr, r.stderr
+    assert victim.read_text() == "keep" and sorted(elsewhere.iterdir()) == [victim]

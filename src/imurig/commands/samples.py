@@ -28,6 +28,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    import os
     from pathlib import Path
 
     from ..errors import ImuRigError
@@ -39,6 +40,13 @@ def run(args) -> int:
         raise ImuRigError("the output is a file, not a folder", file=out,
                           fix="give a folder name, e.g. -o samples")
     files = {out / rel: src.read_bytes() for rel, src in shipped().items()}
+    root = os.path.realpath(out)
+    for p in files:  # never write through a link, even with --force
+        inside = os.path.commonpath([os.path.realpath(p.parent), root]) == root
+        if p.is_symlink() or not inside:
+            raise ImuRigError("a symbolic link in the output folder would send a sample file "
+                              "elsewhere", file=p, expected="plain files and folders",
+                              fix="remove the link, or choose another folder")
     clash = [p for p, data in files.items()
              if p.exists() and (not p.is_file() or p.read_bytes() != data)]
     if clash and not args.force:

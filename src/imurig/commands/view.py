@@ -70,10 +70,12 @@ def scene_options(args):
 
 def run(args) -> int:
     from ..loopback import check_port
+    from .live import _check_duration
     from ..viewer.scene import build_scene
     from ..viewer.server import Site, ViewerServer, find_three
 
     check_port(args.port, "--port")  # before the scene is built
+    _check_duration(args.duration)
     site = Site(find_three())
     build_scene(site, args.files, scene_options(args))
     server = ViewerServer(site, port=args.port, flag="--port")
@@ -88,7 +90,7 @@ def run(args) -> int:
             server.serve_forever()
         else:
             server.start()
-            threading.Event().wait(max(args.duration, 0.0))
+            threading.Event().wait(args.duration)
     except KeyboardInterrupt:
         pass
     finally:

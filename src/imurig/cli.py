@@ -41,8 +41,10 @@ def build_parser() -> argparse.ArgumentParser:
             raise
         mod.register(sub)
     for command in sub.choices.values():  # one flag for every command's progress bars
-        command.add_argument("-q", "--quiet", action="store_true",
-                             help="no progress bars (they show only on a terminal anyway)")
+        if "--quiet" not in command._option_string_actions:  # a command may define its own
+            short = [] if "-q" in command._option_string_actions else ["-q"]
+            command.add_argument(*short, "--quiet", action="store_true",
+                                 help="no progress bars (they show only on a terminal anyway)")
     for command in sub.choices.values():
         for action in command._actions:
             if action.type in (int, float):

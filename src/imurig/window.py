@@ -25,17 +25,17 @@ def parse(spec, what: str = "T-pose"):
     ``"1.5"`` / ``"0:2"``."""
     if spec is None:
         return None
-    if isinstance(spec, str):
-        a, sep, b = spec.partition(":")
-        try:
+    try:
+        if isinstance(spec, str):
+            a, sep, b = spec.partition(":")
             spec = (float(a), float(b)) if sep else float(a)
-        except ValueError:
-            raise MappingError(f"cannot read the {what} time {spec!r}",
-                               expected="a time in seconds (1.5) or a window (0:2)",
-                               fix="write e.g. 0:1") from None
-    if np.ndim(spec) == 0:
-        return float(spec)
-    t0, t1 = map(float, spec)
+        if np.ndim(spec) == 0:
+            return float(spec)
+        t0, t1 = map(float, spec)
+    except (TypeError, ValueError):  # text, a pair of three, bytes, an object: the one message
+        raise MappingError(f"cannot read the {what} time {spec!r}",
+                           expected="a time in seconds (1.5) or a window (0:2)",
+                           fix="write e.g. 0:1") from None
     if not (np.isfinite(t0) and np.isfinite(t1)):  # 0:inf would take any length of recording
         raise MappingError(f"the {what} window {t0:g}:{t1:g} is not finite",
                            expected="a window t0:t1 in seconds", fix="write e.g. 0:1")

@@ -112,3 +112,13 @@ def test_every_tour_line_runs_as_written(tmp_path):
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "walk.bvh").read_text().startswith("HIERARCHY")
+
+
+def test_the_prerequisites_are_listed_and_match_the_package():
+    text = README.read_text(encoding="utf-8")
+    pre = text.split("## Prerequisites", 1)[1].split("\n## ", 1)[0]
+    for need in ("Chromium", "Blender", "ffmpeg", "Node only for development"):
+        assert need in pre, need
+    version = re.search(r"Python ≥ (\d+\.\d+)", pre).group(1)
+    pyproject = (REPO / "pyproject.toml").read_text(encoding="utf-8")
+    assert f'requires-python = ">={version}"' in pyproject

@@ -76,6 +76,28 @@ def regular_file(path, *, folder_ok: bool = False):
                       fix="save the data to a file first and give that file")
 
 
+def available_memory() -> int | None:
+    """Bytes of memory the system can still give (``MemAvailable``), None when unknown."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_memory(need: float, path, what: str) -> None:
+    """Refuse up front, saying what it needs, an input that would take more memory than the
+    system has available (instead of failing part-way with an out-of-memory error)."""
+    have = available_memory()
+    if have is not None and need > have:
+        raise FormatError(f"reading {what} this large needs about {need / 1e9:.3g} GB of "
+                          f"memory; {have / 1e9:.3g} GB are available", file=path,
+                          fix="split the recording into shorter files, or free memory")
+
+
 @contextmanager
 def captured() -> Iterator[list[str]]:
     """Collect the messages of :class:`ImuRigWarning` raised inside the block (for the CLI,

@@ -4,6 +4,7 @@ input needs is bounded by its size (measured as the peak resident memory of a su
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from imurig.fusion import fuse
 from imurig.io.raw_csv import read_raw_csv, write_raw_csv
@@ -86,3 +87,19 @@ def test_reading_a_large_csv_needs_memory_proportional_to_its_size(tmp_path):
     size = big.stat().st_size
     extra = _peak("info", big) - _peak("info", small)
     assert extra < 5 * size, f"{extra / 1e6:.0f} MB for a {size / 1e6:.0f} MB file"
+
+
+def test_a_table_larger_than_the_memory_left_is_refused_up_front(tmp_path, monkeypatch):
+    from imurig import validate
+    from imurig.errors import FormatError
+    from imurig.io.table import TEXT_MEMORY_FACTOR, read_table
+
+    path = _big_csv(tmp_path / "rec.csv", 1000)
+    size = path.stat().st_size
+    monkeypatch.setattr(validate, "available_memory", lambda: TEXT_MEMORY_FACTOR * size - 1)
+    with pytest.raises(FormatError) as e:
+        read_table(path)
+    assert e.value.file == str(path) and "GB of memory" in e.value.message
+    assert "split the recording" in e.value.fix
+    monkeypatch.setattr(validate, "available_memory", lambda: TEXT_MEMORY_FACTOR * size)
+    assert read_table(path).n_frames == 1000

@@ -36,7 +36,7 @@ from .. import quat as Q
 from ..errors import FormatError, ImuRigError
 from ..formats import REGISTRY
 from ..raw import RawRecording
-from ..validate import regular_file
+from ..validate import check_memory, regular_file
 
 REQUIRED = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement")
 
@@ -184,6 +184,8 @@ def load_broad(path, sensor: str = "imu") -> BroadTrial:
                 f"/{k} {n}" for k, n in lengths.items()), file=path,
                 expected="the same number of samples N in every dataset", fix=_FIX)
         rate = _rate(f, path)
+        # float64 copies of the datasets, then about as much again in the fusion
+        check_memory(next(iter(lengths.values())) * 14 * 8 * 4, path, "a BROAD trial")
         data = {}
         for k, d in sets.items():
             try:

@@ -41,6 +41,7 @@ from ..recording import Recording
 from ..validate import (
     DEFAULT,
     Policy,
+    check_memory,
     check_times,
     check_unique,
     clean_quaternions,
@@ -51,6 +52,9 @@ from ..validate import (
 DELIMITERS = ("\t", ",", ";", "|", " ")
 DELIMITER_NAMES = {"\t": "tab", ",": "comma", ";": "semicolon", "|": "bar", " ": "space"}
 COMPONENTS = ("w", "x", "y", "z")
+#: Memory a text table needs while it is read, per byte of the file: the bytes, the text, the
+#: numbers and the recording (measured 3.2x for an orientation CSV; 5x leaves room).
+TEXT_MEMORY_FACTOR = 5
 
 # ---------------------------------------------------------------------------------------------
 # decoding and header lines
@@ -60,9 +64,14 @@ def read_text(path, meta: dict) -> str:
     """The file's text with ``\\n`` line ends. Raises :class:`FormatError` for unreadable or
     binary files; a file that is not UTF-8 is read as Latin-1 with a warning in ``meta``."""
     path = Path(path)
-    regular_file(path)
+    st = regular_file(path)
+    if st is not None:
+        check_memory(st.st_size * TEXT_MEMORY_FACTOR, path, "a text table")
     try:
         raw = path.read_bytes()
+    except MemoryError:
+        raise FormatError(f"the file ({st.st_size / 1e9:.3g} GB) does not fit in memory",
+                          file=path, fix="split the recording into shorter files") from None
     except FileNotFoundError:
         raise FormatError("file not found", file=path, fix="check the path") from None
     except IsADirectoryError:

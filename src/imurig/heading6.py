@@ -246,17 +246,30 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
     Returns a :class:`HeadingOffsets` with one ``"two-pose"`` estimate valid from the start
     of the T-pose window.
     """
-    from .humanoid import PARENT
-
-    table = _pose_table(pose)
-    bones = dict(rec.bones if bones is None else bones)
-    F = fr.get(rec.frame)
-    up, left = F.up, F.left
     w1 = window_indices(rec.times, tpose, "T-pose")
     w2 = window_indices(rec.times, second, "second-pose")
     s1, m1 = _window_quats(rec, w1, "T-pose")
     s2, m2 = _window_quats(rec, w2, "second-pose")
-    S = len(rec.sensors)
+    return solve_two_pose(s1, m1, s2, m2, list(rec.sensors),
+                          dict(rec.bones if bones is None else bones), rec.frame,
+                          float(rec.times[w1[0]]), pose=pose,
+                          min_rotation_deg=min_rotation_deg, source=rec.source)
+
+
+def solve_two_pose(s1, m1, s2, m2, sensors: list[str], bones: dict[str, str], frame: str,
+                   start: float, *, pose="squat", min_rotation_deg: float = MIN_ROTATION_DEG,
+                   source=None) -> HeadingOffsets:
+    """The two-pose closed form and its uncertainty (module docstring) on arrays: per sensor
+    the valid samples ``s1``/``s2`` (lists of (n_s, 4)) of the T-pose and second-pose windows
+    and their means ``m1``/``m2`` (S, 4), in earth frame ``frame``; ``sensors`` (S,) ids,
+    ``bones`` id -> canonical bone, ``start`` (s) when the estimate becomes valid, ``source``
+    the file named in errors. Returns one ``"two-pose"`` estimate."""
+    from .humanoid import PARENT
+
+    table = _pose_table(pose)
+    F = fr.get(frame)
+    up, left = F.up, F.left
+    S = len(sensors)
     yaw = np.zeros(S)
     sigma = np.full(S, np.nan)
     observed = np.zeros(S, bool)
@@ -264,7 +277,7 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
     r = Q.to_rotvec(Q.mul(m2, Q.conj(m1)))                     # (S, 3) measured axis × angle
     h = V.horizontal(r, up)
     hmag = np.linalg.norm(h, axis=-1)
-    for j, s in enumerate(rec.sensors):
+    for j, s in enumerate(sensors):
         b = bones.get(s)
         sign = table.get(b) if b else None
         d = {"bone": b, "rotation_deg": round(float(np.rad2deg(np.linalg.norm(r[j]))), 2),
@@ -290,8 +303,8 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
         d["spread_second_deg"] = round(float(np.rad2deg(sig2)), 3)
         d["spread_tpose_deg"] = round(float(np.rad2deg(sig1)), 3)
     # segments that did not turn take their nearest observed ancestor's offset
-    by_bone = {bones[s]: j for j, s in enumerate(rec.sensors) if s in bones and observed[j]}
-    for j, s in enumerate(rec.sensors):
+    by_bone = {bones[s]: j for j, s in enumerate(sensors) if s in bones and observed[j]}
+    for j, s in enumerate(sensors):
         if observed[j]:
             continue
         b = bones.get(s)
@@ -307,12 +320,12 @@ def estimate_offsets(rec: Recording, tpose, second, *, pose="squat",
             details[s]["inherited_from"] = "mean of the observed sensors"
         else:
             raise MappingError("no sensor turned enough in the second pose to give its "
-                               "heading", file=rec.source,
+                               "heading", file=source,
                                fix="check the second-pose window and the sensor-to-bone "
                                    "map; squat deeper (see docs/fusion.md)")
     ref = Q.mul(Q.conj(Q.yaw_about(up, yaw)), m1)
-    return HeadingOffsets(sensors=list(rec.sensors), frame=F.name,
-                          times=np.array([float(rec.times[w1[0]])]), yaw=yaw[None],
+    return HeadingOffsets(sensors=list(sensors), frame=F.name,
+                          times=np.array([start]), yaw=yaw[None],
                           sigma=sigma[None], observed=observed[None], reference=ref,
                           kinds=["two-pose"], details=[details])
 

@@ -549,6 +549,12 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
         if not np.isfinite(values).all():
             raise FormatError(f"{where}.output holds NaN or infinite values", file=path,
                               expected="finite values", fix=EXPORT_FIX)
+        if what == "rotation":
+            cubic = s.get("interpolation") == "CUBICSPLINE"
+            keys = values.reshape(t_key.size, -1, 4)[:, 1 if cubic else 0]
+            if not np.all(np.linalg.norm(keys, axis=-1) > 1e-9):
+                raise FormatError(f"{where}.output holds a zero quaternion", file=path,
+                                  expected="unit quaternions x, y, z, w", fix=EXPORT_FIX)
         chans.append((j, what, t_key, values, s.get("interpolation") or "LINEAR"))
     if not chans:
         raise ImuRigError(f"animation {names[k]!r} moves none of the "
@@ -559,7 +565,13 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     root_t = None
     scale = float(rig.source.get("root_parent_scale", 1.0)) if same else 1.0
     for j, what, tk, vals, interp in chans:
-        v = sample_channel(tk, vals, times, interp, what == "rotation")
+        try:
+            v = sample_channel(tk, vals, times, interp, what == "rotation")
+        except ValueError:  # a cubic spline through a zero quaternion
+            raise FormatError(f"animations[{k}]: a rotation channel of joint "
+                              f"{rig.names[j]!r} passes through a zero quaternion", file=path,
+                              expected="rotation keys and tangents that stay away from zero",
+                              fix=EXPORT_FIX) from None
         if what == "rotation":
             local[:, j] = v
         else:

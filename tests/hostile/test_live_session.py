@@ -41,8 +41,9 @@ class Live:
 
     def __init__(self, rec, record, *, parser=parse_json, **kw):
         self.src = UdpSource("127.0.0.1", 0, parser)
-        self.session = Session(self.src, dict(rec.bones), rec.frame, heading=HEADING,
-                               tpose_first=True, record=record, **kw)
+        kw.setdefault("heading", HEADING)
+        self.session = Session(self.src, dict(rec.bones), rec.frame, tpose_first=True,
+                               record=record, **kw)
         self.record = record
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.rec = rec
@@ -447,3 +448,27 @@ def test_a_nine_axis_sensor_may_leave_out_the_magnetometer(tmp_path):
     err = (Rotation.from_quat(session.rig_mapper.q[0], scalar_first=True).inv()
            * Rotation.from_quat(q[0], scalar_first=True)).magnitude()
     assert np.rad2deg(err) < 1e-9
+
+
+def test_a_tpose_the_mapping_refuses_is_said_and_the_session_goes_on(scene, tmp_path):
+    """A T-pose capture the mapping refuses (a hips sensor pointing up cannot give the
+    facing) used to end the session; now it is said once and the next capture is tried."""
+    rec, _ = scene
+    live = Live(rec, tmp_path / "take.csv", heading="pelvis:+x")  # the facing from the hips
+    off = retarget(rec, normalised_humanoid(), heading="pelvis:+x")
+    tilted = {s: rec.q_GS[0, k].tolist() for k, s in enumerate(rec.sensors)}
+    # the hips sensor's forward (+x) axis straight up
+    tilted["hips"] = Rotation.from_euler("y", -90, degrees=True).as_quat(
+        scalar_first=True).tolist()
+    try:
+        for k in range(10):
+            live.row(0, t=-1.0 + 0.01 * k, sensors=tilted)
+        live.wait(lambda: any("T-pose not taken" in m for m in live.session.messages))
+        for i in range(60):
+            live.row(i)
+        live.wait(lambda: live.session.frames >= 60)
+    finally:
+        live.stop()
+    said = [m for m in live.session.messages if "T-pose not taken" in m]
+    assert len(said) == 1 and "facing" in said[0]
+    assert_frames_match(live.frames()[1], off, list(range(60)))

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import frames as fr
 from .. import quat as Q
-from ..errors import MappingError
+from ..errors import ImuRigError, MappingError
 from ..heading6 import HeadingOffsets, estimate_offsets, reset_yaw
 from ..mapping import DEFAULT_HEADING, Heading, Mapper, assign_sensors, heading_yaw
 from ..skeleton import Skeleton
@@ -88,6 +88,8 @@ class OnlineMapper:
         self.tpose_time: float | None = None
         self.captures = 0  # T-pose captures so far (a re-reference by heading offsets is not one)
         self.up = fr.get(frame).up
+        self.notes: list[str] = []  # what the session should say (a refused T-pose)
+        self._refused = False  # a T-pose was refused since the last capture
         self.yaw: np.ndarray | None = None  # (S,) heading offsets ψ_s (radians) or None
         self._unyaw: np.ndarray | None = None  # (S, 4) Z(ψ_s)*
 
@@ -117,11 +119,27 @@ class OnlineMapper:
             if self.still_seconds is not None and self.mapper is None:
                 self.still.add(k, q, now)
         if self.tpose_requested and self.complete:
-            self.capture_tpose(now)
+            self._capture(now)
         elif self.still_seconds is not None and self.mapper is None and self.complete \
                 and now - self.still.since >= self.still_seconds:
-            self.capture_tpose(now)
+            self._capture(now)
         return used
+
+    def _capture(self, now: float) -> None:
+        """A requested or automatic T-pose capture during the stream. One the mapping refuses
+        (a hips sensor that cannot give the facing, ...) is not taken and the request lapses
+        (a still spell starts over): the first reason since the last capture goes to
+        :attr:`notes` for the session to say; samples keep being taken."""
+        try:
+            self.capture_tpose(now)
+        except ImuRigError as e:
+            self.tpose_requested = False
+            self.still.clear()
+            if not self._refused:
+                self._refused = True
+                self.notes.append(f"T-pose not taken: {e}")
+        else:
+            self._refused = False
 
     @property
     def complete(self) -> bool:

@@ -222,15 +222,6 @@ def latency_text(latency) -> str:
     return f"p50 {p50:.2f} ms p99 {p99:.2f} ms"
 
 
-def latency_text(latency) -> str:
-    """``p50 X ms p99 Y ms`` of the latencies so far (seconds), ``–`` before the first frame
-    (no percentile of nothing, and no numpy warning on the terminal)."""
-    if not latency:
-        return "–"
-    p50, p99 = np.percentile(np.asarray(latency, float) * 1e3, [50, 99])
-    return f"p50 {p50:.2f} ms p99 {p99:.2f} ms"
-
-
 class Session:
     """Wire a :class:`Source` to mappers and sinks. ``rig`` drives the viewer and the
     recorder's frames; VMC always gets the normalised humanoid. ``rate``, ``units`` and
@@ -367,6 +358,10 @@ class Session:
                 if self._tpose_pending or (self.tpose_first and m.mapper is None):
                     m.tpose_requested = True
                 used += m.update(group, now)
+                while m.notes:  # each mapper refuses the same T-pose: said once
+                    note = m.notes.pop(0)
+                    if note not in list(self.messages)[-len(self.mappers):]:
+                        self.say(note)
             if self.heading6 is not None:
                 self._heading_step(group, captures)
             if all(m.mapper is not None for m in self.mappers):

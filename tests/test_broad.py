@@ -4,6 +4,7 @@ import sys
 
 import numpy as np
 import pytest
+import vqf
 from scipy.spatial.transform import Rotation
 
 from imurig.errors import FormatError, ImuRigError
@@ -13,7 +14,6 @@ from imurig.raw import is_raw, read_raw
 
 from .conftest import optional, shared
 
-vqf = pytest.importorskip("vqf")
 h5py = optional("h5py")
 
 TRIALS = ["02_undisturbed_slow_rotation_B", "07_undisturbed_fast_rotation_B",

@@ -6,6 +6,7 @@ import sys
 
 import numpy as np
 import pytest
+import vqf
 from scipy.spatial.transform import Rotation
 
 from imurig.errors import FormatError, ImuRigError
@@ -17,8 +18,6 @@ from imurig.recording import read_recording
 
 from .conftest import imurig_cli as imurig
 from .conftest import shared
-
-vqf = pytest.importorskip("vqf")
 
 MAG_ENU = np.array([0.0, 18.0, -42.0])  # µT: north and down, inclination ~67°
 

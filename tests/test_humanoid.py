@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+import pygltflib
 import pytest
 
 from imurig import humanoid as H
@@ -72,7 +73,6 @@ def bvh_parents(path: Path) -> list[int]:
 
 
 def _gltf(path: Path):
-    pygltflib = pytest.importorskip("pygltflib", reason="pygltflib is needed to read glTF")
     return pygltflib.GLTF2().load_binary(str(path))
 
 

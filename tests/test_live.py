@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from pythonosc.dispatcher import Dispatcher
+from pythonosc.osc_server import BlockingOSCUDPServer
 from scipy.spatial.transform import Rotation
 
 from imurig.errors import FormatError
@@ -24,10 +26,6 @@ from imurig.live.sinks import normalised_humanoid
 from imurig.live.sources import PacketError, UdpSource, parse_json, parse_line, parse_osc
 from imurig.mapping import retarget
 from imurig.synth import arm_circles, expected_world_delta, virtual_recording
-
-pythonosc = pytest.importorskip("pythonosc")
-from pythonosc.dispatcher import Dispatcher  # noqa: E402
-from pythonosc.osc_server import BlockingOSCUDPServer  # noqa: E402
 
 HEADING = 35.0
 # Unity HumanBodyBones parents, written out independently of imurig

@@ -38,8 +38,6 @@ from imurig.synth import arm_circles, virtual_recording
 from .test_fusion import raw_from
 from .test_live import free_port
 
-vqf = pytest.importorskip("vqf")
-
 RATE = 100.0
 HEADING = 35.0
 FRAME = "xsens-nwu"  # the session's earth frame; the synthetic truth is made in ENU

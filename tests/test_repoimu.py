@@ -13,8 +13,6 @@ from imurig.raw import raw_kind, read_raw
 
 from .conftest import shared
 
-pytest.importorskip("vqf")
-
 PEND = ("data", "repoimu_subset", "Pendulum")
 SEGMENTS = [f"Pendulum_Test03_Trial1_Segment_{k}.csv" for k in (1, 2, 3)]
 

@@ -19,10 +19,10 @@ from imurig.fusion import fuse
 from imurig.io.broad import REQUIRED, load_broad
 from imurig.raw import read_raw
 
-from ..conftest import shared
+from ..conftest import optional, shared
 from .harness import Tally, isolated
 
-h5py = pytest.importorskip("h5py")
+h5py = optional("h5py")
 
 QUICK = 150
 LONG = 10_000

@@ -12,6 +12,9 @@ import struct
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder
+from pythonosc.osc_message import OscMessage
+from pythonosc.osc_message_builder import OscMessageBuilder
 
 from imurig.live.sources import (
     MAX_TIME,
@@ -26,11 +29,6 @@ from imurig.live.sources import (
 )
 
 from .harness import Tally, isolated
-
-pythonosc = pytest.importorskip("pythonosc")
-from pythonosc.osc_bundle_builder import IMMEDIATELY, OscBundleBuilder  # noqa: E402
-from pythonosc.osc_message import OscMessage  # noqa: E402
-from pythonosc.osc_message_builder import OscMessageBuilder  # noqa: E402
 
 QUICK = 150
 LONG = 10_000

@@ -168,6 +168,10 @@ def read_errors(path) -> dict[str, dict[str, float]]:
     except json.JSONDecodeError as e:
         raise FormatError(f"not valid JSON ({e.msg})", file=path, line=e.lineno,
                           fix="pass the output of `imurig evaluate --json`") from None
+    except (OSError, UnicodeDecodeError, RecursionError) as e:  # a folder, binary, deep JSON
+        raise FormatError(f"cannot read the error file ({type(e).__name__}: "
+                          f"{getattr(e, 'strerror', None) or e})", file=path,
+                          fix="pass the output of `imurig evaluate --json`") from None
     if isinstance(data, dict):
         for key in ("bones", "per_bone"):
             if isinstance(data.get(key), dict):

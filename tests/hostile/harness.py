@@ -60,8 +60,11 @@ def isolated(fn, *args, memory: int = MEMORY, timeout: float = TIMEOUT, **kwargs
     r, w = os.pipe()
     pid = os.fork()
     if pid == 0:  # pragma: no cover - the child
-        os.close(r)
-        _child(fn, args, kwargs, memory, w)
+        try:
+            os.close(r)
+            _child(fn, args, kwargs, memory, w)
+        finally:  # e.g. the parent died and the result write failed: never return into it
+            os._exit(1)
     os.close(w)
     chunks, deadline = [], time.monotonic() + timeout
     try:

@@ -57,6 +57,9 @@ def place(tmp_path_factory):
     (d / "empty.csv").write_bytes(b"")
     (d / "folder").mkdir()
     os.link(d / "demo" / "arm_circles.csv", d / "rec.xyz")
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert cli.main(["retarget", str(d / "demo" / "arm_circles.csv"), "--rig", "a", "-o",
+                         str(d / "anim.csv")]) == 0
     yield d
     sock.close()
 
@@ -93,7 +96,7 @@ def bases(d: Path) -> dict[str, list[str]]:
 
 
 FILE_DESTS = {"recording", "rig", "map", "calibration", "humanoid_map", "file", "clip", "truth",
-              "animation", "raw", "errors", "files"}
+              "raw", "errors", "files"}
 OUTPUT_DESTS = {"output", "truth_out", "json", "plot", "record", "write_humanoid_map"}
 WINDOW_DESTS = {"tpose", "second_pose", "align", "reset"}
 
@@ -105,8 +108,8 @@ def hostile(action: argparse.Action, d: Path) -> list[tuple[str, bool]]:
         return [("", True), ("nosuch", True)]
     if action.type in (int, float):
         return [(v, True) for v in NUMBERS] + [(v, False) for v in MAYBE_NUMBERS]
-    if dest in OUTPUT_DESTS:
-        return [(v, True) for v in outputs(d)]
+    if dest in OUTPUT_DESTS:  # a missing folder may be made for the output
+        return [(v, "no/such" not in v) for v in outputs(d)]
     if dest in FILE_DESTS:
         return [(v, True) for v in inputs(d)] + ([("nosuchrig", True)] if dest == "rig" else [])
     if dest in WINDOW_DESTS:  # a time or a zero-length window are windows too
@@ -121,12 +124,23 @@ def hostile(action: argparse.Action, d: Path) -> list[tuple[str, bool]]:
                                     "udp://127.0.0.1:0?speed=abc")]
     if "port" in dest or dest in ("vmc", "view"):
         return [(v, True) for v in ("99999", "-1", "abc", "", "nan", "host:99999")]
-    return [(v, True) for v in ("", "nan", "\x00", "a" * 5000)]
+    # a name (of an animation, a sensor set): may be ignored for an input that has none
+    return [(v, False) for v in ("", "nan", "\x00", "a" * 5000)]
 
 
-#: options that act on another kind of input than the command's first base: their own base
-OTHER_BASES = {("info", "humanoid_map"): ["a"], ("info", "write_humanoid_map"): ["a"],
-               ("info", "rest"): ["a"]}
+def other_bases(d: Path) -> dict[tuple[str, str], list[str]]:
+    """Options that act on another kind of input than the command's base: their own base (a
+    rig for info's rig options, a recording or a CSV animation for the viewer's)."""
+    demo = d / "demo"
+    rec, glb = str(demo / "arm_circles.csv"), str(demo / "modeling-a.glb")
+    out = {("info", k): ["a"] for k in ("humanoid_map", "write_humanoid_map", "rest")}
+    tail = {"view": ["--no-browser", "--duration", "0.2"],
+            "render": ["-o", str(d / "r.png"), "--frames", "1", "--timeout", "60"]}
+    for cmd, rest in tail.items():
+        out[(cmd, "rig")] = [str(d / "anim.csv"), "--rig", "a", *rest]
+        for k in ("map", "frame", "heading", "tpose"):
+            out[(cmd, k)] = [glb, "--recording", rec, *rest]
+    return out
 
 
 def sweep_cases(command: str, d: Path) -> list[tuple[list[str], bool]]:
@@ -137,10 +151,11 @@ def sweep_cases(command: str, d: Path) -> list[tuple[list[str], bool]]:
     for action in p._actions:
         if isinstance(action, argparse._HelpAction) or action.nargs == 0:
             continue
-        base = OTHER_BASES.get((command, action.dest), bases(d)[command])
+        base = other_bases(d).get((command, action.dest), bases(d)[command])
         for value, must in hostile(action, d):
             # an empty value may mean "not given"; an empty map file is a map of nothing
-            must = must and value != "" and not (action.dest == "map" and "empty" in value)
+            must = must and value != "" and not (action.dest == "map" and "empty" in value) \
+                and not (command == "demo" and not value.startswith(("/dev", str(d / "fifo"))))
             if action.option_strings:
                 flag = action.option_strings[-1]
                 argv = _without(base, action.option_strings) + [flag, value]
@@ -257,3 +272,17 @@ def test_argparse_errors_stay_exit_2(capsys):
     with pytest.raises(SystemExit) as e:
         cli.main(["retarget", "--no-such-option"])
     assert e.value.code == 2 and "imurig retarget: error:" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["info", "retarget", "fuse", "synth", "evaluate", "view"])
+@pytest.mark.parametrize("special", ["fifo.csv", "/dev/zero", "sock.csv"])
+def test_fifo_device_or_socket_input_is_refused_at_once(place, command, special):
+    """Reading a FIFO waits for a writer forever, /dev/zero never ends: refused up front."""
+    path = special if special.startswith("/") else str(place / special)
+    argv = _replace_positional(bases(place)[command],
+                               cli.build_parser()._subparsers._group_actions[0]
+                               .choices[command], path)
+    out = isolated(run_cli, [command] + argv, memory=MEMORY, timeout=TIMEOUT)
+    assert verdict(out, True) == "refused", out.detail
+    err = json.loads(out.detail)["err"]
+    assert path in err and ("FIFO" in err or "device" in err or "socket" in err), err

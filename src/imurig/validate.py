@@ -19,6 +19,7 @@ What a reader noticed goes into ``Recording.meta``: ``warnings`` (list of str, a
 
 from __future__ import annotations
 
+import errno
 import os
 import stat
 import warnings
@@ -64,7 +65,12 @@ def regular_file(path, *, folder_ok: bool = False):
     (following links), or None when it does not exist (the caller says "not found")."""
     try:
         st = os.stat(path)
-    except (OSError, ValueError):
+    except OSError as e:
+        if e.errno in (errno.ENAMETOOLONG, errno.ELOOP):  # later opens would fail the same way
+            raise FormatError(f"cannot be opened: {e.strerror}", file=str(path)[:200] + "...",
+                              fix="give a shorter path without a loop of links") from None
+        return None
+    except ValueError:  # a NUL byte in the name
         return None
     if stat.S_ISREG(st.st_mode) or (folder_ok and stat.S_ISDIR(st.st_mode)):
         return st

@@ -108,6 +108,8 @@ def hostile(action: argparse.Action, d: Path) -> list[tuple[str, bool]]:
         return [("", True), ("nosuch", True)]
     if action.type in (int, float):
         return [(v, True) for v in NUMBERS] + [(v, False) for v in MAYBE_NUMBERS]
+    if not action.option_strings:  # a positional is an input file
+        return [(v, True) for v in inputs(d)] + [("a" * 5000, True)]
     if dest in OUTPUT_DESTS:  # a missing folder may be made for the output
         return [(v, "no/such" not in v) for v in outputs(d)]
     if dest in FILE_DESTS:

@@ -321,12 +321,14 @@ def test_joint_cap_is_a_format_error(tmp_path):
         read_gltf_rig(path)
 
 
-def test_deep_chain_below_the_caps_loads(tmp_path):
-    """A 5,000-joint chain: no recursion, no per-joint walk up the chain (a quadratic step would
-    take minutes and hit the deadline)."""
-    path = _many_nodes(tmp_path, 5_000, 5_000, chain=True)
-    res = isolated(_n_joints, path, timeout=120)
-    assert res.kind == "ok" and res.detail == "5000", res
+def test_deep_chain_at_the_caps_loads(tmp_path):
+    """A chain of as many nodes and joints as the caps allow: no recursion, no per-joint walk up
+    the chain (one quadratic step would take hours and hit the generous deadline)."""
+    from imurig.io.gltf_check import MAX_JOINTS, MAX_NODES
+
+    path = _many_nodes(tmp_path, MAX_NODES, MAX_JOINTS, chain=True)
+    res = isolated(_n_joints, path, timeout=240)
+    assert res.kind == "ok" and res.detail == str(MAX_JOINTS), res
 
 
 class _Count(int):

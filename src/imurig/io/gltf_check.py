@@ -241,17 +241,23 @@ class _Checker:
                               f"(nodes {parent[c]} and {i})" if c != i else
                               f"node {i} is its own child", "the nodes form a tree")
                 parent[c] = i
-            self.index(nd, "mesh", "meshes", w)
-            self.index(nd, "skin", "skins", w)
-            self.index(nd, "camera", "cameras", w)
-            self.string(nd, "name", w)
-            if self.numbers(nd, "matrix", w, 16) is None:
-                self.numbers(nd, "translation", w, 3)
-                self.numbers(nd, "scale", w, 3)
-                r = self.numbers(nd, "rotation", w, 4)
+            # only the properties a node has are checked: a 100,000-node file stays quick
+            for key, kind in (("mesh", "meshes"), ("skin", "skins"), ("camera", "cameras")):
+                if key in nd:
+                    self.index(nd, key, kind, w)
+            if "name" in nd:
+                self.string(nd, "name", w)
+            if "matrix" in nd:
+                self.numbers(nd, "matrix", w, 16)
+            else:
+                for key, size in (("translation", 3), ("scale", 3), ("rotation", 4)):
+                    if key in nd:
+                        self.numbers(nd, key, w, size)
+                r = nd.get("rotation")
                 if r is not None and not sum(x * x for x in r) > 1e-12:
                     self.fail(f"{w}.rotation", "is a zero quaternion", "a unit quaternion")
-            self.numbers(nd, "weights", w)
+            if "weights" in nd:
+                self.numbers(nd, "weights", w)
         # every node reached from a root exactly once: anything left is on a cycle
         seen, stack = 0, [i for i, p in enumerate(parent) if p < 0]
         nodes = self.g.get("nodes") or []

@@ -39,10 +39,14 @@ def taken():
         s.close()
 
 
-def refused(r, port, flag):
+def refused(r, port, flag, fix="fix:"):
+    """Exit 2, no traceback, the port and the flag named, and what to do instead."""
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr
-    assert str(port) in r.stderr and flag in r.stderr and "fix:" in r.stderr
+    assert str(port) in r.stderr and flag in r.stderr and fix in r.stderr, r.stderr
+
+
+RANGE = "65535"  # a value out of range is told the range (when parsed, or by the server)
 
 
 @pytest.mark.parametrize("flag,value", [("--control-port", 99999), ("--control-port", -1),
@@ -51,7 +55,7 @@ def test_live_port_out_of_range(replay, flag, value):
     extra = [] if flag == "--view" else ["--view"] if flag == "--ws-port" else []
     r = cli("live", "--source", replay, "--tpose", "first", "--duration", "5", *extra,
             flag, value)
-    refused(r, value, flag)
+    refused(r, value, flag, RANGE)
 
 
 @pytest.mark.parametrize("flag", ["--control-port", "--view", "--ws-port"])
@@ -66,5 +70,5 @@ def test_view_port_out_of_range_and_in_use(taken, tmp_path):
     rig = builtin_rig("a")
     bvh = Animation(rig, np.array([0.0, 1.0]), np.stack([rig.rest_local] * 2)).save(
         tmp_path / "a.bvh")
-    refused(cli("view", bvh, "--no-browser", "--port", 99999), 99999, "--port")
+    refused(cli("view", bvh, "--no-browser", "--port", 99999), 99999, "--port", RANGE)
     refused(cli("view", bvh, "--no-browser", "--port", taken), taken, "--port")

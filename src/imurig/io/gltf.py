@@ -177,7 +177,8 @@ def read_gltf_rig(path, *, skin: int = 0, rest: str = "bind") -> Skeleton:
     transforms. ``source`` records the node of every joint and how far the two poses differ
     (``bind_vs_node_position`` in world units, ``bind_vs_node_deg``).
     """
-    return _rig_from_doc(load(path), skin=skin, rest=rest)
+    doc = path if isinstance(path, Doc) else load(path)  # or a document already loaded
+    return _rig_from_doc(doc, skin=skin, rest=rest)
 
 
 def _keep(doc: Doc, source: dict) -> dict:

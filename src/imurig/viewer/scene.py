@@ -68,8 +68,9 @@ def _gltf_json(path: Path) -> dict:
     return read_json(path)[0]
 
 
-def _gltf_animation_index(path: Path, choice: str | None) -> tuple[int | None, list[str]]:
-    g = _gltf_json(path)
+def _gltf_animation_index(path: Path, choice: str | None,
+                          g: dict | None = None) -> tuple[int | None, list[str]]:
+    g = _gltf_json(path) if g is None else g
     for item in list(g.get("buffers", [])) + list(g.get("images", [])):
         uri = item.get("uri") if isinstance(item, dict) else None
         if uri and not uri.startswith("data:"):
@@ -202,6 +203,7 @@ def read_errors(path) -> dict[str, dict[str, float]]:
 def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, object]:
     """Allow one FILE on the site; return its config entry and its skeleton."""
     from ..io.gltf import read_gltf_rig
+    from ..io.gltf_mesh import load
 
     path = Path(spec)
     if not path.is_file():
@@ -209,8 +211,9 @@ def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, 
     ext = path.suffix.lower()
     entry = {"name": path.name}
     if ext in GLTF_EXT:
-        index, names = _gltf_animation_index(path, opts.animation)
-        sk = _try_rig(lambda: read_gltf_rig(path))
+        doc = load(path)  # parsed and checked once, for the clips and the rig
+        index, names = _gltf_animation_index(path, opts.animation, doc.gltf)
+        sk = _try_rig(lambda: read_gltf_rig(doc))
         entry.update(kind="gltf", url=site.add_file(path), animation=index, clips=names)
     elif ext == ".bvh":
         from ..io.bvh import read_bvh_skeleton
@@ -234,9 +237,11 @@ def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, 
         anim = read_animation_csv(path, load_rig(opts.rig, require_humanoid=False))
         glb = tmp / f"{len(list(tmp.iterdir()))}-{path.stem}.glb"
         anim.save(glb)
-        sk = read_gltf_rig(glb)
+        doc = load(glb)
+        sk = read_gltf_rig(doc)
         entry.update(kind="gltf", url=site.add_bytes(glb.read_bytes(), glb.name),
-                     animation=len(_gltf_animation_index(glb, None)[1]) - 1, clips=["imurig"],
+                     animation=len(_gltf_animation_index(glb, None, doc.gltf)[1]) - 1,
+                     clips=["imurig"],
                      rig=Path(str(opts.rig)).name)
     else:
         raise ImuRigError(f"cannot view {path.name}: unknown format {ext!r}", file=path,

@@ -44,7 +44,11 @@ MOVE = np.arange(N_T + N_SQ, N_T + N_SQ + 120)
 
 
 class Feed(Source):
-    """A source the test fills by hand (never started)."""
+    """A source the test fills by hand (never started); its arrival times are the sample
+    times, so nothing is dropped for its age."""
+
+    def __init__(self):
+        super().__init__(max_age=None)
 
     def _run(self):  # pragma: no cover - not started
         pass

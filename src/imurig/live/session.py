@@ -267,7 +267,7 @@ class Session:
         known = set().union(*(m.index for m in self.mappers))
         self.raw = RawFusion(frame, known, rate=rate, units=units, mag=mag)
         # a replayed file's times are what was recorded; a sender's are checked as a clock
-        self.clocks = SenderClocks(known) if source.max_age is not None else None
+        self.clocks = None if source.trusted_times else SenderClocks(known)
         self.extra_ids: set[str] = set()  # ids outside the map that are recorded
         self.tpose_first = tpose_first
         self.frames = 0

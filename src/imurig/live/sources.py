@@ -284,6 +284,8 @@ class Source:
     :attr:`malformed`; any other exception while reading one counts in :attr:`errors` (with
     the latest in :attr:`last_error`), and the receive thread goes on."""
 
+    trusted_times = False  # a sender's clock: the session checks it (live/clock.py)
+
     def __init__(self, maxlen: int = MAX_QUEUE, max_age: float | None = MAX_AGE):
         self.queue: deque = deque(maxlen=maxlen)
         self.max_age = max_age
@@ -419,7 +421,10 @@ class ReplaySource(Source):
     """Any recording imurig reads, played back at ``speed`` × real time (0 = as fast as
     possible); one packet per recorded frame with every valid sensor. A raw file is fused
     first, as ``imurig retarget`` does (``mag``, ``units``, ``rate`` as there). Nothing is
-    dropped: a full queue makes the replay wait for the session."""
+    dropped: a full queue makes the replay wait for the session, and the recorded times are
+    used as they are."""
+
+    trusted_times = True
 
     def __init__(self, path, speed: float = 1.0, sensor_map=None, *, mag: bool | None = None,
                  units: dict | None = None, rate: float | None = None, **kw):
@@ -431,10 +436,18 @@ class ReplaySource(Source):
         self.speed = speed
 
     def _run(self) -> None:
+        try:
+            self._play()
+        except Exception as e:  # noqa: BLE001 - the session ends as at the file's end, and says
+            self.errors += 1
+            self.last_error = f"{type(e).__name__}: {e}"[:200]
+        self.finished = True
+
+    def _play(self) -> None:
         rec = self.recording
         valid = rec.valid
         start = time.monotonic()
-        room = self.queue.maxlen - rec.n_sensors
+        room = self.queue.maxlen - len(rec.sensors)
         for i in range(rec.n_frames):  # real-time pacing is per frame by nature
             if self._stop.is_set():
                 return
@@ -449,7 +462,6 @@ class ReplaySource(Source):
             now = time.monotonic()
             self._push([(float(rec.times[i]), s, tuple(rec.q_GS[i, k]), now)
                         for k, s in enumerate(rec.sensors) if valid[i, k]])
-        self.finished = True
 
 
 def _query(spec: str, query: str, key: str, kind, default, check, expected: str):

@@ -472,3 +472,25 @@ def test_a_tpose_the_mapping_refuses_is_said_and_the_session_goes_on(scene, tmp_
     said = [m for m in live.session.messages if "T-pose not taken" in m]
     assert len(said) == 1 and "facing" in said[0]
     assert_frames_match(live.frames()[1], off, list(range(60)))
+
+
+def test_a_replay_as_fast_as_possible_drops_nothing(tmp_path):
+    """A replayed file is not a flood: when the session falls behind, the replay waits."""
+    from imurig.io.csv import write_recording_csv
+    from imurig.live.sources import ReplaySource
+
+    t, truth = arm_circles(rate=200.0, hold=1.0)
+    n = 15_000  # 60,000 samples: several times the queue
+    idx = np.arange(n) % len(t)
+    rec = virtual_recording(np.arange(n) / 200.0, {b: q[idx] for b, q in truth.items()},
+                            frame="enu", heading_deg=HEADING, seed=4)
+    src = ReplaySource(write_recording_csv(rec, tmp_path / "in.csv"), speed=0)
+    assert n * len(rec.sensors) > 2 * sources.MAX_QUEUE
+    session = Session(src, dict(rec.bones), "enu", heading=HEADING, tpose_first=True)
+    session.run(out=None)  # ends with the file
+    assert src.overflow == 0 and src.errors == 0
+    assert session.frames == n and session.rig_mapper.counts.tolist() == [n] * len(rec.sensors)
+    off = retarget(rec, normalised_humanoid(), heading=HEADING)
+    err = (Rotation.from_quat(session.rig_mapper.local(), scalar_first=True).inv()
+           * Rotation.from_quat(off.local[-1], scalar_first=True)).magnitude()
+    assert np.rad2deg(err.max()) < 1e-6  # the last frame is the file's last (CSV digits)

@@ -494,3 +494,20 @@ def test_a_replay_as_fast_as_possible_drops_nothing(tmp_path):
     err = (Rotation.from_quat(session.rig_mapper.local(), scalar_first=True).inv()
            * Rotation.from_quat(off.local[-1], scalar_first=True)).magnitude()
     assert np.rad2deg(err.max()) < 1e-6  # the last frame is the file's last (CSV digits)
+
+
+def test_a_vmc_receiver_that_cannot_be_reached_is_counted(scene, tmp_path):
+    """A send error (a broadcast address without permission, port 0) used to end the session."""
+    rec, off = scene
+    live = Live(rec, tmp_path / "take.csv", vmc=("255.255.255.255", 39539),
+                rig=normalised_humanoid())
+    try:
+        for i in range(30):
+            live.row(i)
+        live.wait(lambda: live.session.frames >= 30)
+        status = live.session.status()
+    finally:
+        live.stop()
+    assert live.session.vmc.failed == 30 and live.session.vmc.sent == 0
+    assert "vmc-failed 30" in status
+    assert_frames_match(live.frames()[1], off, list(range(30)))

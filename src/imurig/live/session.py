@@ -476,6 +476,7 @@ class Session:
                 f"{m.unknown}" + (f" no-mag {self.raw.no_mag}" if self.raw.no_mag else "")
                 + (f" unfused {self.raw.unfused}" if self.raw.unfused else "")
                 + (f" errors {self.source.errors}" if self.source.errors else "")
+                + (f" vmc-failed {self.vmc.failed}" if self.vmc and self.vmc.failed else "")
                 + (f" | clock resets {self.clocks.rebased}" if self.clocks and
                    self.clocks.rebased else "")
                 + " | latency " + latency_text(self.latency)

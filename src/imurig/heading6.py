@@ -338,15 +338,22 @@ def reset_yaw(rec: Recording, offsets: HeadingOffsets, window) -> HeadingOffsets
     if F != fr.get(offsets.frame) or list(rec.sensors) != offsets.sensors:
         raise MappingError("the offsets were estimated on other sensors or another frame",
                            file=rec.source, fix="reset with the recording they came from")
-    up = F.up
     win = window_indices(rec.times, window, "reset")
-    q = rec.q_GS[win]
-    ok = np.all(np.isfinite(q), axis=-1)
+    return offsets.extend(solve_reset(rec.q_GS[win], offsets, float(rec.times[win[0]])))
+
+
+def solve_reset(q_GS: np.ndarray, offsets: HeadingOffsets, start: float) -> HeadingOffsets:
+    """The yaw reset (module docstring) on arrays: ``q_GS`` (n, S, 4) the samples of the
+    repeated T-pose (NaN where missing; a sensor with none keeps its last offset), in the
+    sensors and frame of ``offsets``; returns the one ``"reset"`` estimate, valid from
+    ``start`` (s), for :meth:`HeadingOffsets.extend`."""
+    up = fr.get(offsets.frame).up
+    ok = np.all(np.isfinite(q_GS), axis=-1)
     last = offsets.yaw[-1].copy()
     yaw, sigma, obs = last.copy(), np.full(len(last), np.nan), np.zeros(len(last), bool)
     details: dict[str, dict] = {}
-    for j, s in enumerate(rec.sensors):
-        qs = q[ok[:, j], j]
+    for j, s in enumerate(offsets.sensors):
+        qs = q_GS[ok[:, j], j]
         if qs.shape[0] == 0:
             details[s] = {"reason": "no valid sample in the reset window: offset kept"}
             continue
@@ -355,11 +362,10 @@ def reset_yaw(rec: Recording, offsets: HeadingOffsets, window) -> HeadingOffsets
         obs[j] = True
         details[s] = {"pose_mismatch_deg": round(float(np.rad2deg(mismatch)), 3),
                       "change_deg": round(float(np.rad2deg(Q.wrap_angle(yaw[j] - last[j]))), 3)}
-    one = HeadingOffsets(sensors=offsets.sensors, frame=offsets.frame,
-                         times=np.array([float(rec.times[win[0]])]), yaw=yaw[None],
-                         sigma=sigma[None], observed=obs[None], reference=offsets.reference,
-                         kinds=["reset"], details=[details])
-    return offsets.extend(one)
+    return HeadingOffsets(sensors=offsets.sensors, frame=offsets.frame,
+                          times=np.array([start]), yaw=yaw[None], sigma=sigma[None],
+                          observed=obs[None], reference=offsets.reference, kinds=["reset"],
+                          details=[details])
 
 
 def apply_offsets(rec: Recording, offsets: HeadingOffsets, *, blend: str = "step") -> Recording:

@@ -70,9 +70,9 @@ def scene_options(args):
 
 def run(args) -> int:
     from ..loopback import check_port
-    from .live import _check_duration
     from ..viewer.scene import build_scene
     from ..viewer.server import Site, ViewerServer, find_three
+    from .live import _check_duration
 
     check_port(args.port, "--port")  # before the scene is built
     _check_duration(args.duration)

@@ -37,6 +37,8 @@ def test_the_checked_in_bundle_is_the_build_of_package_lock(tmp_path):
     for mod in ("esbuild", "three"):  # node_modules is what the lock says
         installed = json.loads((NODE_MODULES / mod / "package.json").read_text())["version"]
         assert installed == locked_version(mod), f"run `npm ci`: {mod} {installed}"
+    script = json.loads((REPO / "package.json").read_text())["scripts"]["build"]
+    assert script == "node web/build.mjs"  # `npm run build` is this build
     r = subprocess.run(["node", str(REPO / "web" / "build.mjs"), str(tmp_path)],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr

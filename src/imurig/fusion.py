@@ -18,7 +18,8 @@ What the wrapper does around VQF, and nothing else:
 
 1. **units**: each signal is converted from its stated unit (:data:`imurig.raw.UNITS`) to
    rad/s, m/s² and µT; implausible magnitudes (an accelerometer reading 1 at rest stated in
-   m/s², a gyroscope above 50 rad/s) are refused with the likely unit;
+   m/s², a gyroscope above 50 rad/s) are refused with the likely unit; values no sensor can
+   read, and dead magnetometers, are masked first (:func:`imurig.raw.mask_impossible`);
 2. **rate from timestamps**: the sample period is ``(t[-1] - t[0]) / (N - 1)``; when the
    timestamps stray from that uniform grid by more than half a period (gaps, dropped
    samples, irregular sampling) the signals are linearly interpolated onto a uniform grid at

@@ -45,6 +45,9 @@ def parse(spec, what: str = "T-pose"):
 def indices(times: np.ndarray, spec, what: str = "T-pose") -> np.ndarray:
     """Frame indices of ``spec`` (module docstring) in ``times`` (N,) seconds."""
     spec = parse(spec, what)
+    if times.size == 0:
+        raise MappingError(f"no {what}: the recording has no samples",
+                           fix="record for longer")
     if spec is None:
         return np.array([0])
     inside = f"times between {times[0]:.3f} and {times[-1]:.3f} s (the recording's range)"

@@ -26,8 +26,8 @@ ATOMS = ["0", "1", "-1", "2.5", "1e308", "-1e308", "1e-320", "nan", "inf", "-inf
 def _spec(rng: np.random.Generator, times: np.ndarray):
     kind = rng.integers(8)
     if kind >= 6:  # inside or near the recording, as text or numbers
-        span = times[-1] - times[0] + 1e-9
-        a, b = np.sort(times[0] + span * rng.uniform(-0.2, 1.2, 2))
+        t0, t1 = (times[0], times[-1]) if times.size else (0.0, 1.0)
+        a, b = np.sort(t0 + (t1 - t0 + 1e-9) * rng.uniform(-0.2, 1.2, 2))
         return rng.choice([f"{a:.9g}", f"{a:.9g}:{b:.9g}"]) if kind == 6 else (float(a), float(b))
     if kind == 0:  # text: atoms joined by colons and spaces
         parts = rng.choice(ATOMS, size=rng.integers(1, 4))
@@ -47,7 +47,7 @@ def _spec(rng: np.random.Generator, times: np.ndarray):
 
 
 def _recording(rng: np.random.Generator):
-    n = int(rng.choice([1, 2, 3, 50, 400]))
+    n = int(rng.choice([0, 1, 2, 3, 50, 400]))
     step = rng.choice([0.01, 1e-9, 1.0, 1000.0])
     times = float(rng.normal() * 10) + np.cumsum(rng.uniform(0.2, 1.8, n) * step)
     S = int(rng.integers(1, 4))

@@ -31,3 +31,14 @@ def test_latency_text():
     text = latency_text([0.001] * 99 + [0.101])
     p50, p99 = (float(x) for x in re.findall(r"([\d.]+) ms", text))
     assert p50 == 1.0 and 1.0 < p99 < 101.0
+
+
+def test_help_names_the_page_and_stream_ports():
+    r = subprocess.run([sys.executable, "-m", "imurig", "live", "--help"], capture_output=True,
+                       text=True, timeout=120)
+    assert r.returncode == 0
+    flat = " ".join(r.stdout.split())
+    assert "--view [PORT] serve the live viewer page on 127.0.0.1:PORT" in flat
+    assert "--ws-port PORT with --view: the port of the frames' WebSocket" in flat
+    assert "--view 8080 --ws-port 8081" in flat  # the example
+    assert "X-Imurig-Token" in flat  # how to send a control with the token

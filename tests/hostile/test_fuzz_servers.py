@@ -32,6 +32,8 @@ HALF_OPEN = {"control": 0.05, "viewer": 0.05, "ws": 1.0}
 
 
 class FakeSession:
+    """Counts every control that reached it (each is answered 202)."""
+
     def __init__(self):
         self.tposes = 0
 
@@ -39,10 +41,10 @@ class FakeSession:
         self.tposes += 1
 
     def request_squat(self):
-        return None
+        self.tposes += 1
 
     def request_reset(self):
-        return None
+        self.tposes += 1
 
     def status(self):
         return "waiting for T-pose | latency –"
@@ -189,18 +191,20 @@ def run(target: str, n: int, seed: int = 0) -> Tally:
     tally = Tally(f"{target} server")
     before = threading.active_count()
     peak = [before]
+    accepted = [0]  # 202 answers: each must be exactly one control that reached the session
     lock = threading.Lock()
 
     def one(i):
         rng = random.Random(f"{seed}-{target}-{i}")
         data = make_request(rng, port, token, ws=target == "ws")
-        taken = session.tposes
         out = send_case(port, data, rng, HALF_OPEN[target])
         with lock:
             peak[0] = max(peak[0], threading.active_count())
-        if target == "control" and out.kind == "ok" and session.tposes > taken:
+            if out.kind == "ok" and out.detail == "202":
+                accepted[0] += 1
+        if target == "control" and out.detail == "202":
             authorised = (token.encode() in data or b"application/json" in data.lower())
-            if not (authorised and loopback_host_in(data, port)):
+            if not (data.startswith(b"POST ") and authorised and loopback_host_in(data, port)):
                 out = Outcome("crash", f"accepted without authorisation: {data[:300]!r}")
         return out, data
 
@@ -218,6 +222,9 @@ def run(target: str, n: int, seed: int = 0) -> Tally:
         after = send_case(port, normal + b"\r\n", random.Random(1), HALF_OPEN[target])
         if not alive() or after.kind != "ok":
             tally.add(Outcome("crash", f"not served after the run: {after}"), "after the run")
+        if session.tposes != accepted[0]:
+            tally.add(Outcome("crash", f"{session.tposes} controls reached the session, "
+                                       f"{accepted[0]} were answered 202"), "the whole run")
     finally:
         server.close()
         if three is not None:

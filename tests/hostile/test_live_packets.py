@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import struct
 
 import pytest
@@ -33,7 +34,7 @@ from .harness import Tally, isolated
 QUICK = 150
 LONG = 10_000
 NOW = 12.5
-MEMORY = 512 << 20  # a packet is at most 64 KiB: a parser needs nothing near this
+MEMORY = 512 << 20  # beyond what this process maps: a packet is at most 64 KiB
 TIMEOUT = 10.0
 
 SETTINGS = dict(deadline=None, database=None, derandomize=True,
@@ -75,8 +76,15 @@ def parse_case(parser, data):
     return Parsed(parser(data, NOW))
 
 
+def headroom(extra: int) -> int:
+    """An address-space cap ``extra`` bytes above what this process maps already (the forked
+    child inherits it; hypothesis grows it over a long run)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[0]) * os.sysconf("SC_PAGE_SIZE") + extra
+
+
 def run_case(tally: Tally, parser, data) -> None:
-    out = isolated(parse_case, parser, data, memory=MEMORY, timeout=TIMEOUT)
+    out = isolated(parse_case, parser, data, memory=headroom(MEMORY), timeout=TIMEOUT)
     tally.add(out, repr(data[:200]))
     assert not out.failed, tally.failures[-1]
 
@@ -197,7 +205,13 @@ OSC_DATA = st.one_of(mutated(osc_packet()), st.binary(max_size=300),
 
 CELL = st.one_of(NUMBER.map(repr), IDS, st.sampled_from(["nan", "inf", "-inf", "1e400", "",
                                                           "9" * 5000, " 1 ", "0x10", "1_0"]))
+GOOD_LINE = st.tuples(IDS, st.lists(st.floats(-1, 1), min_size=4, max_size=4),
+                      st.lists(st.floats(-20, 20), min_size=6, max_size=9),
+                      st.one_of(st.none(), st.floats(-20, 20)), st.booleans()).map(
+    lambda c: ",".join([c[0], *map(repr, c[1] if c[4] else c[2])]
+                       + ([] if c[3] is None else [repr(c[3])])))
 LINE = st.one_of(
+    GOOD_LINE,
     st.lists(CELL, min_size=0, max_size=12).map(",".join),
     st.sampled_from(list(REQUESTS) + ["tpose,1", "TPOSE"]),
     st.text(max_size=200),

@@ -23,6 +23,7 @@ from imurig.live.session import MAX_EXTRA_IDS, Session
 from imurig.live.sources import MAX_TIME, REQUEST_IDS, RawSample, Source
 
 from .harness import Tally, isolated
+from .test_live_packets import headroom
 
 QUICK = 60
 LONG = 2_000
@@ -103,7 +104,7 @@ def fuzz(n: int, name: str) -> Tally:
     @given(stream())
     def case(case):
         samples, opts = case
-        out = isolated(run_stream, samples, opts, memory=2 << 30, timeout=60)
+        out = isolated(run_stream, samples, opts, memory=headroom(1 << 30), timeout=60)
         tally.add(out, repr(case)[:300])
         assert not out.failed, tally.failures[-1]
 

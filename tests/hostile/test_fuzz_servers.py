@@ -191,21 +191,22 @@ def run(target: str, n: int, seed: int = 0) -> Tally:
     tally = Tally(f"{target} server")
     before = threading.active_count()
     peak = [before]
-    accepted = [0]  # 202 answers: each must be exactly one control that reached the session
+    accepted = [0]  # 202 answers: each is one control that reached the session
+    candidates = [0]  # requests that look authorised: no other can reach the session
     lock = threading.Lock()
 
     def one(i):
         rng = random.Random(f"{seed}-{target}-{i}")
         data = make_request(rng, port, token, ws=target == "ws")
+        authorised = data.startswith(b"POST ") and loopback_host_in(data, port) and (
+            token.encode() in data or b"application/json" in data.lower())
         out = send_case(port, data, rng, HALF_OPEN[target])
         with lock:
             peak[0] = max(peak[0], threading.active_count())
-            if out.kind == "ok" and out.detail == "202":
-                accepted[0] += 1
-        if target == "control" and out.detail == "202":
-            authorised = (token.encode() in data or b"application/json" in data.lower())
-            if not (data.startswith(b"POST ") and authorised and loopback_host_in(data, port)):
-                out = Outcome("crash", f"accepted without authorisation: {data[:300]!r}")
+            accepted[0] += out.kind == "ok" and out.detail == "202"
+            candidates[0] += authorised
+        if target == "control" and out.detail == "202" and not authorised:
+            out = Outcome("crash", f"accepted without authorisation: {data[:300]!r}")
         return out, data
 
     try:
@@ -222,9 +223,12 @@ def run(target: str, n: int, seed: int = 0) -> Tally:
         after = send_case(port, normal + b"\r\n", random.Random(1), HALF_OPEN[target])
         if not alive() or after.kind != "ok":
             tally.add(Outcome("crash", f"not served after the run: {after}"), "after the run")
-        if session.tposes != accepted[0]:
+        # (a 202 can be lost to a reset when the server closes on an unread body, so the
+        # session may have seen more controls than the clients saw answers)
+        if not accepted[0] <= session.tposes <= candidates[0]:
             tally.add(Outcome("crash", f"{session.tposes} controls reached the session, "
-                                       f"{accepted[0]} were answered 202"), "the whole run")
+                                       f"{accepted[0]} answered 202, {candidates[0]} authorised"),
+                      "the whole run")
     finally:
         server.close()
         if three is not None:

@@ -261,6 +261,7 @@ def test_packet_parser_long(name):
     b'{"t": 1, "sensors": {"a,b": [1, 0, 0, 0]}}',  # a comma in the take
     b'{"t": 1, "sensors": {"a\\nb": [1, 0, 0, 0]}}',  # a newline in the take
     b'{"t": 1, "sensors": {"\\ud800": [1, 0, 0, 0]}}',  # not encodable
+    b'{"t": 1, "sensors": {"__squat__": [1, 0, 0, 0]}}',  # a sample posing as a request
     b'{"t": 1, "sensors": {"hips": {"acc": [1e999, 0, 0], "gyr": [0, 0, 0]}}}',
 ])
 def test_json_packets_that_used_to_escape(data):
@@ -268,9 +269,9 @@ def test_json_packets_that_used_to_escape(data):
         parse_json(data, NOW)
 
 
-@pytest.mark.parametrize("line", ["a,b,1,0,0,0", "hips,1,0,0,0,1e300", "hips,1,0,0,0," +
-                                  "9" * 5000, "x" * 65 + ",1,0,0,0", "hips,1,0,0,0"
-                                  + ",1" * 40_000])
+@pytest.mark.parametrize("line", [
+    "a,b,1,0,0,0", "hips,1,0,0,0,1e300", "hips,1,0,0,0," + "9" * 5000, "x" * 65 + ",1,0,0,0",
+    "__tpose__,1,0,0,0", "hips,1,0,0,0" + ",1" * 40_000])
 def test_serial_lines_that_used_to_escape(line):
     with pytest.raises(PacketError):
         parse_line(line, NOW)

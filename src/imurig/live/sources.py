@@ -75,14 +75,15 @@ class PacketError(ImuRigError, ValueError):
 
 _BAD_ID_CHARS = frozenset(',"')
 ID_RULE = (f"1 to {MAX_ID} printable characters, no comma or double quote, no space at either "
-           "end")
+           "end, not a request's name (__tpose__, __squat__, __reset__)")
 
 
 def valid_id(sid) -> bool:
     """Whether ``sid`` may be a sensor id (:data:`ID_RULE`): ids are written into CSV takes
     and status lines, where a comma, a quote or a line break would end a cell or a row."""
     return (isinstance(sid, str) and 0 < len(sid) <= MAX_ID and sid.isprintable()
-            and sid.strip() == sid and _BAD_ID_CHARS.isdisjoint(sid))
+            and sid.strip() == sid and _BAD_ID_CHARS.isdisjoint(sid)
+            and sid not in REQUEST_IDS)  # a sample may not pose as a request
 
 
 def _id(sid) -> str:

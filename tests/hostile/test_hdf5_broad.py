@@ -260,8 +260,11 @@ def run(n: int, tally: Tally) -> None:
     def case(i, mutations):
         data, attrs = dict(seeds[i][0]), dict(seeds[i][1])
         flips = []
-        for m in mutations:
-            flips += apply(data, attrs, m)
+        try:
+            for m in mutations:
+                flips += apply(data, attrs, m)
+        except (TypeError, ValueError):  # numpy cannot make this mutation (e.g. "0.1" as i2)
+            return
         path = Path(folder.name) / "trial.hdf5"
         try:
             write(path, data, attrs)

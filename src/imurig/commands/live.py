@@ -25,8 +25,9 @@ Raw input: a sensor may send {"acc": [ax,ay,az], "gyr": [gx,gy,gz], "mag": [mx,m
 gyr, optional mag, time) or serial lines id,ax,ay,az,gx,gy,gz[,mx,my,mz][,t]. Raw sensors
 are fused live with the causal VQF filter into the --frame earth frame; --rate is then
 required (it is not estimated; a sensor whose time stamps contradict it by more than
-10 % is no longer fused, and the terminal says so), units as --acc-unit/--gyr-unit/--mag-unit (default m/s2, rad/s,
-uT), --mag/--no-mag as in imurig fuse. --record keeps the fused orientations.
+10 % is no longer fused, and the terminal says so), units as --acc-unit/--gyr-unit/
+--mag-unit (default m/s2, rad/s, uT), --mag/--no-mag as in imurig fuse. --record keeps
+the fused orientations.
 Type t + Enter in the terminal, or POST /tpose to the control URL printed at start with the
 session's token (curl -X POST -H 'X-Imurig-Token: TOKEN' URL/tpose), to capture the T-pose
 (docs/live.md; its "Security" section says who may use the local ports).

@@ -220,6 +220,18 @@ def test_nan_key_times_and_values_are_refused(tmp_path):
         read_gltf_animation(_write(tmp_path, doc, bad_q))
 
 
+@pytest.mark.parametrize("node", [1, 2])
+def test_mirrored_joint_is_a_rig_error(tmp_path, node):
+    """A negative scale (a mirroring) on a joint has no rotation: RigError, not a traceback."""
+    from imurig.errors import RigError
+
+    doc, blob = _anim_doc()
+    doc["nodes"][node]["scale"] = [-1.0, 1.0, 1.0]
+    with pytest.raises(RigError, match="mirroring") as e:
+        read_gltf_rig(_write(tmp_path, doc, blob))
+    assert "case.glb" in str(e.value) and e.value.fix
+
+
 def test_nan_inverse_bind_matrix_is_refused(tmp_path):
     doc, blob = _anim_doc()
     bad = np.array([np.nan], "<f4").tobytes() + blob[4:]

@@ -337,9 +337,12 @@ def _bind_space(doc: Doc, skin: int, nodes: list[int], inv_ibm: np.ndarray,
 
     def score(c):
         B = inv_ibm[k] if c is None else node_W[c] @ inv_ibm[k]
+        try:
+            ang = float(Q.angle_between(Q.from_matrix_polar(B[:3, :3]),
+                                        Q.from_matrix_polar(N[:3, :3])))
+        except ValueError:  # a mirrored transform has no rotation to compare: the last pick
+            return True, np.inf  # (the joint's mirroring is then a RigError of its own)
         ratio = abs(np.linalg.det(B[:3, :3]) / np.linalg.det(N[:3, :3])) ** (1 / 3)
-        ang = float(Q.angle_between(Q.from_matrix_polar(B[:3, :3]),
-                                    Q.from_matrix_polar(N[:3, :3])))
         return abs(np.log(ratio)) > 0.01, ang + np.linalg.norm(B[:3, 3] - N[:3, 3]) / size
 
     return min(cands, key=score)

@@ -70,10 +70,6 @@ def check_output(out, inputs, allowed, *, option: str = "-o", folder: bool = Fal
     if not parent.is_dir():
         raise ImuRigError(f"{option} lies below {parent}, which is a file, not a folder",
                           file=out, fix=f"give {option} a path inside a folder")
-    if not folder and allowed is not None and ext not in allowed:
-        raise ImuRigError(f"cannot write {out.name}: unknown output format {out.suffix!r}",
-                          file=out, expected=" or ".join(allowed),
-                          fix=f"give {option} a file name ending in " + " or ".join(allowed))
     me = None if st is None else (st.st_dev, st.st_ino)
     for spec in inputs:
         if spec is None:
@@ -86,4 +82,9 @@ def check_output(out, inputs, allowed, *, option: str = "-o", folder: bool = Fal
                 raise ImuRigError(f"refusing to overwrite the input file {out}{same}",
                                   file=out, expected="an output that is not an input",
                                   fix=f"choose another output name with {option}")
+    # after the input check: writing onto an input is the graver mistake to name
+    if not folder and allowed is not None and ext not in allowed:
+        raise ImuRigError(f"cannot write {out.name}: unknown output format {out.suffix!r}",
+                          file=out, expected=" or ".join(allowed),
+                          fix=f"give {option} a file name ending in " + " or ".join(allowed))
     return ext

@@ -300,3 +300,11 @@ def test_requests_are_samples_in_stream_order():
         assert parse_osc(OscMessageBuilder(f"/imurig/{word}").build().dgram, NOW) == [
             (NOW, sid, None, NOW)]
         assert parse_line(word + "\n", NOW) == [(NOW, sid, None, NOW)]
+
+
+@pytest.mark.parametrize("size", [-4, -16, 3, 0, 1 << 30])
+def test_osc_bundle_element_sizes_are_checked(size):
+    """A negative element size made python-osc's bundle parser loop for ever."""
+    data = b"#bundle\0" + b"\0" * 8 + struct.pack(">i", size) + b"\0" * 16
+    out = isolated(parse_osc, data, NOW, memory=headroom(MEMORY), timeout=TIMEOUT)
+    assert out.kind == "error" and "OSC bundle element" in out.detail, out

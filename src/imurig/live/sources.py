@@ -64,7 +64,7 @@ MAX_TIME = 1e10  # seconds (~300 years): no sensor clock; VMC's float32 /VMC/Ext
 MAX_ID = 64  # characters of a sensor id
 MAX_PACKET = 65536  # bytes of a datagram or serial line the parsers look at
 MAX_LINE = 4096  # bytes of one serial line (a longer one is cut, and so malformed)
-MAX_DEPTH = 8  # nesting of a JSON packet; the deepest valid form has 4
+MAX_DEPTH = 8  # nesting of a JSON packet (the deepest valid form has 4) or of OSC bundles
 MAX_QUEUE = 8192  # samples waiting for the session (oldest dropped beyond)
 MAX_AGE = 0.5  # seconds a sample may wait for the session before it is dropped as stale
 
@@ -220,15 +220,26 @@ def parse_json(data: bytes, now: float) -> list[tuple]:
 def parse_osc(data: bytes, now: float) -> list[tuple]:
     """Samples of one OSC datagram: a message or a bundle of ``/imurig/sensor`` and
     ``/imurig/raw`` messages (module docstring)."""
-    from pythonosc.osc_bundle import OscBundle
     from pythonosc.osc_message import OscMessage
 
-    def messages(dgram):
-        if OscBundle.dgram_is_bundle(dgram):
-            for item in OscBundle(dgram):
-                yield from messages(item.dgram) if isinstance(item, OscBundle) else [item]
-        else:
+    def messages(dgram, depth=0):
+        """The messages of a bundle, split here: python-osc's bundle parser loops for ever on
+        a negative element size, and recurses without bound."""
+        if not dgram.startswith(b"#bundle\0"):
             yield OscMessage(dgram)
+            return
+        if depth >= MAX_DEPTH:
+            raise PacketError(f"OSC bundles nested deeper than {MAX_DEPTH} levels")
+        i = 16  # "#bundle\0" and the time tag
+        if len(dgram) < i:
+            raise PacketError("OSC bundle without its time tag")
+        while i < len(dgram):
+            size = int.from_bytes(dgram[i:i + 4], "big", signed=True)
+            i += 4
+            if size <= 0 or size % 4 or i + size > len(dgram):
+                raise PacketError(f"OSC bundle element of {size} bytes at byte {i - 4}")
+            yield from messages(dgram[i:i + size], depth + 1)
+            i += size
 
     _size(data)
     out = []

@@ -205,9 +205,12 @@ class Run:
         self.__hostile_check__ = json.dumps({"rc": rc, "err": err[:2000] + err[-1000:]})
 
 
-def run_cli(argv):
+def run_cli(argv, cwd=None):
+    """``imurig ARGV`` in the folder ``cwd`` (an empty -o means the current folder)."""
     out, err = io.StringIO(), io.StringIO()
     os.environ.pop("IMURIG_DEBUG", None)
+    if cwd is not None:
+        os.chdir(cwd)  # in the forked child only
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
         try:
             rc = cli.main(argv)
@@ -242,7 +245,8 @@ def test_cli_sweep(place, command, capsys):
     tally = Tally(f"cli {command}")
     bad = []
     for argv, must in sweep_cases(command, place):
-        v = verdict(isolated(run_cli, [command] + argv, memory=MEMORY, timeout=TIMEOUT), must)
+        out = isolated(run_cli, [command] + argv, cwd=place, memory=MEMORY, timeout=TIMEOUT)
+        v = verdict(out, must)
         tally.counts[v] += 1
         if v not in ("refused", "accepted"):
             bad.append(f"{v}: imurig {command} {' '.join(map(repr, argv))}")
@@ -284,7 +288,7 @@ def test_fifo_device_or_socket_input_is_refused_at_once(place, command, special)
     argv = _replace_positional(bases(place)[command],
                                cli.build_parser()._subparsers._group_actions[0]
                                .choices[command], path)
-    out = isolated(run_cli, [command] + argv, memory=MEMORY, timeout=TIMEOUT)
+    out = isolated(run_cli, [command] + argv, cwd=place, memory=MEMORY, timeout=TIMEOUT)
     assert verdict(out, True) == "refused", out.detail
     err = json.loads(out.detail)["err"]
     assert path in err and ("FIFO" in err or "device" in err or "socket" in err), err

@@ -298,3 +298,37 @@ def test_fuzz_broad_long(capsys):
         print("\n" + tally.line())
     assert tally.cases >= LONG // 2
     tally.assert_clean()
+
+
+@pytest.mark.parametrize("how", ["external storage", "external link", "virtual dataset"])
+def test_a_trial_cannot_read_another_file(tmp_path, how):
+    """A dataset whose bytes live in another file (raw external storage, an external link, a
+    virtual dataset) would put that file's contents into the recording: refused."""
+    data, attrs = seed_data(TRIALS[0])
+    other = tmp_path / "elsewhere"
+    other.mkdir()
+    secret = np.arange(ROWS * 3, dtype="f8").reshape(ROWS, 3)
+    (other / "secret.bin").write_bytes(secret.tobytes())
+    with h5py.File(other / "other.h5", "w") as g:
+        g.create_dataset("x", data=secret)
+
+    def make(f, k):
+        if how == "external storage":
+            f.create_dataset(k, shape=(ROWS, 3), dtype="f8",
+                             external=[(str(other / "secret.bin"), 0, secret.nbytes)])
+        elif how == "external link":
+            f[k] = h5py.ExternalLink(str(other / "other.h5"), "/x")
+        else:
+            layout = h5py.VirtualLayout(shape=(ROWS, 3), dtype="f8")
+            layout[:] = h5py.VirtualSource(str(other / "other.h5"), "x", shape=(ROWS, 3))
+            f.create_virtual_dataset(k, layout)
+
+    data["imu_gyr"] = make
+    folder = tmp_path / "trial"
+    folder.mkdir()
+    path = write(folder / "trial.hdf5", data, attrs)
+    with h5py.File(path, "r") as f:  # the file does hand out the other file's numbers
+        np.testing.assert_array_equal(f["imu_gyr"][()], secret)
+    with pytest.raises(FormatError) as e:
+        load_broad(path)
+    assert "/imu_gyr" in e.value.message and e.value.file == str(path)

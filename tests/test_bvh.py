@@ -267,6 +267,26 @@ def test_written_curves_are_continuous(tmp_path):
     assert_same_motion(anim, read_bvh(path))
 
 
+@pytest.mark.parametrize("chunk", [1, 7, 64])
+def test_written_in_chunks_the_file_is_the_same(tmp_path, monkeypatch, chunk):
+    # the writer converts a bounded number of frames at a time (long takes stay in memory);
+    # the Euler curves must continue across the chunks exactly as in one pass: a root spinning
+    # twice crosses ±180° inside and at the chunk borders
+    import imurig.io.bvh as bvh
+
+    sk = gltf_rig()
+    n = 400
+    spin = Q.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.linspace(0, 4 * np.pi, n))
+    anim = smooth_animation(sk, n=n)
+    anim.local[:, 0] = Q.mul(spin, anim.local[:, 0])
+    whole = write_bvh(anim, tmp_path / "whole.bvh").read_text()
+    monkeypatch.setattr(bvh, "WRITE_CHUNK", chunk)
+    assert write_bvh(anim, tmp_path / "parts.bvh").read_text() == whole
+    lines = whole.splitlines()
+    data = np.loadtxt(lines[lines.index("MOTION") + 3:])
+    assert data.shape[0] == n
+
+
 def test_animation_save_dispatches_to_bvh(tmp_path):
     anim = smooth_animation(gltf_rig())
     out = anim.save(tmp_path / "saved.bvh", order="YXZ")

@@ -39,6 +39,7 @@ _CHANNEL_LIST = "Xposition Yposition Zposition Xrotation Yrotation Zrotation"
 _TRANSLATION_TOL = 1e-3
 FRAME_TIME_MIN, FRAME_TIME_MAX = 1e-6, 3600.0  # seconds: 1 MHz .. one frame an hour
 JITTER = 0.05  # a step more than 5 % off the median step is a gap or jitter
+WRITE_CHUNK = 50_000  # frames converted at once: memory stays bounded for any length
 MAX_SPAN = 1e6  # seconds (11.6 days): a longer take means a stray or wrongly scaled time
 
 
@@ -421,37 +422,54 @@ def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
     if order not in euler.TAIT_BRYAN:
         raise ValueError(f"BVH order must be one of {', '.join(euler.TAIT_BRYAN)}, "
                          f"got {order!r}")
-    anim = anim.in_frame("bvh")
-    sk = anim.skeleton
+    dt = frame_time(anim.times, path)
+    sk = anim.skeleton.in_frame("bvh")
     dfs = _dfs(sk.parents)
     root = dfs[0]
     rest_world = sk.rest_world()
-    rel = anim.world_relative_to_rest()  # (N, J, 4) world motion since rest
-    rel_parent = np.empty_like(rel)
-    rel_parent[:, root] = Q.identity()  # the root parent does not move
     nonroot = sk.parents >= 0
-    rel_parent[:, nonroot] = rel[:, sk.parents[nonroot]]
-    r = Q.mul(Q.conj(rel_parent), rel)
-
     parent_rest = np.where(nonroot[:, None], rest_world[np.maximum(sk.parents, 0)],
                            sk.root_parent)
     offsets = Q.rotate(parent_rest, sk.offsets)
     offsets[root] = sk.rest_positions()[root]
-    root_pos = sk.root_parent_position + Q.rotate(sk.root_parent, anim.root_translation)
-
-    angles = euler.continuous_euler(euler.to_euler(r[:, dfs], order, degrees=True), order,
-                                    degrees=True)
-    N = anim.n_frames
-    motion = np.concatenate((root_pos * scale, angles.reshape(N, -1)), axis=1)
-    dt = frame_time(anim.times, path)
-
     header = _hierarchy_lines(sk, dfs, offsets * scale, rest_world, order, scale, decimals)
+    N = anim.n_frames
     path = Path(path)
     with atomic_open(path) as f:
         f.write("\n".join(header) + "\n")
         f.write(f"MOTION\nFrames: {N}\nFrame Time: {dt:.10g}\n")
-        np.savetxt(f, motion, fmt=f"%.{decimals}f", delimiter=" ")
+        last = None  # the previous chunk's last angles: the Euler curves continue across chunks
+        for s in range(0, N, WRITE_CHUNK):
+            motion, last = _motion_rows(anim, slice(s, min(s + WRITE_CHUNK, N)), dfs, order,
+                                        scale, last)
+            np.savetxt(f, motion, fmt=f"%.{decimals}f", delimiter=" ")
     return path
+
+
+def _motion_rows(anim: Animation, frames: slice, dfs, order: str, scale: float, last):
+    """The MOTION rows (n, 3 + 3J) of ``anim``'s ``frames`` in the file's frame "bvh", and
+    their last Euler angles (J, 3), which the next chunk's curves continue from (``last``
+    of the previous chunk, None for the first)."""
+    part = Animation(anim.skeleton, anim.times[frames], anim.local[frames],
+                     anim.root_translation[frames]).in_frame("bvh")
+    sk = part.skeleton
+    rel = part.world_relative_to_rest()  # (n, J, 4) world motion since rest
+    rel_parent = np.empty_like(rel)
+    root = dfs[0]
+    rel_parent[:, root] = Q.identity()  # the root parent does not move
+    nonroot = sk.parents >= 0
+    rel_parent[:, nonroot] = rel[:, sk.parents[nonroot]]
+    r = Q.mul(Q.conj(rel_parent), rel)
+    del rel, rel_parent
+    angles = euler.to_euler(r[:, dfs], order, degrees=True)
+    if last is not None:  # frame 0 of continuous_euler is kept: seed it with the last result
+        angles = np.concatenate((last[None], angles))
+    angles = euler.continuous_euler(angles, order, degrees=True)
+    if last is not None:
+        angles = angles[1:]
+    root_pos = sk.root_parent_position + Q.rotate(sk.root_parent, part.root_translation)
+    n = angles.shape[0]
+    return np.concatenate((root_pos * scale, angles.reshape(n, -1)), axis=1), angles[-1]
 
 
 def frame_time(times, path=None) -> float:

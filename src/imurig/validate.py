@@ -130,9 +130,14 @@ def check_unique(ids, *, file, what: str = "sensor id", line: int | None = None)
         seen.add(s)
 
 
+# seconds (11.6 days): a longer take means a stray or wrongly scaled time stamp, which would
+# otherwise reach the writers as a frame time of 1e297 s or a resampling grid of 1e300 frames
+MAX_SPAN = 1e6
+
+
 def check_times(times: np.ndarray, *, file, lines: np.ndarray, what: str = "time") -> None:
-    """``times`` (N,) must be finite and strictly increasing; ``lines`` (N,) the file line of
-    each row, used to name the offending one."""
+    """``times`` (N,) must be finite, strictly increasing and span at most ``MAX_SPAN``;
+    ``lines`` (N,) the file line of each row, used to name the offending one."""
     bad = ~np.isfinite(times)
     if np.any(bad):
         k = int(np.argmax(bad))
@@ -144,6 +149,13 @@ def check_times(times: np.ndarray, *, file, lines: np.ndarray, what: str = "time
         raise FormatError(f"{what} does not increase ({times[k]:.10g} then "
                           f"{times[k + 1]:.10g})", file=file, line=int(lines[k + 1]),
                           fix="sort the rows by time and remove duplicates")
+    if times.size and times[-1] - times[0] > MAX_SPAN:
+        k = int(np.argmax(np.diff(times))) + 1  # the stray stamp ends the largest step
+        raise FormatError(f"the {what}s span {times[-1] - times[0]:.4g} s; the largest step "
+                          f"is to {times[k]:.6g}", file=file, line=int(lines[k]),
+                          expected=f"a recording of at most {MAX_SPAN:g} s (11.6 days), "
+                                   f"{what}s in seconds",
+                          fix=f"repair that row's {what}, or state the {what} unit")
 
 
 def _count(meta: dict, key: str, sensor: str, reason: str, n: int) -> None:

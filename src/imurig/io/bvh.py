@@ -30,7 +30,7 @@ from ..animation import Animation
 from ..errors import FormatError, ImuRigError, RigError
 from ..formats import REGISTRY
 from ..skeleton import Skeleton
-from ..validate import ImuRigWarning, regular_file
+from ..validate import MAX_SPAN, ImuRigWarning, regular_file
 from .atomic import atomic_open
 
 _CHANNELS = {f"{a}{kind}": (kind, i) for i, a in enumerate("xyz")
@@ -40,7 +40,6 @@ _TRANSLATION_TOL = 1e-3
 FRAME_TIME_MIN, FRAME_TIME_MAX = 1e-6, 3600.0  # seconds: 1 MHz .. one frame an hour
 JITTER = 0.05  # a step more than 5 % off the median step is a gap or jitter
 WRITE_CHUNK = 50_000  # frames converted at once: memory stays bounded for any length
-MAX_SPAN = 1e6  # seconds (11.6 days): a longer take means a stray or wrongly scaled time
 
 
 @dataclass

@@ -363,6 +363,9 @@ for k in range(200_000):  # newer than row 59, older than row 60
     assert src.packets > 200_000 // 10  # the flood did arrive (the kernel drops the rest)
     # latency, in the session's own terms: frames after the first second past the flood
     late = latency[sent_at >= flood_end + 1.0]
+    print(f"flood: {src.packets} packets received, {overflow} samples dropped, backlog at most "
+          f"{max(backlog)}, {emitted} frames; latency from 1 s after: p50 "
+          f"{np.median(late) * 1e3:.2f} ms, max {late.max() * 1e3:.2f} ms over {late.size}")
     assert late.size >= 30
     assert np.median(late) < 0.050 and np.mean(late < 0.050) > 0.9, np.sort(late)[-10:]
     # and the frames are right: the last rows each made their frame, as offline

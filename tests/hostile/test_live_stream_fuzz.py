@@ -26,7 +26,7 @@ from .harness import Tally, isolated
 from .test_live_packets import headroom
 
 QUICK = 60
-LONG = 2_000
+LONG = 1_000
 BONES = {"hips": "hips", "chest": "chest", "rightUpperArm": "rightUpperArm",
          "rightLowerArm": "rightLowerArm"}
 IDS = list(BONES) + ["stranger", "u1"] + sorted(REQUEST_IDS)

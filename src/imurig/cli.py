@@ -48,7 +48,8 @@ def build_parser() -> argparse.ArgumentParser:
     for command in sub.choices.values():
         for action in command._actions:
             if action.type in (int, float):
-                action.type = checked(action.type, action.dest)
+                flag = action.option_strings[0] if action.option_strings else action.dest
+                action.type = checked(action.type, action.dest, flag)
     return p
 
 
@@ -62,24 +63,28 @@ PROBABILITY = {"dropout_rate"}
 PORTS = {"port", "ws_port", "control_port", "view"}
 
 
-def checked(kind, dest: str):
+def checked(kind, dest: str, flag: str | None = None):
     """``kind`` (int or float) as an argparse type that also refuses what option ``dest``
-    cannot mean: a non-finite or huge number, a rate or duration that is not positive, a
-    negative amount, a probability outside [0, 1), a port outside 0..65535."""
+    (spelt ``flag`` on the command line) cannot mean: a non-finite or huge number, a rate or
+    duration that is not positive, a negative amount, a probability outside [0, 1), a port
+    outside 0..65535. The refusal ends with the fix, as every imurig error does."""
+    flag = flag or dest
+
+    def refuse(text: str, why: str, fix: str):
+        return argparse.ArgumentTypeError(f"{text!r} {why}\n  fix: give {flag} {fix}")
 
     def convert(text: str):
         v = kind(text)  # ValueError: argparse says "invalid float value"
         if kind is float and not (math.isfinite(v) and abs(v) <= LIMIT):
-            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number within "
-                                              f"±{LIMIT:g}")
+            raise refuse(text, f"is not a finite number within ±{LIMIT:g}", "a finite number")
         if dest in POSITIVE and not v > 0:
-            raise argparse.ArgumentTypeError(f"{text!r}: must be greater than 0")
+            raise refuse(text, "must be greater than 0", "a number above 0")
         if dest in NONNEGATIVE and v < 0:
-            raise argparse.ArgumentTypeError(f"{text!r}: must not be negative")
+            raise refuse(text, "must not be negative", "0 or more")
         if dest in PROBABILITY and not 0 <= v < 1:
-            raise argparse.ArgumentTypeError(f"{text!r}: a probability, 0 <= P < 1")
+            raise refuse(text, "is not a probability, 0 <= P < 1", "a value from 0 to below 1")
         if dest in PORTS and not 0 <= v <= 65535:
-            raise argparse.ArgumentTypeError(f"{text!r}: a port is 0..65535 (0: any free one)")
+            raise refuse(text, "is not a port, 0..65535", "a port 1..65535 (0: any free one)")
         return v
 
     convert.__name__ = kind.__name__  # argparse names the type in its message

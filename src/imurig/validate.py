@@ -151,11 +151,13 @@ def check_times(times: np.ndarray, *, file, lines: np.ndarray, what: str = "time
                           fix="sort the rows by time and remove duplicates")
     if times.size and times[-1] - times[0] > MAX_SPAN:
         k = int(np.argmax(np.diff(times))) + 1  # the stray stamp ends the largest step
-        raise FormatError(f"the {what}s span {times[-1] - times[0]:.4g} s; the largest step "
-                          f"is to {times[k]:.6g}", file=file, line=int(lines[k]),
+        raise FormatError(f"the {what}s span {times[-1] - times[0]:.4g} s, with a gap of "
+                          f"{times[k] - times[k - 1]:.4g} s after sample {k - 1} (to "
+                          f"{times[k]:.6g})", file=file, line=int(lines[k]),
                           expected=f"a recording of at most {MAX_SPAN:g} s (11.6 days), "
                                    f"{what}s in seconds",
-                          fix=f"repair that row's {what}, or state the {what} unit")
+                          fix=f"repair that row's {what} (or state its unit), or split the "
+                              "recording at the gap")
 
 
 def _count(meta: dict, key: str, sensor: str, reason: str, n: int) -> None:

@@ -286,8 +286,9 @@ def test_synth_truth_out_equal_to_output_and_evaluate_json_onto_truth(tmp_path):
     before = clip.read_bytes()
     out = tmp_path / "rec.csv"
     _refused(_run("synth", clip, "-o", out, "--truth-out", clip), "refusing to overwrite")
+    # the input, spelt through another folder: overwriting it is named before its extension
     _refused(_run("evaluate", clip, "--truth", clip, "--json", tmp_path / "x" / ".." /
-                  "clip.bvh"), "unknown output format")
+                  "clip.bvh"), "refusing to overwrite")
     hard = tmp_path / "clip.json"
     os.link(clip, hard)
     _refused(_run("evaluate", clip, "--truth", clip, "--json", hard), "refusing to overwrite")

@@ -156,8 +156,8 @@ def check_times(times: np.ndarray, *, file, lines: np.ndarray, what: str = "time
                           f"{times[k]:.6g})", file=file, line=int(lines[k]),
                           expected=f"a recording of at most {MAX_SPAN:g} s (11.6 days), "
                                    f"{what}s in seconds",
-                          fix=f"repair that row's {what} (or state its unit), or split the "
-                              "recording at the gap")
+                          fix=f"split the recording at the gap, or repair that row's {what} "
+                              "(or state its unit)")
 
 
 def _count(meta: dict, key: str, sensor: str, reason: str, n: int) -> None:

@@ -24,6 +24,8 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from . import rig_load
+
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
 WALK = SHARED / "data" / "opensense_walking_xsens8"
@@ -343,6 +345,8 @@ def main(argv=None) -> int:
     res["readers"] = reader_speed(1 if tiny else 100)
     step("footprint")
     res["footprint"] = footprint(2000 if tiny else 360_000)
+    if rig_load.WALK.is_dir() and rig_load.SOLDIER.is_file():
+        res["footprint"]["rig_load"] = rig_load.measure(2 if tiny else 7)
     step.close()
     text = report(res, argv)
     print(text)
@@ -386,6 +390,10 @@ def targets(r: dict) -> list[str]:
     f = r["footprint"]
     row("`imurig --help`", f"{f['help_s']:.3f} s", "≤ 0.3 s", f["help_s"] <= 0.3,
         "interpreter start-up dominates")
+    if "rig_load" in f:
+        g = f["rig_load"]["ratio"]
+        row("whole-process retarget onto the Soldier", f"{g:.2f}× the numpy+scipy import",
+            f"≤ {rig_load.TARGET:g}×", g <= rig_load.TARGET, "profile the rig loader")
     row("hour of 17 sensors, peak RSS", f"{f['hour_peak_rss_MB']:.0f} MB", "≤ 1 GB",
         f["hour_peak_rss_MB"] <= 1024, "stream the input in chunks too")
     return ["## Targets", "", "| target | measured | goal | |", "|---|---|---|---|"] + rows + [""]
@@ -451,6 +459,13 @@ def report(r: dict, argv) -> str:
               f"`imurig --help` {f['help_s']:.3f} s, `import imurig` {f['import_s']:.3f} s, "
               f"peak RSS retargeting {f['hour_frames']:,} frames of 17 sensors "
               f"{f['hour_peak_rss_MB']:.0f} MB.", ""]
+    if "rig_load" in f:
+        g = f["rig_load"]
+        lines[-1:] = ["", f"A whole `imurig retarget` of the walking trial onto the Mixamo Soldier "
+                      f"(load the rig, read, map, write the GLB) as one process: "
+                      f"{g['retarget_s']:.3f} s, beside {g['imports_s']:.3f} s for "
+                      "`python -c \"import numpy, scipy.spatial.transform\"` in the same run: "
+                      f"{g['ratio']:.2f}× (`python -m bench.rig_load`).", ""]
     lines += targets(r)
     lines += ["Peers: `bash bench/peers/setup.sh` makes their virtual environments "
               "(bench/peers/requirements-*.txt); x-io runs `set_pose_from_imus` per frame on "

@@ -4,7 +4,7 @@ import re
 import subprocess
 import sys
 
-from .conftest import REPO
+from .conftest import REPO, SHARED
 
 
 def test_bench_harness_runs_and_reports_every_section():
@@ -19,6 +19,12 @@ def test_bench_harness_runs_and_reports_every_section():
     assert re.search(r"- csv: [0-9.]+ MB/s", out) and re.search(r"- xsens: [0-9.]+ MB/s", out)
     fps = [float(x.replace(",", "")) for x in re.findall(r"([0-9,]+) frames/s", out)]
     assert fps and min(fps) > 0
+    if (SHARED / "assets" / "characters" / "mixamo_Soldier.glb").is_file():
+        # the whole-process retarget beside the import floor, measured in the same run
+        m = re.search(r"onto the Mixamo Soldier .*?: ([0-9.]+) s, beside ([0-9.]+) s .*?"
+                      r"([0-9.]+)×", out)
+        assert m and float(m[1]) > 0 and float(m[2]) > 0
+        assert abs(float(m[3]) - float(m[1]) / float(m[2])) < 0.01
 
 
 def test_accuracy_report_keeps_the_sections_other_benchmarks_wrote(tmp_path):

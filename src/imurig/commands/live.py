@@ -184,13 +184,13 @@ def run(args) -> int:
     for flag, port in (("--control-port", args.control_port), ("--view", args.view or 0),
                        ("--ws-port", args.ws_port)):
         check_port(port, flag)  # before anything opens: a bad value costs nothing
-    units = units_of(args)
     if args.record:  # the take is appended to: never to the replayed file, the map or the rig
         from .outputs import check_output
 
         replayed = args.source.partition("?")[0][len("replay:"):] \
             if args.source.startswith("replay:") else None
         check_output(args.record, [replayed, args.map, args.rig], None, option="--record")
+    units = units_of(args)
     _check_duration(args.duration)
     source = open_source(args.source, host_allowed=args.host, sensor_map=args.map,
                          mag=args.mag, units=units, rate=args.rate)

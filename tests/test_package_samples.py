@@ -76,12 +76,15 @@ def test_the_recordings_are_as_long_as_promised_and_readable():
     assert raw.acc.shape[1] == 1 and 10.0 <= raw.times[-1] - raw.times[0] <= 15.0
     # at rest at the start, the accelerometer measures gravity (m/s², as its header says)
     assert np.linalg.norm(raw.acc[:50, 0], axis=-1).mean() == pytest.approx(9.81, abs=0.3)
+    # a sample for fuse shows both what fusion needs: a rest (the gyroscope bias) and motion
+    rate = np.rad2deg(np.linalg.norm(raw.gyr[:, 0], axis=-1))
+    assert rate[raw.times < 4.0].max() < 2.0 and rate.max() > 500.0
     for name in ("CesiumMan.glb", "RobotExpressive.glb", "sphere.vrm"):
         rig = load_rig(FILES / name)
         assert {"hips", "leftUpperArm", "rightLowerLeg"} <= set(rig.humanoid), name
 
 
-def test_the_cuts_are_the_originals_beginnings():
+def test_the_cuts_are_the_originals_unchanged():
     walk = shared("data", "opensense_walking_xsens8")
     for f in sorted((FILES / "walking" / "IMUData").glob("*.txt")):
         cut = f.read_bytes()
@@ -97,6 +100,17 @@ def test_the_cuts_are_the_originals_beginnings():
     frames = original.split("Frame Time:", 1)[1].splitlines()[1:]
     cut = (FILES / "jumping_jacks.bvh").read_text().split("Frame Time:", 1)[1].splitlines()[1:]
     assert cut == frames[:2 * len(cut):2]  # every second frame, unchanged
+    from imurig.io.broad import read_broad
+    from imurig.raw import read_raw
+
+    trial = read_broad(shared("data", "broad", "07_undisturbed_fast_rotation_B.hdf5"))
+    mine = read_raw(FILES / "broad_rotation.csv")
+    i0 = int(round(20.0 * trial.meta["rate_hz"]))  # the cut starts 20 s in
+    part = slice(i0, i0 + mine.times.size)
+    assert np.allclose(mine.times, trial.times[part] - trial.times[i0], atol=1e-6)
+    for signal in ("acc", "gyr", "mag"):
+        assert np.allclose(getattr(mine, signal), getattr(trial, signal)[part], rtol=1e-6,
+                           atol=1e-6), signal
 
 
 def test_a_second_run_is_a_no_op_and_other_content_is_kept(written):

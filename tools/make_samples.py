@@ -4,8 +4,9 @@ data: ``python tools/make_samples.py SHARED`` where SHARED holds ``assets/`` and
 Characters are copied unchanged. The recordings are cut, as src/imurig/samples/README.md says:
 the OpenSense walking trial to its first WALK_ROWS rows per sensor file (headers kept, values
 untouched), the CMU clip to its first CMU_SECONDS at 60 Hz (every second frame of the 120 Hz
-original, header untouched but for the frame count and time), and the BROAD trial to its first
-BROAD_SECONDS of raw signals, rewritten in imurig's raw CSV layout.
+original, header untouched but for the frame count and time), and the BROAD trial to
+BROAD_SECONDS of raw signals from BROAD_START (its last seconds standing still, then fast
+rotations; times from 0), rewritten in imurig's raw CSV layout.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ CHARACTERS = {"khronos_CesiumMan.glb": "CesiumMan.glb",
               "vrm0_sphere.vrm": "sphere.vrm"}
 WALK_ROWS = 1300            # 13 s at 100 Hz: standing still, then walking with a turn
 CMU_CLIP, CMU_SECONDS, CMU_STEP = "cmu_13_29_jumpingjacks.bvh", 10.0, 2
-BROAD_TRIAL, BROAD_SECONDS = "07_undisturbed_fast_rotation_B.hdf5", 12.0
+# the trial stands still for its first 24 s: the cut keeps 4 s of that rest (for the gyroscope
+# bias) and 8 s of the fast rotations after it
+BROAD_TRIAL, BROAD_START, BROAD_SECONDS = "07_undisturbed_fast_rotation_B.hdf5", 20.0, 12.0
 
 
 def cut_xsens(src: Path, dst: Path, rows: int) -> None:
@@ -54,8 +57,10 @@ def main(shared: Path) -> None:
     cut_bvh(shared / "assets" / "motions" / CMU_CLIP, OUT / "jumping_jacks.bvh", CMU_SECONDS,
             CMU_STEP)
     raw = read_broad(shared / "data" / "broad" / BROAD_TRIAL)
-    n = int(round(BROAD_SECONDS * raw.meta["rate_hz"]))
-    raw.times, raw.acc, raw.gyr, raw.mag = raw.times[:n], raw.acc[:n], raw.gyr[:n], raw.mag[:n]
+    i0 = int(round(BROAD_START * raw.meta["rate_hz"]))
+    cut = slice(i0, i0 + int(round(BROAD_SECONDS * raw.meta["rate_hz"])))
+    raw.times = raw.times[cut] - raw.times[i0]
+    raw.acc, raw.gyr, raw.mag = raw.acc[cut], raw.gyr[cut], raw.mag[cut]
     write_raw_csv(raw, OUT / "broad_rotation.csv")
 
 

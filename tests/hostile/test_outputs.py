@@ -102,7 +102,8 @@ def test_kill_9_during_a_long_write_leaves_the_previous_file_byte_identical(tmp_
         while not (any(_size(p) > 0 for p in _temps(tmp_path))
                    or _changed(out, before)):
             assert proc.poll() is None, proc.stderr.read().decode()
-            assert time.monotonic() < deadline, "the writer never started writing"
+            if time.monotonic() > deadline:  # a generous wait for an event, not a speed bound
+                pytest.fail(f"the writer did not start writing within {DEADLINE} s")
             time.sleep(0.01)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=DEADLINE)

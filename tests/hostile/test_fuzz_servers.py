@@ -20,6 +20,7 @@ from imurig.live.control import ControlServer
 from imurig.live.sinks import WebSocketSink
 from imurig.viewer.server import Site, ViewerServer
 
+from .fake_session import FakeSession
 from .harness import Outcome, Tally
 
 QUICK = 150
@@ -29,25 +30,6 @@ CLIENTS = {"control": 12, "viewer": 12, "ws": 48}  # cases in flight at once
 #: cases that leave the connection open (the server's deadline must end them); a WebSocket
 #: server drops a half-closed handshake unanswered, so those all stay open
 HALF_OPEN = {"control": 0.05, "viewer": 0.05, "ws": 1.0}
-
-
-class FakeSession:
-    """Counts every control that reached it (each is answered 202)."""
-
-    def __init__(self):
-        self.tposes = 0
-
-    def request_tpose(self):
-        self.tposes += 1
-
-    def request_squat(self):
-        self.tposes += 1
-
-    def request_reset(self):
-        self.tposes += 1
-
-    def status(self):
-        return "waiting for T-pose | latency –"
 
 
 class QuickSink(WebSocketSink):

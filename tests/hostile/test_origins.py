@@ -13,26 +13,9 @@ from imurig.live.control import TOKEN_HEADER, ControlServer
 from imurig.live.sinks import WebSocketSink
 from imurig.loopback import check_port, host_ok, origin_ok
 
+from .fake_session import FakeSession
+
 EVIL = "http://evil.example"
-
-
-class FakeSession:
-    """What the control port drives: counts the requests that reached it."""
-
-    def __init__(self):
-        self.tposes = 0
-
-    def request_tpose(self):
-        self.tposes += 1
-
-    def request_squat(self):
-        return None
-
-    def request_reset(self):
-        return None
-
-    def status(self):
-        return "frames 12 | latency –"
 
 
 @pytest.fixture

@@ -35,6 +35,15 @@ def _run(*args, **kw):
                           capture_output=True, text=True, timeout=600, **kw)
 
 
+def _still(n: int, rig=None):
+    """``n`` frames at 30 Hz of ``rig`` (the built-in "a" by default) standing in its rest pose."""
+    from imurig.animation import Animation
+
+    rig = rig or load_rig("a")
+    return Animation(skeleton=rig, times=np.arange(n) / 30.0,
+                     local=np.tile(rig.rest_local, (n, 1, 1)))
+
+
 def _temps(folder: Path) -> list[Path]:
     return sorted(folder.glob(atomic.TMP_PREFIX + "*"))
 
@@ -86,11 +95,7 @@ def _changed(out: Path, before: os.stat_result) -> bool:
 
 def test_kill_9_during_a_long_write_leaves_the_previous_file_byte_identical(tmp_path):
     out = tmp_path / "take.bvh"
-    rig = load_rig("a")
-    small = np.tile(rig.rest_local, (5, 1, 1))
-    from imurig.animation import Animation
-
-    write_bvh(Animation(skeleton=rig, times=np.arange(5) / 30.0, local=small), out)
+    write_bvh(_still(5), out)
     old = out.read_bytes()
     before = os.stat(out)
     proc = subprocess.Popen([sys.executable, "-c", _LONG_WRITER, str(out)],
@@ -154,11 +159,7 @@ def test_no_space_left_in_mid_write(tmp_path, monkeypatch):
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     monkeypatch.setattr(bvh.np, "savetxt", full_disk)
-    rig = load_rig("a")
-    from imurig.animation import Animation
-
-    anim = Animation(skeleton=rig, times=np.arange(40) / 30.0,
-                     local=np.tile(rig.rest_local, (40, 1, 1)))
+    anim = _still(40)
     with pytest.raises(ImuRigError) as e:
         write_bvh(anim, out)
     assert e.value.file == str(out) and "space" in e.value.fix
@@ -278,12 +279,7 @@ def test_fuse_output_hard_linked_to_its_input_is_refused(tmp_path):
 
 
 def test_synth_truth_out_equal_to_output_and_evaluate_json_onto_truth(tmp_path):
-    clip = tmp_path / "clip.bvh"
-    rig = load_rig("a")
-    from imurig.animation import Animation
-
-    write_bvh(Animation(skeleton=rig, times=np.arange(10) / 30.0,
-                        local=np.tile(rig.rest_local, (10, 1, 1))), clip)
+    clip = write_bvh(_still(10), tmp_path / "clip.bvh")
     before = clip.read_bytes()
     out = tmp_path / "rec.csv"
     _refused(_run("synth", clip, "-o", out, "--truth-out", clip), "refusing to overwrite")
@@ -313,31 +309,22 @@ def test_demo_output_onto_a_file_is_refused(tmp_path):
 
 
 def test_retarget_of_a_motion_clip_suggests_synth(tmp_path):
-    clip = tmp_path / "clip.bvh"
-    rig = load_rig("a")
-    from imurig.animation import Animation
-
-    write_bvh(Animation(skeleton=rig, times=np.arange(4) / 30.0,
-                        local=np.tile(rig.rest_local, (4, 1, 1))), clip)
+    clip = write_bvh(_still(4), tmp_path / "clip.bvh")
     _refused(_run("retarget", clip, "--rig", "a", "-o", tmp_path / "x.glb"), "motion clip",
              f"imurig synth {clip}")
     assert not (tmp_path / "x.glb").exists()
 
 
 def test_save_refuses_a_hard_link_to_the_rig_file(tmp_path):
-    from imurig.animation import Animation
     from imurig.io.bvh import read_bvh_skeleton
 
     rig_file = tmp_path / "rig.bvh"
-    base = load_rig("a")
-    write_bvh(Animation(skeleton=base, times=np.arange(3) / 30.0,
-                        local=np.tile(base.rest_local, (3, 1, 1))), rig_file)
+    write_bvh(_still(3), rig_file)
     before = rig_file.read_bytes()
     rig = read_bvh_skeleton(rig_file)
     link = tmp_path / "other-name.bvh"
     os.link(rig_file, link)
-    anim = Animation(skeleton=rig, times=np.arange(3) / 30.0,
-                     local=np.tile(rig.rest_local, (3, 1, 1)))
+    anim = _still(3, rig)
     with pytest.raises(ImuRigError, match="refusing to overwrite"):
         anim.save(link)
     assert rig_file.read_bytes() == before

@@ -132,3 +132,15 @@ def test_library_calls_draw_no_bar_unless_enabled():
     assert not progress.enabled()
     assert progress.bar(range(3)).disable is True  # a library user gets no bar by default
     assert list(progress.bar(range(3))) == [0, 1, 2]  # a disabled bar still iterates
+
+
+def test_the_command_leaves_a_library_callers_choice_as_it_was(tmp_path):
+    # imurig.cli.main run in-process turns bars on for its own work only
+    from imurig import progress
+    from imurig.cli import main
+
+    assert not progress.enabled()
+    assert main(["demo", "-o", str(tmp_path / "demo")]) == 0
+    assert not progress.enabled()
+    assert main(["info", str(tmp_path / "missing.csv")]) == 2  # an error path too
+    assert not progress.enabled()

@@ -114,6 +114,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     from . import progress
 
+    was = progress.enabled()  # main() called in-process leaves a library caller's choice as it was
     progress.enable(not args.quiet)
     try:
         refuse_special_files(args)
@@ -128,6 +129,8 @@ def main(argv=None) -> int:
         return 0
     except Exception as e:  # noqa: BLE001 - the last resort: a bug, told in one line
         return internal_error(args.command, e)
+    finally:
+        progress.enable(was)
 
 
 REPORT = ("this is a bug in imurig: please report it with the command line and, if you can, "

@@ -61,7 +61,14 @@ def _msg(address: str, tags: str, *strings: str, floats: int = 0) -> bytes:
 class VmcSink:
     """Sends one OSC bundle per frame: ``/VMC/Ext/Root/Pos``, ``/VMC/Ext/Bone/Pos`` per bone
     (name, local position, local rotation x y z w in Unity's frame), ``/VMC/Ext/OK``,
-    ``/VMC/Ext/T``. Every numeric argument of the pose messages is a float (``f``)."""
+    ``/VMC/Ext/T``. Every numeric argument of the pose messages is a float (``f``).
+
+    Root motion travels in ``/VMC/Ext/Root/Pos`` (docs/live.md, "Root motion over VMC"): the root
+    object moves by the hips' displacement from their rest position, and the hips'
+    ``/VMC/Ext/Bone/Pos`` keeps their rest offset. Receivers apply the root by default
+    (room-scale movement) and many turn bone positions off (they stretch a different
+    avatar), so the character walks either way, and where both are applied the hips end
+    up where the sender's are: ``p_hips = p_root + offset_hips``."""
 
     def __init__(self, host: str = "127.0.0.1", port: int = VMC_PORT,
                  skeleton: Skeleton | None = None):
@@ -79,9 +86,23 @@ class VmcSink:
         self.failed = 0
         self.last_error: str | None = None
 
-    def bundle(self, t: float, local: np.ndarray) -> bytes:
-        """The datagram for local rotations ``q_PJ`` (J, 4) w-first of :attr:`skeleton`."""
-        root = self.skeleton.root_parent_position
+    def root_position(self, root_translation=None) -> np.ndarray:
+        """Where ``/VMC/Ext/Root/Pos`` puts the root object (3,), Unity frame: the root
+        parent's position, moved by the root joint's displacement ``root_translation -
+        offsets[root]`` (both in the root parent's coordinates; None: no displacement)."""
+        sk = self.skeleton
+        if root_translation is None:
+            return sk.root_parent_position.astype(float)
+        r = int(np.argmax(sk.parents < 0))
+        d = np.asarray(root_translation, float) - sk.offsets[r]
+        return sk.root_parent_position + Q.rotate(sk.root_parent, d)
+
+    def bundle(self, t: float, local: np.ndarray, root_translation=None) -> bytes:
+        """The datagram for local rotations ``q_PJ`` (J, 4) w-first of :attr:`skeleton` and
+        the root joint's translation (3,) in its parent's coordinates (None: at rest)."""
+        root = np.clip(self.root_position(root_translation), -F32_MAX, F32_MAX)
+        if not np.all(np.isfinite(root)):  # a NaN root is sent as no displacement
+            root = self.root_position(None)
         parts = [_msg("/VMC/Ext/Root/Pos", "s", "root", floats=7)
                  + struct.pack(">7f", root[0], root[1], root[2], 0.0, 0.0, 0.0, 1.0)]
         q = local[self.joints]
@@ -93,11 +114,11 @@ class VmcSink:
         return b"#bundle\0" + struct.pack(">Q", 1) + b"".join(
             struct.pack(">i", len(m)) + m for m in parts)
 
-    def send(self, t: float, local: np.ndarray) -> None:
+    def send(self, t: float, local: np.ndarray, root_translation=None) -> None:
         """One frame; a failed send (receiver's host unreachable, no route) is counted in
         :attr:`failed`: the session goes on and the next frame tries again."""
         try:
-            self.sock.sendto(self.bundle(t, local), self.address)
+            self.sock.sendto(self.bundle(t, local, root_translation), self.address)
         except OSError as e:
             self.failed += 1
             self.last_error = e.strerror or str(e)

@@ -78,6 +78,10 @@ def register(sub) -> None:
                    help="spread motion over joints between two sensors (spine)")
     r.add_argument("--bvh-order", default="ZXY", choices=BVH_ORDERS, type=str.upper,
                    help="BVH rotation channel order (default ZXY: Zrotation Xrotation Yrotation)")
+    r.add_argument("--bvh-names", default="keep", choices=("keep", "portable"),
+                   help="BVH joint names: keep the rig's (Blender, MotionBuilder bind by them; "
+                        "default) or portable, without the characters []:./ that three.js's "
+                        "AnimationMixer cannot bind (mixamorig:Hips -> mixamorigHips)")
     r.add_argument("--keep-mesh", action="store_true",
                    help="GLB: keep the character's own normals of non-unit length and skin "
                         "weights not summing to 1 as they are (default: rescaled, as glTF "
@@ -162,7 +166,7 @@ def run(args) -> int:
         anim = anim.resample(args.resample)
     step(f"writing {out.name}")
     writer = REGISTRY.writer(out).name
-    opts = {"order": args.bvh_order} if writer == "bvh" else {}
+    opts = {"order": args.bvh_order, "names": args.bvh_names} if writer == "bvh" else {}
     if args.keep_mesh and writer == "gltf":
         opts["keep_mesh"] = True
     with captured() as notes:

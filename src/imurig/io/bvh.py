@@ -40,6 +40,8 @@ _TRANSLATION_TOL = 1e-3
 FRAME_TIME_MIN, FRAME_TIME_MAX = 1e-6, 3600.0  # seconds: 1 MHz .. one frame an hour
 JITTER = 0.05  # a step more than 5 % off the median step is a gap or jitter
 WRITE_CHUNK = 50_000  # frames converted at once: memory stays bounded for any length
+THREE_RESERVED = "[]:./"  # three.js PropertyBinding's track-path syntax characters
+BVH_NAMES = ("keep", "portable")
 
 
 @dataclass
@@ -405,7 +407,7 @@ def _dfs(parents: np.ndarray) -> list[int]:
 
 
 def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
-              decimals: int = 6) -> Path:
+              decimals: int = 6, names: str = "keep") -> Path:
     """Write ``anim`` as BVH with axis-aligned rest frames (the file's world is frame "bvh").
 
     Each joint's channels hold ``r_J = (q_WP(t) ⊗ q_WP(rest)*)* ⊗ (q_WJ(t) ⊗ q_WJ(rest)*)``
@@ -414,10 +416,16 @@ def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
     are the rest bone vectors in world axes, the root additionally gets its world position
     per frame. A leaf joint gets an End Site from ``skeleton.end_sites`` (turned into world
     axes likewise) or else a tenth of its incoming bone (along +Y, a tenth of the mean bone
-    length, when that bone has zero length). Names keep ``:``; whitespace becomes ``_``.
-    Lengths are multiplied by ``scale``; ``decimals`` digits are written. Returns ``path``.
+    length, when that bone has zero length). Whitespace in names becomes ``_``; ``names``
+    ``"keep"`` keeps the rest (``mixamorig:Hips``: Blender and MotionBuilder bind by it), with
+    a warning when a name holds a character three.js reserves, ``"portable"`` drops those
+    characters as three.js's ``GLTFLoader`` does (:func:`portable_names`). Lengths are
+    multiplied by ``scale``; ``decimals`` digits are written. Returns ``path``.
     """
     order = str(order).upper()
+    if names not in BVH_NAMES:
+        raise ImuRigError(f"unknown BVH naming {names!r}", expected=" or ".join(BVH_NAMES),
+                          fix="give --bvh-names keep or --bvh-names portable")
     if order not in euler.TAIT_BRYAN:
         raise ValueError(f"BVH order must be one of {', '.join(euler.TAIT_BRYAN)}, "
                          f"got {order!r}")
@@ -431,7 +439,9 @@ def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
                            sk.root_parent)
     offsets = Q.rotate(parent_rest, sk.offsets)
     offsets[root] = sk.rest_positions()[root]
-    header = _hierarchy_lines(sk, dfs, offsets * scale, rest_world, order, scale, decimals)
+    joint_names = _joint_names(sk.names, names, path)
+    header = _hierarchy_lines(sk, joint_names, dfs, offsets * scale, rest_world, order, scale,
+                              decimals)
     N = anim.n_frames
     path = Path(path)
     with atomic_open(path) as f:
@@ -519,7 +529,42 @@ def frame_time(times, path=None) -> float:
     return dt
 
 
-def _hierarchy_lines(sk: Skeleton, dfs, offsets, rest_world, order, scale, decimals):
+def portable_names(names) -> list[str]:
+    """Joint names three.js can bind: whitespace becomes ``_`` and the characters its
+    ``PropertyBinding`` reserves for track paths (``[]:./``) are dropped, as its
+    ``GLTFLoader`` names nodes (``mixamorig:Hips`` -> ``mixamorigHips``); a name left empty or
+    taken by an earlier joint gets a ``_2``, ``_3``... suffix."""
+    out: list[str] = []
+    taken: set[str] = set()
+    for j, name in enumerate(names):
+        base = "".join(c for c in "_".join(str(name).split()) if c not in THREE_RESERVED)
+        base = base or f"joint{j}"
+        cand, k = base, 1
+        while cand in taken:
+            k += 1
+            cand = f"{base}_{k}"
+        taken.add(cand)
+        out.append(cand)
+    return out
+
+
+def _joint_names(names, mode: str, path) -> list[str]:
+    """The names written for ``names`` under ``mode`` (``keep`` or ``portable``)."""
+    if mode == "portable":
+        return portable_names(names)
+    kept = ["_".join(str(n).split()) or f"joint{j}" for j, n in enumerate(names)]
+    clash = [n for n in kept if any(c in THREE_RESERVED for c in n)]
+    if clash:
+        warnings.warn(
+            f"{Path(path).name}: joint names such as {clash[0]!r} hold characters three.js "
+            f"reserves ({THREE_RESERVED}): its BVHLoader reads the file, but an AnimationMixer "
+            "binds none of those tracks; Blender and MotionBuilder bind by these names, so they "
+            "are kept. fix: --bvh-names portable (names as three.js's GLTFLoader gives them)",
+            ImuRigWarning, stacklevel=3)
+    return kept
+
+
+def _hierarchy_lines(sk: Skeleton, names, dfs, offsets, rest_world, order, scale, decimals):
     def vec(v):
         return " ".join(f"{x:.{decimals}f}" for x in v)
 
@@ -540,7 +585,7 @@ def _hierarchy_lines(sk: Skeleton, dfs, offsets, rest_world, order, scale, decim
             lines.append(tab + "}")
             continue
         j = item
-        name = "_".join(sk.names[j].split()) or f"joint{j}"
+        name = names[j]
         if sk.parents[j] < 0:
             lines += [f"ROOT {name}", "{", f"\tOFFSET {vec(offsets[j])}",
                       f"\tCHANNELS 6 Xposition Yposition Zposition {rot_channels}"]

@@ -117,17 +117,13 @@ def _refuse_motion_clip(given) -> None:
 
 
 def run(args) -> int:
-    from .. import progress
-    from ..mapping import DEFAULT_HEADING, retarget
-    from ..recording import read_recording
-    from ..rigs import load_rig
-    from ..validate import captured
+    out, anim, rig = convert(args)
+    return report(out, anim, rig)
 
-    out = Path(args.output)
-    for given in (args.recording, args.calibration):
-        _refuse_motion_clip(given)
-    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
-                 REGISTRY.writer_extensions())
+
+def check_options(args) -> None:
+    """The checks of the options alone, before any file is read (``imurig batch`` runs them
+    once for all its tasks)."""
     if args.resample is not None and not (args.resample > 0 and args.resample < 1e5):
         raise ImuRigError(f"--resample {args.resample:g} is not a usable rate",
                           expected="a rate in Hz, 0 < RATE < 100000", fix="give --resample 60")
@@ -136,27 +132,48 @@ def run(args) -> int:
         raise ImuRigError("--second-pose estimates every sensor's heading from this recording's "
                           "T-pose and second pose; it takes no --calibration or --heading",
                           fix="drop --calibration/--heading, or drop --second-pose")
+
+
+def convert(args, notes: list[str] | None = None):
+    """Read, map and write one recording as ``args`` say; returns (output, Animation, rig).
+    What it would print on the way (warnings, the 6-axis heading offsets) is appended to
+    ``notes`` instead when given (a batch task, which prints nothing)."""
+    from .. import progress
+    from ..mapping import DEFAULT_HEADING, retarget
+    from ..recording import read_recording
+    from ..rigs import load_rig
+    from ..validate import captured
+
+    say = print if notes is None else notes.append
+    warn = print_warnings if notes is None else (
+        lambda found: notes.extend(f"warning: {n}" for n in found))
+    out = Path(args.output)
+    for given in (args.recording, args.calibration):
+        _refuse_motion_clip(given)
+    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
+                 REGISTRY.writer_extensions())
+    check_options(args)
     heading = DEFAULT_HEADING if args.heading is None else args.heading
     step = progress.steps("retarget", 4)
     step(f"reading {Path(args.recording).name}")
-    with captured() as notes:
+    with captured() as found:
         rec = read_recording(args.recording, frame=args.frame, sensor_map=args.map,
                              rate=args.rate, quat_order=args.quat_order, fuse=args.fuse,
                              mag=args.mag, units=units_of(args))
         rec, offsets = heading6_of(rec, args)
-    print_warnings(notes)
+    warn(found)
     if offsets is not None:
         heading = 0.0  # the corrected frame: the performer faces its forward at the T-pose
-        print("heading offsets (6-axis procedure, degrees):")
-        print(offsets.table())
+        say("heading offsets (6-axis procedure, degrees):")
+        say(offsets.table())
     step("loading the rig")
     rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
     tpose = args.tpose
     if args.calibration:
-        with captured() as notes:
+        with captured() as found:
             calib = read_recording(args.calibration, frame=args.frame, sensor_map=args.map,
                                    rate=args.rate, quat_order=args.quat_order)
-        print_warnings(notes)
+        warn(found)
         tpose = (calib, args.tpose)
     step("mapping")
     anim = retarget(rec, rig, tpose=tpose, heading=heading,
@@ -169,10 +186,15 @@ def run(args) -> int:
     opts = {"order": args.bvh_order, "names": args.bvh_names} if writer == "bvh" else {}
     if args.keep_mesh and writer == "gltf":
         opts["keep_mesh"] = True
-    with captured() as notes:
+    with captured() as found:
         anim.save(out, **opts)
-    print_warnings(notes)
+    warn(found)
     step.close()
+    return out, anim, rig
+
+
+def report(out, anim, rig) -> int:
+    """Print what one retarget did (the rig's reference pose, frames, heading, gaps)."""
     r = anim.report
     tp = rig.source.get("tpose", {})
     if tp.get("reference_kind", "T-pose") != "T-pose":

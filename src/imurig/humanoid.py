@@ -34,7 +34,8 @@ from dataclasses import dataclass
 from .errors import RigError
 
 __all__ = [
-    "BONES", "PARENT", "REQUIRED", "SCHEMES", "canonical_parent", "detect", "detect_scheme",
+    "BONES", "PARENT", "REQUIRED", "SCHEMES", "SEGMENT_NAMES", "SIDED_SEGMENT_NAMES",
+    "bone_of", "canonical_parent", "detect", "detect_scheme",
     "missing_required", "from_vrm0", "from_vrm1",
 ]
 
@@ -145,6 +146,44 @@ _LIMB = {"shoulder": "Shoulder", "upperarm": "UpperArm", "lowerarm": "LowerArm",
 _MIXAMO_LIMB = {"shoulder": "Shoulder", "arm": "UpperArm", "forearm": "LowerArm",
                 "hand": "Hand", "upleg": "UpperLeg", "leg": "LowerLeg", "foot": "Foot",
                 "toebase": "Toes"}
+
+#: The one table of segment names, normalised (lowercase, no separators, no side): unsided
+#: word -> bone, read by :func:`bone_of` for sensor ids, column labels and map entries, and
+#: the rig detector's last-resort ``generic`` scheme (less :data:`_RIG_AMBIGUOUS`). Common
+#: words, anatomy (femur, tibia, humerus...), Xsens MVN (T8, L5), OpenSim (calcn, torso),
+#: Unreal (thigh, calf, clavicle), SMPL (hip, knee, ankle, collar, elbow, wrist for the
+#: segment below the joint), Mixamo (UpLeg, Leg, Arm, ForeArm) and Unity (canonical).
+SEGMENT_NAMES: dict[str, str | None] = {
+    "hips": "hips", "hip": "hips", "pelvis": "hips", "waist": "hips", "root": "hips",
+    "spine": "spine", "abdomen": "spine", "l5": "spine", "lowerback": "spine",
+    "chest": "chest", "torso": "chest", "trunk": "chest", "t12": "chest",
+    "upperchest": "upperChest", "t8": "upperChest", "sternum": "upperChest",
+    "thorax": "upperChest", "l3": None,
+    "neck": "neck", "head": "head", "skull": "head",
+}
+#: Sided words -> bone template (``"UpperArm"`` + side -> ``leftUpperArm``).
+SIDED_SEGMENT_NAMES: dict[str, str | None] = {
+    "shoulder": "Shoulder", "clavicle": "Shoulder", "collar": "Shoulder",
+    "scapula": "Shoulder",
+    "upperarm": "UpperArm", "arm": "UpperArm", "humerus": "UpperArm",
+    "lowerarm": "LowerArm", "forearm": "LowerArm", "radius": "LowerArm", "ulna": "LowerArm",
+    "elbow": "LowerArm",
+    "hand": "Hand", "wrist": "Hand",
+    "upperleg": "UpperLeg", "thigh": "UpperLeg", "upleg": "UpperLeg", "femur": "UpperLeg",
+    "hip": "UpperLeg",
+    "lowerleg": "LowerLeg", "shank": "LowerLeg", "shin": "LowerLeg", "tibia": "LowerLeg",
+    "calf": "LowerLeg", "leg": "LowerLeg", "knee": "LowerLeg",
+    "foot": "Foot", "ankle": "Foot", "calcn": "Foot",
+    "toes": "Toes", "toe": "Toes", "toebase": "Toes", "ball": "Toes",
+}
+#: Words that some rig schemes use for another bone than the table's (Mixamo's "Arm" is the
+#: upper arm, CMU-3dsMax's "Shoulder" too; Unreal's "root" is above the pelvis): the rig
+#: detector's generic scheme leaves them to the schemes that know them.
+_RIG_AMBIGUOUS = frozenset({"waist", "root", "torso", "trunk", "t12", "t8", "sternum",
+                            "thorax", "l5", "l3", "lowerback", "skull", "shoulder", "scapula",
+                            "arm", "humerus", "radius", "ulna", "femur", "hip", "shank",
+                            "tibia", "leg", "calcn"})
+
 
 _K_TORSO = _Chain(("hips", "spine", "chest"))
 _K_NECK = _Chain(("neck", "head"))
@@ -269,18 +308,11 @@ _SCHEME_LIST: tuple[_Scheme, ...] = (
             {"clavicle": "Shoulder", "upperarm": "UpperArm", "forearm": "LowerArm",
              "hand": "Hand", "thigh": "UpperLeg", "calf": "LowerLeg", "foot": "Foot",
              "toe0": "Toes", "toe": "Toes"}),
-    # Last resort: unambiguous synonyms only ("shoulder", "arm", "leg" mean different bones
-    # in different schemes and are left out).
+    # Last resort: the segment-name table below, without the words that rig schemes use
+    # for different bones ("shoulder", "arm", "leg", "root", ...).
     _Scheme("generic",
-            {"hips": "hips", "hip": "hips", "pelvis": "hips", "spine": "spine",
-             "abdomen": "spine", "chest": "chest", "upperchest": "upperChest", "neck": "neck",
-             "head": "head"},
-            {"clavicle": "Shoulder", "collar": "Shoulder", "upperarm": "UpperArm",
-             "lowerarm": "LowerArm", "forearm": "LowerArm", "elbow": "LowerArm",
-             "hand": "Hand", "wrist": "Hand", "upperleg": "UpperLeg", "thigh": "UpperLeg",
-             "upleg": "UpperLeg", "lowerleg": "LowerLeg", "shin": "LowerLeg",
-             "calf": "LowerLeg", "knee": "LowerLeg", "foot": "Foot", "ankle": "Foot",
-             "toes": "Toes", "toe": "Toes", "toebase": "Toes", "ball": "Toes"}),
+            {k: v for k, v in SEGMENT_NAMES.items() if k not in _RIG_AMBIGUOUS},
+            {k: v for k, v in SIDED_SEGMENT_NAMES.items() if k not in _RIG_AMBIGUOUS}),
 )
 
 _BY_NAME = {s.name: s for s in _SCHEME_LIST}
@@ -328,6 +360,34 @@ def _parse(name) -> tuple[tuple[str | None, str], ...]:
     if len(compact) > 1 and compact[0] in "lLrR" and (compact[1].isupper() or compact.islower()):
         out.append((_SIDE_WORDS[compact[0].lower()], low[1:]))
     return tuple(dict.fromkeys(r for r in out if r[1]))
+
+
+_SENSOR_WORD = re.compile(r"(?:^|[\s_.\-])(?:imu|sensor|tracker)\d*$", re.IGNORECASE)
+_CANONICAL = {b.lower(): b for b in BONES}
+
+
+def bone_of(name) -> str | None:
+    """The canonical bone a sensor id, column label or map entry names, or None.
+
+    Case and separators are ignored, the side may be any prefix or suffix :func:`_parse`
+    knows (``L_``, ``left``, ``_r``, ``.R``, ``Right``), a trailing ``imu``/``sensor`` word
+    is dropped (OpenSense's ``femur_r_imu``), and the words are those of
+    :data:`SEGMENT_NAMES` and :data:`SIDED_SEGMENT_NAMES`: ``pelvis`` -> ``hips``,
+    ``RightArm`` -> ``rightUpperArm``, ``right_forearm`` -> ``rightLowerArm``, ``T8`` ->
+    ``upperChest``, ``calcn_l`` -> ``leftFoot``. A word the table marks None (Xsens ``L3``)
+    and an id that names no segment (``00B42268``) give None."""
+    text = _SENSOR_WORD.sub("", str(name or "").strip())
+    readings = _parse(text)
+    if readings and readings[0][1] in _CANONICAL:
+        return _CANONICAL[readings[0][1]]
+    for side, key in readings:
+        if side is None:
+            if key in SEGMENT_NAMES:
+                return SEGMENT_NAMES[key]
+        elif key in SIDED_SEGMENT_NAMES:
+            t = SIDED_SEGMENT_NAMES[key]
+            return None if t is None else side + t
+    return None
 
 
 def _lookup(scheme: _Scheme, readings):

@@ -147,25 +147,32 @@ def _line_of(path, key: str) -> int | None:
 
 def resolve_bones(sensors, sensor_map: dict[str, str] | None = None,
                   map_file=None) -> dict[str, str]:
-    """Assign canonical bones to sensor ids: the map first, else the id itself when it is a
-    canonical bone name (case-insensitive). Unknown bone names in the map raise
-    :class:`MappingError` with the map file and line."""
-    from .humanoid import BONES
+    """Assign canonical bones to sensor ids: the map first, else the id itself when it names
+    a segment (:func:`imurig.humanoid.bone_of`: ``pelvis``, ``RightArm``, ``right_forearm``,
+    ``femur_r_imu``...). Map entries are read with the same table. Unknown bone names in the
+    map raise :class:`MappingError` with the map file and line; a bone named by two ids is
+    given to neither (the map's choice wins over a name)."""
+    from .humanoid import BONES, bone_of
 
-    lower = {b.lower(): b for b in BONES}
     out: dict[str, str] = {}
     for sid, bone in (sensor_map or {}).items():
-        canon = lower.get(bone.lower())
+        canon = bone_of(bone)
         if canon is None:
             raise MappingError(f"unknown bone {bone!r} for sensor {sid!r}", file=map_file,
                                line=_line_of(map_file, sid) if map_file else None,
                                expected="a humanoid bone name: " + ", ".join(BONES),
                                fix="use one of the listed names (Unity HumanBodyBones "
-                                   "spelling, e.g. rightUpperArm)")
+                                   "spelling, e.g. rightUpperArm) or a common spelling "
+                                   "(pelvis, RightForeArm, femur_r, T8)")
         out[sid] = canon
+    taken = set(out.values())
+    named: dict[str, list[str]] = {}
     for sid in sensors:
-        if sid not in out and sid.lower() in lower:
-            out[sid] = lower[sid.lower()]
+        if sid not in out and (b := bone_of(sid)) is not None and b not in taken:
+            named.setdefault(b, []).append(sid)
+    for b, sids in named.items():
+        if len(sids) == 1:  # "Pelvis" and "hips" both present: neither is guessed
+            out[sids[0]] = b
     return out
 
 

@@ -62,9 +62,6 @@ FULL_SENSORS = ("hips", "upperChest", "head",
                 "rightShoulder", "rightUpperArm", "rightLowerArm", "rightHand",
                 "leftUpperLeg", "leftLowerLeg", "leftFoot",
                 "rightUpperLeg", "rightLowerLeg", "rightFoot")
-_SEGMENT_ALIASES = {"pelvis": "hips", "t8": "upperChest", "sternum": "upperChest"}
-_SIDED_ALIASES = {"forearm": "LowerArm", "arm": "UpperArm", "thigh": "UpperLeg",
-                  "shank": "LowerLeg", "shin": "LowerLeg"}
 # where a clip lacks a bone, the sensor goes on the nearest one that carries it
 _FALLBACK = {"upperChest": ("chest", "spine"), "chest": ("upperChest", "spine")}
 _X, _Y, _Z = np.eye(3)
@@ -193,18 +190,9 @@ def load_clip(path, *, animation=-1, rig=None):
 # sensors on a clip
 # --------------------------------------------------------------------------------------------
 def _canonical(name: str) -> str | None:
-    from .humanoid import BONES
+    from .humanoid import bone_of
 
-    key = name.strip().replace("_", "").replace("-", "").replace(" ", "").lower()
-    lower = {b.lower(): b for b in BONES}
-    if key in lower:
-        return lower[key]
-    if key in _SEGMENT_ALIASES:
-        return _SEGMENT_ALIASES[key]
-    for side in ("left", "right"):
-        if key.startswith(side) and key[len(side):] in _SIDED_ALIASES:
-            return side + _SIDED_ALIASES[key[len(side):]]
-    return None
+    return bone_of(name)
 
 
 def sensor_bones(spec="full", skeleton=None) -> tuple[list[str], list[str]]:

@@ -78,12 +78,9 @@ def _load_clip(path: Path, animation: str):
     return load_clip(path, animation=which)
 
 
-def run(args) -> int:
-    from .. import progress, synth
-
-    clip_path = Path(args.clip)
-    out = Path(args.output)
-    check_output(out, [clip_path], (".csv",), folder=args.format == "xsens")
+def check_options(args) -> None:
+    """The checks of the synthesis options alone, before any file is read (``imurig batch
+    --synth`` runs them once for all its clips)."""
     for name, v in (("--dropout-rate", args.dropout_rate),):
         if not 0 <= v < 1:
             raise ImuRigError(f"{name} must be in [0, 1), got {v}", fix=f"give {name} 0.01")
@@ -93,6 +90,15 @@ def run(args) -> int:
             raise ImuRigError(f"{name} must not be negative, got {v}", fix=f"give {name} 0")
     if args.rate is not None and not args.rate > 0:
         raise ImuRigError(f"--rate must be positive, got {args.rate}", fix="give --rate 60")
+
+
+def make(args, check=None):
+    """Load ``args.clip``, slice it and strap the virtual sensors on as ``args`` say; returns
+    (the clip as an Animation, :class:`imurig.synth.Synthesis`). ``check()`` runs once the
+    clip is read, before the synthesis (the command's --truth-out check)."""
+    from .. import progress, synth
+
+    clip_path = Path(args.clip)
     step = progress.steps("synth", 2)
     step(f"reading {clip_path.name}")
     anim = _load_clip(clip_path, args.animation)
@@ -101,8 +107,8 @@ def run(args) -> int:
                           fix="check the clip's bone names with `imurig info CLIP`")
     if args.start or args.duration or args.rate:
         anim = synth.clip_slice(anim, args.start, args.duration, args.rate)
-    if args.truth_out:
-        check_output(args.truth_out, [clip_path, out], (".bvh",), option="--truth-out")
+    if check is not None:
+        check()
     if anim.n_frames < 2:
         raise ImuRigError("the clip (slice) has fewer than two frames", file=clip_path,
                           fix="choose a longer --duration or an earlier --start")
@@ -115,6 +121,22 @@ def run(args) -> int:
         dropout_rate=args.dropout_rate, dropout_burst=args.dropout_burst,
         tpose_seconds=args.tpose_seconds, blend_seconds=args.blend_seconds)
     step.close()
+    return anim, res
+
+
+def run(args) -> int:
+    from .. import synth
+
+    clip_path = Path(args.clip)
+    out = Path(args.output)
+    check_output(out, [clip_path], (".csv",), folder=args.format == "xsens")
+    check_options(args)
+
+    def truth_out_check():
+        if args.truth_out:
+            check_output(args.truth_out, [clip_path, out], (".bvh",), option="--truth-out")
+
+    anim, res = make(args, truth_out_check)
     rec = res.recording
     rec.meta["clip"] = str(clip_path)
     tp = anim.skeleton.source.get("tpose", {})

@@ -12,6 +12,7 @@ from imurig.animation import Animation
 from imurig.errors import FormatError, RigError
 from imurig.euler import TAIT_BRYAN
 from imurig.io.bvh import read_bvh, read_bvh_skeleton, write_bvh
+from imurig.reports import ClipReport, RigSource
 from imurig.skeleton import Skeleton
 
 from .conftest import SHARED, missing_assets
@@ -55,7 +56,7 @@ def test_real_files_counts(bvh_file):
     assert anim.local.shape == (frames, len(names), 4)
     assert np.allclose(Q.norm(anim.local), 1.0)
     assert sk.frame == "bvh" and sk.name == bvh_file.stem
-    assert sk.source == {"kind": "bvh", "path": str(bvh_file)}
+    assert sk.source == RigSource(kind="bvh", path=str(bvh_file))
     assert np.allclose(sk.rest_local, Q.identity(len(names)))
     dt = float(re.search(r"Frame Time:\s*([0-9.eE+-]+)", bvh_file.read_text()).group(1))
     assert np.allclose(np.diff(anim.times), dt)
@@ -70,8 +71,8 @@ def test_real_files_counts(bvh_file):
 def test_bandai_non_root_translation_is_reported():
     anim = read_bvh(need(MOTIONS / "bandai2_walk_normal_001.bvh"))
     # every joint has 6 channels; only Hips moves away from its OFFSET (it carries the walk)
-    assert set(anim.report["non_root_translation"]) == {"Hips"}
-    assert anim.report["non_root_translation"]["Hips"] > 100.0
+    assert set(anim.report.non_root_translation) == {"Hips"}
+    assert anim.report.non_root_translation["Hips"] > 100.0
     assert np.allclose(anim.root_translation, 0.0)  # joint_Root stays at the origin
 
 
@@ -333,7 +334,7 @@ def test_small_file_reads(tmp_path):
     want = Rotation.from_euler("ZXY", [10, 20, 30], degrees=True).as_quat(scalar_first=True)
     assert np.all(Q.angle_between(anim.local[:, 0], want) < 1e-12)
     assert np.allclose(anim.skeleton.end_sites[1], [0, 1, 0])
-    assert anim.report == {}
+    assert anim.report == ClipReport()
 
 
 def test_short_motion_line_names_the_line(tmp_path):
@@ -402,7 +403,7 @@ def test_fewer_lines_than_frames(tmp_path):
 def test_more_lines_than_frames_trusts_the_data(tmp_path):
     anim = read_bvh(write(tmp_path, GOOD.replace("Frames: 3", "Frames: 2")))
     assert anim.n_frames == 3
-    assert anim.report["frame_count"] == {"declared": 2, "found": 3}
+    assert anim.report.frame_count == {"declared": 2, "found": 3}
 
 
 def test_crlf_and_trailing_blank_lines(tmp_path):

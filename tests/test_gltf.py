@@ -99,16 +99,16 @@ def test_character_rest_pose_comes_from_inverse_bind_matrices(path):
     rig = read_gltf_rig(path)
     g = _load(path)
     assert g.skins, f"{path.name} has no skin"
-    assert rig.frame == "gltf" and rig.source["kind"] == "gltf"
-    skin = g.skins[rig.source["skin"]]
-    nodes = rig.source["nodes"]
+    assert rig.frame == "gltf" and rig.source.kind == "gltf"
+    skin = g.skins[rig.source.skin]
+    nodes = rig.source.nodes
     assert set(skin.joints) <= set(nodes)
     assert len(set(nodes)) == len(nodes) == rig.n_joints
     ibm = _read(g, skin.inverseBindMatrices).astype(float).reshape(-1, 4, 4).transpose(0, 2, 1)
     world = _node_world(g)
-    space = rig.source["bind_space_node"]  # None: scene space; else the skinned mesh node
+    space = rig.source.bind_space_node  # None: scene space; else the skinned mesh node
     if space is not None:
-        assert g.nodes[space].skin == rig.source["skin"]
+        assert g.nodes[space].skin == rig.source.skin
     A = np.eye(4) if space is None else world[space]
     bind = A @ np.linalg.inv(ibm)
     # scipy's from_matrix takes a nearly orthogonal matrix as it is; polar-decompose first so
@@ -151,16 +151,16 @@ def test_bind_pose_differs_from_node_pose(name):
     _needs(CHARS / name)
     bind = read_gltf_rig(CHARS / name)
     node = read_gltf_rig(CHARS / name, rest="node")
-    assert bind.source["bind_vs_node_deg"] > 5.0
-    assert node.source["rest"] == "node"
-    assert node.source["bind_vs_node_deg"] == bind.source["bind_vs_node_deg"]
+    assert bind.source.bind_vs_node_deg > 5.0
+    assert node.source.rest == "node"
+    assert node.source.bind_vs_node_deg == bind.source.bind_vs_node_deg
     g = _load(CHARS / name)
     world = _node_world(g)
     got = Rotation.from_quat(node.rest_world()[:, [1, 2, 3, 0]])
-    want = Rotation.from_matrix(world[node.source["nodes"]][:, :3, :3])
+    want = Rotation.from_matrix(world[list(node.source.nodes)][:, :3, :3])
     assert np.rad2deg((want.inv() * got).magnitude()).max() < 1e-6
     diff = _angle_deg(bind.rest_world(), node.rest_world()).max()
-    assert diff == pytest.approx(bind.source["bind_vs_node_deg"], abs=1e-6)
+    assert diff == pytest.approx(bind.source.bind_vs_node_deg, abs=1e-6)
 
 
 # upper-arm elevation (degrees above the horizontal) of the bind and node poses, from the
@@ -212,10 +212,10 @@ def test_vrm_humanoid_comes_from_the_extension():
     rig = read_gltf_rig(path)
     g = pygltflib.GLTF2().load_binary(str(path))
     bones = g.extensions["VRM"]["humanoid"]["humanBones"]
-    assert rig.source["vrm"] == "0.x"
+    assert rig.source.vrm == "0.x"
     for b in bones:
         j = rig.humanoid[b["bone"]]
-        assert rig.source["nodes"][j] == b["node"]
+        assert rig.source.nodes[j] == b["node"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -266,8 +266,8 @@ def test_write_round_trip_keeps_the_original_and_adds_one_animation(tmp_path):
     np.testing.assert_array_equal(_read(b, new.samplers[0].input)[:, 0], t32)
     targets = [(c.target.node, c.target.path) for c in new.channels]
     assert len(targets) == len(set(targets)) == rig.n_joints + 1
-    assert [n for n, p in targets if p == "rotation"] == rig.source["nodes"]
-    assert [n for n, p in targets if p == "translation"] == [rig.source["nodes"][0]]
+    assert [n for n, p in targets if p == "rotation"] == list(rig.source.nodes)
+    assert [n for n, p in targets if p == "translation"] == [rig.source.nodes[0]]
     for c in new.channels:
         s = new.samplers[c.sampler]
         assert s.interpolation == "LINEAR"
@@ -312,7 +312,7 @@ def test_written_file_plays_the_rest_pose_as_the_bind_pose(tmp_path):
     for c in g.animations[-1].channels:
         g.nodes[c.target.node].rotation = _read(g, g.animations[-1].samplers[c.sampler]
                                                 .output)[0].astype(float).tolist()
-    posed = _node_world(g)[rig.source["nodes"]]
+    posed = _node_world(g)[list(rig.source.nodes)]
     assert world.shape[0] == len(g.nodes)
     got = Rotation.from_matrix(posed[:, :3, :3])
     want = Rotation.from_quat(rig.rest_world()[:, [1, 2, 3, 0]])
@@ -380,16 +380,28 @@ def test_new_file_for_a_builtin_rig(tmp_path):
     assert _angle_deg(back.skeleton.rest_world(), rig.rest_world()).max() < 1e-4
 
 
-def test_gltf_json_output_embeds_the_data(tmp_path):
+def test_gltf_json_output_writes_its_binary_beside_it(tmp_path):
     rig = _chain()
     anim = _random_animation(rig, seed=4)
     out = write_glb(anim, tmp_path / "chain.gltf")
     doc = json.loads(out.read_text())
-    assert doc["buffers"][0]["uri"].startswith("data:application/octet-stream;base64,")
-    data = base64.b64decode(doc["buffers"][0]["uri"].split(",", 1)[1])
+    assert doc["buffers"][0]["uri"] == "chain.bin"
+    data = (tmp_path / "chain.bin").read_bytes()
     assert len(data) == doc["buffers"][0]["byteLength"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["chain.bin", "chain.gltf"]
     back = read_gltf_animation(out)
     assert _angle_deg(back.local, anim.local).max() < 1e-4
+    # pygltflib, an independent reader, finds the same key frames in the .bin
+    g = pygltflib.GLTF2().load(str(out))
+    a = g.animations[-1]
+    s = a.samplers[a.channels[0].sampler]
+    acc = g.accessors[s.output]
+    bv = g.bufferViews[acc.bufferView]
+    q = np.frombuffer(data, "<f4", acc.count * 4, (bv.byteOffset or 0)
+                      + (acc.byteOffset or 0)).reshape(-1, 4)
+    node = g.nodes[a.channels[0].target.node].name
+    want = Rotation.from_quat(anim.local[:, rig.names.index(node)], scalar_first=True)
+    assert np.rad2deg((want.inv() * Rotation.from_quat(q)).magnitude()).max() < 1e-4
 
 
 @pytest.mark.parametrize("kind", ["builtin", "gltf"])
@@ -422,12 +434,12 @@ def test_animation_selected_by_name_and_missing_channels_keep_rest():
     names = [a.name for a in g.animations]
     rig = read_gltf_rig(ROBOT)
     anim = read_gltf_animation(ROBOT, rig=rig, animation=names[1])
-    assert anim.report["animation"] == names[1]
+    assert anim.report.animation == names[1]
     a = g.animations[1]
     moved = {c.target.node for c in a.channels if c.target.path == "rotation"}
     times = np.unique(np.concatenate([_read(g, s.input)[:, 0] for s in a.samplers]))
     np.testing.assert_allclose(anim.times, times.astype(float))
-    for j, n in enumerate(rig.source["nodes"]):
+    for j, n in enumerate(rig.source.nodes):
         if n not in moved:
             np.testing.assert_allclose(anim.local[:, j], np.broadcast_to(rig.rest_local[j],
                                                                          anim.local[:, j].shape))
@@ -466,12 +478,12 @@ def _make_gltf(path: Path, *, skin_joints=(1, 2, 3, 4), skin: bool = True,
 
 def test_nodes_between_joints_become_joints(tmp_path):
     rig = read_gltf_rig(_make_gltf(tmp_path / "gap.gltf", skin_joints=(1, 3, 4)))
-    assert rig.source["nodes"] == [1, 2, 3, 4]
-    assert rig.source["extra_joints"] == [2]
+    assert list(rig.source.nodes) == [1, 2, 3, 4]
+    assert list(rig.source.extra_joints) == [2]
     assert rig.names == ["j1", "j2", "j3", "j4"]
     assert list(rig.parents) == [-1, 0, 1, 2]
-    assert rig.source["bind_vs_node_deg"] < 1e-4
-    assert rig.source["bind_vs_node_position"] < 1e-6
+    assert rig.source.bind_vs_node_deg < 1e-4
+    assert rig.source.bind_vs_node_position < 1e-6
 
 
 def test_json_gltf_rig_written_as_glb(tmp_path):

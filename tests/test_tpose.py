@@ -66,7 +66,7 @@ def _reposed(sk: Skeleton, turns: dict[str, Rotation]) -> Skeleton:
             w = turns[bone] * w
         world[j] = w
         new.append(_q(parent.inv() * w))
-    return replace(sk, rest_local=np.array(new), tpose_correction=None, source=dict(sk.source))
+    return replace(sk, rest_local=np.array(new), tpose_correction=None, source=sk.source)
 
 
 def _a_pose(sk: Skeleton, arm_deg: float, elbow_deg: float = 20.0, leg_deg: float = 8.0):
@@ -170,7 +170,7 @@ def test_a_pose_of_a_real_rig_normalises_back(name, arm_deg, full_body):
     t_rig = normalise(replace(rig, rest_local=rig.tpose_local(), tpose_correction=None))
     assert _deg(t_rig.tpose_correction, Q.identity(rig.n_joints)).max() < 1e-6
     a_rig = normalise(_a_pose(replace(t_rig, tpose_correction=None), arm_deg))
-    assert a_rig.source["tpose"]["reference_kind"] != "T-pose"
+    assert a_rig.source.tpose.reference_kind != "T-pose"
     np.testing.assert_array_less(_deg(t_rig.tpose_world(), a_rig.tpose_world()), 1e-6)
     A, T = retarget(rec, a_rig, heading=-40.0), retarget(rec, t_rig, heading=-40.0)
     h = list(t_rig.humanoid.values())
@@ -183,7 +183,7 @@ def test_arm_moves_as_the_truth_on_an_a_pose_character(full_body):
     direction (the character's right), all computed with scipy."""
     truth, rec = full_body
     rig = load_rig(shared("assets", "characters", "khronos_CesiumMan.glb"))
-    assert rig.source["tpose"]["reference_kind"] == "A-pose"
+    assert rig.source.tpose.reference_kind == "A-pose"
     anim = retarget(rec, rig, heading=-40.0)
     pos = anim.positions()
     h = rig.humanoid
@@ -225,9 +225,9 @@ CHARACTERS = {  # file: (kind of the rest pose loaded, arm elevation in degrees,
 def test_every_character_loads_normalised(name):
     kind, elevation, facing_z = CHARACTERS[name]
     rig = load_rig(shared("assets", "characters", name))
-    tp = rig.source["tpose"]
-    assert tp["reference_kind"] == kind
-    assert tp["reference_arm_elevation_deg"] == pytest.approx(elevation, abs=3.0)
+    tp = rig.source.tpose
+    assert tp.reference_kind == kind
+    assert tp.reference_arm_elevation_deg == pytest.approx(elevation, abs=3.0)
     f = rig.facing()
     assert f[2] * facing_z > 0.99 and abs(f[1]) < 1e-9, f
     _assert_canonical(rig)
@@ -254,8 +254,8 @@ def test_ready_player_me_bind_a_pose_normalises_to_its_node_t_pose():
                                        ("threejs_pirouette_daz.bvh", "T-pose")])
 def test_bvh_skeletons_normalise(name, kind):
     rig = load_rig(shared("assets", "motions", name))
-    assert rig.source["tpose"]["reference"] == "zero pose"
-    assert rig.source["tpose"]["reference_kind"] == kind
+    assert rig.source.tpose.reference == "zero pose"
+    assert rig.source.tpose.reference_kind == kind
     assert rig.facing()[2] > 0.99
     _assert_canonical(rig)
 
@@ -267,7 +267,7 @@ def test_bandai_uses_frame_0_and_exports_keep_its_offsets(tmp_path, full_body):
     path = shared("assets", "motions", "bandai2_raise-up-both-hands_normal_001.bvh")
     rig = load_rig(path)
     assert rig.rest_pose_kind() == "not upright"
-    assert rig.source["tpose"]["reference"] == "frame 0"
+    assert rig.source.tpose.reference == "frame 0"
     assert np.allclose(rig.rest_local, Q.identity(rig.n_joints))
     _assert_canonical(rig)
     assert abs(rig.facing()[1]) < 1e-9
@@ -305,7 +305,7 @@ def test_vrma_motion_reads_onto_its_own_skeleton():
         sampler = g.animations[0].samplers[ch.sampler]
         acc_t, acc_q = g.accessors[sampler.input], g.accessors[sampler.output]
         keys, vals = _floats(g, acc_t, 1)[:, 0], _floats(g, acc_q, 4)
-        j = rig.source["nodes"].index(ch.target.node)
+        j = rig.source.nodes.index(ch.target.node)
         idx = np.searchsorted(anim.times, keys)
         assert np.allclose(anim.times[idx], keys)
         assert _deg(anim.local[idx, j], Rotation.from_quat(vals).as_quat(scalar_first=True)
@@ -381,7 +381,7 @@ def test_unrecognisable_rig_lists_its_joints_and_the_map_that_fixes_it(tmp_path)
     m.write_text(lines)
     fixed = load_rig(path, humanoid_map=m)
     assert fixed.humanoid == {n: i for i, n in enumerate(rig.names)}
-    assert fixed.source["tpose"]["reference_kind"] == "T-pose"
+    assert fixed.source.tpose.reference_kind == "T-pose"
 
 
 def test_missing_required_bone_is_named(tmp_path):

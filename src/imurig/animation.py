@@ -12,6 +12,7 @@ from . import frames as fr
 from . import quat as Q
 from .errors import ImuRigError
 from .formats import REGISTRY
+from .reports import ClipReport, RetargetReport
 from .skeleton import Skeleton
 
 MAX_RESAMPLED_FRAMES = 50_000_000  # a day at 500 Hz: beyond it the time stamps are wrong
@@ -44,7 +45,7 @@ class Animation:
     times: np.ndarray
     local: np.ndarray
     root_translation: np.ndarray | None = None
-    report: dict = field(default_factory=dict)
+    report: RetargetReport | ClipReport | dict = field(default_factory=ClipReport)
 
     def __post_init__(self):
         self.times = np.asarray(self.times, dtype=np.float64)

@@ -17,6 +17,7 @@ from . import frames as fr
 from .errors import FormatError, ImuRigError, MappingError
 from .formats import REGISTRY, is_many
 from .raw import read_raw
+from .reports import ReadReport
 from .timeline import Timeline
 
 
@@ -39,8 +40,13 @@ class Recording(Timeline):
     bones: dict[str, str] = field(default_factory=dict)
     source: str | None = None
     meta: dict = field(default_factory=dict)
+    report: ReadReport | None = None
 
     def __post_init__(self):
+        if self.report is None:
+            self.report = ReadReport.from_dict(self.meta)
+        else:
+            self.meta = self.report.as_dict()
         self.times = np.asarray(self.times, dtype=np.float64)
         self.q_GS = np.asarray(self.q_GS, dtype=np.float64)
         self.sensors = list(self.sensors)

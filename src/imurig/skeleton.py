@@ -20,6 +20,7 @@ from . import frames as fr
 from . import quat as Q
 from . import vec as V
 from .errors import RigError
+from .reports import RigSource
 
 
 @dataclass
@@ -45,10 +46,12 @@ class Skeleton:
     root_parent_position: np.ndarray = field(default_factory=lambda: np.zeros(3))
     end_sites: dict[int, np.ndarray] = field(default_factory=dict)
     name: str = "rig"
-    source: dict = field(default_factory=dict)
+    source: RigSource = field(default_factory=RigSource)
     tpose_correction: np.ndarray | None = None
 
     def __post_init__(self):
+        if isinstance(self.source, dict):
+            self.source = RigSource.from_dict(self.source)
         self.names = list(self.names)
         self.parents = np.asarray(self.parents, dtype=np.int64)
         self.rest_local = Q.normalize(np.asarray(self.rest_local, dtype=np.float64))

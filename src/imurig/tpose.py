@@ -35,6 +35,7 @@ import numpy as np
 from . import frames as fr
 from . import quat as Q
 from . import vec as V
+from .reports import TposeReport
 from .skeleton import Skeleton
 
 #: A torso segment within this angle of up is taken as the character's natural posture.
@@ -133,19 +134,16 @@ def normalise(sk: Skeleton, reference_local: np.ndarray | None = None, *,
     """``sk`` with :attr:`Skeleton.tpose_correction` set from the pose ``reference_local``
     (J, 4) (default the rest pose, named ``reference`` in the report).
 
-    ``source["tpose"]`` reports what was found: the reference pose, its kind and arm
-    elevation (:meth:`Skeleton.pose_kind`), and per humanoid bone the swing applied to it
-    (degrees, the non-zero ones).
+    ``source.tpose`` (:class:`imurig.reports.TposeReport`) reports what was found: the
+    reference pose, its kind and arm elevation (:meth:`Skeleton.pose_kind`), and per humanoid
+    bone the swing applied to it (degrees, the non-zero ones).
     """
     world, applied = tpose_world(sk, reference_local)
     c = Q.positive_w(Q.mul(world, Q.conj(sk.rest_world())))
-    out = replace(sk, tpose_correction=c, source=dict(sk.source))
     ref_local = sk.rest_local if reference_local is None else np.asarray(reference_local, float)
     kind, elevation = sk.pose_kind(ref_local)
-    out.source["tpose"] = {
-        "reference": reference,
-        "reference_kind": kind,
-        "reference_arm_elevation_deg": None if elevation is None else round(elevation, 1),
-        "corrected_deg": {b: round(a, 2) for b, a in applied.items() if a > 0.05},
-    }
-    return out
+    found = TposeReport(
+        reference=reference, reference_kind=kind,
+        reference_arm_elevation_deg=None if elevation is None else round(elevation, 1),
+        corrected_deg={b: round(a, 2) for b, a in applied.items() if a > 0.05})
+    return replace(sk, tpose_correction=c, source=sk.source.with_tpose(found))

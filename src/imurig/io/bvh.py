@@ -29,6 +29,7 @@ from .. import quat as Q
 from ..animation import Animation
 from ..errors import FormatError, ImuRigError, RigError
 from ..formats import REGISTRY
+from ..reports import ClipReport, RigSource
 from ..skeleton import Skeleton
 from ..validate import MAX_SPAN, ImuRigWarning, regular_file
 from .atomic import atomic_open
@@ -224,7 +225,7 @@ def _skeleton(h: _Header, path: Path, frame: str) -> Skeleton:
     return Skeleton(names=h.names, parents=np.asarray(h.parents), rest_local=Q.identity(J),
                     offsets=np.asarray(h.offsets, float).reshape(J, 3), frame=frame,
                     humanoid=detect(h.names, h.parents), end_sites=dict(h.end_sites),
-                    name=path.stem, source={"kind": "bvh", "path": str(path)})
+                    name=path.stem, source=RigSource(kind="bvh", path=str(path)))
 
 
 def read_bvh_skeleton(path, *, frame: str = "bvh") -> Skeleton:
@@ -386,7 +387,7 @@ def _animation(skel: Skeleton, h: _Header, data: np.ndarray, dt: float, report) 
     for order, (js, cs) in by_order.items():
         local[:, js] = euler.from_euler(data[:, np.asarray(cs)], order, degrees=True)
     return Animation(skeleton=skel, times=np.arange(N) * dt, local=local,
-                     root_translation=root_translation, report=report)
+                     root_translation=root_translation, report=ClipReport(**report))
 
 
 def _dfs(parents: np.ndarray) -> list[int]:

@@ -1,0 +1,409 @@
+"""Root motion from the legs: the character walks where the feet push it, on its floor.
+
+Frames: ``W`` the rig's world (:attr:`Skeleton.frame`, its ``up``), ``J`` a joint; positions in
+world units (the rig's own scale). The mapper gives local rotations ``q_PJ`` only; this module
+gives the root's translation that goes with them.
+
+1. **Feet on the target rig.** Forward kinematics of the mapped legs on the rig's own
+   proportions (:meth:`Skeleton.positions` along the chains root -> feet only) gives, with the
+   root at its rest offset, each contact point ``p_k(t)`` (K, 3) relative to a fixed root.
+   The contact points are each foot's **heel** (the point of the floor under the ankle in the
+   reference pose) and, where the rig has toes, its **ball** (the floor under the toes joint),
+   carried by the foot bone.
+2. **Floor.** The rig's rest floor: the lowest foot point (foot and toe joints and their end
+   sites) of the reference T-pose the mapper refers to (:meth:`Skeleton.tpose_world`; the rest
+   pose for a T-pose rig), so the character stands on it at the T-pose.
+3. **Stance, per point, low and slow.** A point is *low* when it is within ``enter_height`` of
+   the lowest point (relative heights do not need the root) and *slow* when its implied world
+   speed (its motion relative to the root plus the root's current velocity) is below
+   ``enter_speed``; it enters contact when low and slow and leaves (hysteresis) when higher
+   than ``exit_height`` above the lowest point or when it slides against the other contacts
+   faster than ``exit_speed``. Several points may be down at once (a flat foot, double
+   support); each point's weight ramps over ``blend_s``, so a transition changes the root's
+   velocity smoothly and its position never jumps.
+4. **Foot locking.** The horizontal root motion cancels the weighted mean horizontal motion of
+   the contact points, ``Δroot = -Σ w_k Δp_k / Σ w_k``: a single planted point does not move
+   in the world at all; two (double support) share the small disagreement their proportions
+   make. Vertically the lowest point is put on the floor, so the character never sinks below
+   it and a squat or a kneel lowers the hips.
+5. **Flight.** Orientations alone cannot observe flight: a leg tucked in the air and a leg
+   bent on the floor have the same rotations, and nothing in them says how high or how far the
+   body flies. When no point qualifies for contact (the feet move apart or slide in the world,
+   as in a jumping jack's flight), the root keeps the horizontal velocity of the last stance
+   (for at most ``max_flight_s``, then it stops) and its height, never below the floor; on
+   landing it blends back onto the floor over ``blend_s``. A jump whose feet move like a
+   stance is taken for one: its feet stay on the floor.
+
+**Online (causal) API**, for the live path: :class:`RootMotion` ``(skeleton, *,
+params=RootParams())``; :meth:`RootMotion.step` ``(local, times) -> RootStep`` takes one frame
+``local`` (J, 4) with ``times`` a float, or a chunk (n, J, 4) with ``times`` (n,), and returns
+the root translation (n, 3) for :attr:`Animation.root_translation` (the root joint's position
+in its parent's coordinates), the displacement in W and the contact weights (n, K). It uses no
+future frame: its added latency is :data:`LATENCY_FRAMES` = 0 frames. The offline path
+(:func:`root_motion`) runs the same class over the whole take, so the two agree exactly.
+Without sensors on both thighs and shanks, :func:`legs_driven` says why and the root stays
+fixed (:func:`fixed_reason`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import frames as fr
+from . import quat as Q
+from .skeleton import Skeleton
+
+#: Frames of look-ahead the online version needs (it needs none).
+LATENCY_FRAMES = 0
+#: The bones whose sensors root motion needs (feet optional).
+LEG_BONES = ("leftUpperLeg", "leftLowerLeg", "rightUpperLeg", "rightLowerLeg")
+ROOT_MODES = ("legs", "fixed")
+_SIDES = ("left", "right")
+
+
+@dataclass(frozen=True)
+class RootParams:
+    """Thresholds of the stance detector, as fractions of the rig's leg length ``L`` (hip to
+    floor) and seconds, so that they hold for a rig in metres or centimetres alike."""
+
+    enter_height: float = 0.02   # × L above the lowest point: low enough to plant
+    exit_height: float = 0.05    # × L: lifted, leaves contact
+    enter_speed: float = 0.6     # × L per s: slow enough in the world to plant
+    exit_speed: float = 0.9      # × L per s: sliding against the other contacts, leaves
+    blend_s: float = 0.08        # a contact's weight ramps in or out over this
+    max_flight_s: float = 0.5    # the last stance's velocity is held at most this long
+    velocity_s: float = 0.05     # time constant of the root velocity the speeds refer to
+    max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
+
+
+@dataclass(frozen=True)
+class FootGeometry:
+    """Where a rig's feet touch its floor (module docstring, steps 1-2).
+
+    ``joints`` (K,) the foot joint carrying each point, ``offsets`` (K, 3) the point in that
+    joint's frame, ``labels`` (K,) ``"left heel"``..., ``side`` (K,) 0 left / 1 right,
+    ``floor`` the floor's height along ``up`` (3,), ``leg_length`` hip to floor (world units),
+    ``chain`` the joints (parents first) whose world pose the points need, ``root`` the root
+    joint."""
+
+    joints: np.ndarray
+    offsets: np.ndarray
+    labels: tuple[str, ...]
+    side: np.ndarray
+    floor: float
+    up: np.ndarray
+    leg_length: float
+    chain: np.ndarray
+    root: int
+
+
+def _subtree(sk: Skeleton, j: int) -> list[int]:
+    out, stack = [], [j]
+    while stack:
+        k = stack.pop()
+        out.append(k)
+        stack.extend(sk.children(k))
+    return out
+
+
+def _ancestors(sk: Skeleton, j: int) -> list[int]:
+    out = []
+    while j >= 0:
+        out.append(j)
+        j = int(sk.parents[j])
+    return out[::-1]
+
+
+def foot_geometry(sk: Skeleton) -> FootGeometry | str:
+    """The contact points and floor of ``sk`` in its reference T-pose, or why there are none
+    (a sentence: a rig whose feet do not hang from its legs, or that has no legs)."""
+    h = sk.humanoid
+    need = [f"{s}{b}" for s in _SIDES for b in ("UpperLeg", "LowerLeg", "Foot")]
+    lack = [b for b in need if b not in h]
+    if lack:
+        return "the rig has no " + ", ".join(lack)
+    for s in _SIDES:
+        if h[s + "LowerLeg"] not in _ancestors(sk, h[s + "Foot"]):
+            return f"the rig's {s} foot does not hang from its {s} lower leg (an IK rig)"
+    up = fr.get(sk.frame).up
+    world = sk.tpose_world()
+    pos = sk.positions(sk.tpose_local())
+    low = []
+    for s in _SIDES:
+        for j in _subtree(sk, h[s + "Foot"]):
+            low.append(pos[j] @ up)
+            if j in sk.end_sites:
+                low.append((pos[j] + Q.rotate(world[j], sk.end_sites[j])) @ up)
+    floor = float(min(low))
+    joints, offsets, labels, side = [], [], [], []
+    for k, s in enumerate(_SIDES):
+        f = h[s + "Foot"]
+        places = [("heel", pos[f])]
+        if s + "Toes" in h and h[s + "Toes"] in _subtree(sk, f):
+            places.append(("ball", pos[h[s + "Toes"]]))
+        for name, p in places:
+            on_floor = p - (p @ up - floor) * up
+            joints.append(f)
+            offsets.append(Q.rotate(Q.conj(world[f]), on_floor - pos[f]))
+            labels.append(f"{s} {name}")
+            side.append(k)
+    hip = np.mean([pos[h[s + "UpperLeg"]] @ up for s in _SIDES])
+    leg = float(hip - floor)
+    if not leg > 0:
+        return "the rig's hips are not above its feet in its T-pose"
+    chain = sorted(set().union(*(_ancestors(sk, h[s + "Foot"]) for s in _SIDES)))
+    roots = np.nonzero(sk.parents < 0)[0]
+    root = int(_ancestors(sk, h["leftFoot"])[0])
+    if root != int(roots[0]):
+        return "the rig's legs hang from a second root joint, which the writers do not move"
+    return FootGeometry(joints=np.array(joints), offsets=np.array(offsets), labels=tuple(labels),
+                        side=np.array(side), floor=floor, up=up, leg_length=leg,
+                        chain=np.array(chain), root=root)
+
+
+def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.ndarray:
+    """``p_k`` (..., K, 3) in W of the contact points for local rotations ``local``
+    (..., J, 4), the root at its rest offset; forward kinematics along ``geo.chain`` only."""
+    local = np.asarray(local, float)
+    world = {}
+    pos = {}
+    for j in geo.chain:
+        p = int(sk.parents[j])
+        if p < 0:
+            world[j] = Q.mul(sk.root_parent, local[..., j, :])
+            pos[j] = np.broadcast_to(sk.root_parent_position + Q.rotate(sk.root_parent,
+                                                                        sk.offsets[j]),
+                                     local.shape[:-2] + (3,))
+        else:
+            world[j] = Q.mul(world[p], local[..., j, :])
+            pos[j] = pos[p] + Q.rotate(world[p], sk.offsets[j])
+    return np.stack([pos[j] + Q.rotate(world[j], o)
+                     for j, o in zip(geo.joints.tolist(), geo.offsets, strict=True)], axis=-2)
+
+
+def legs_driven(driven_bones) -> str | None:
+    """None when the sensors drive both thighs and shanks, else why root motion cannot be
+    found from them."""
+    lack = [b for b in LEG_BONES if b not in set(driven_bones)]
+    if lack:
+        return ("no sensor on " + ", ".join(lack) + ": root motion needs sensors on both "
+                "thighs and shanks (feet optional)")
+    return None
+
+
+@dataclass(frozen=True)
+class RootStep:
+    """What :meth:`RootMotion.step` returns for n frames: ``root_translation`` (n, 3) the root
+    joint's position in its parent's coordinates, ``displacement`` (n, 3) the character's
+    translation in W from where it stood at the first frame, ``weights`` (n, K) each contact
+    point's weight in [0, 1], ``flight`` (n,) True where no point was in contact."""
+
+    root_translation: np.ndarray
+    displacement: np.ndarray
+    weights: np.ndarray
+    flight: np.ndarray
+
+
+@dataclass
+class _State:
+    t: float
+    p: np.ndarray            # (K, 3) contact points relative to the fixed root
+    disp: np.ndarray         # (3,) displacement in W
+    down: np.ndarray         # (K,) bool in contact
+    w: np.ndarray            # (K,) weights
+    v: np.ndarray            # (3,) horizontal root velocity (W units / s)
+    flight_s: float = 0.0
+    landing: float = 0.0     # height above the floor still to blend away after a flight
+    landing_left: float = 0.0
+
+
+class RootMotion:
+    """Causal root motion (module docstring, "Online API"): feed frames in time order with
+    :meth:`step`; ``geometry`` is :func:`foot_geometry`'s (a :class:`FootGeometry`), or raises
+    ``ValueError`` with the reason when the rig has none."""
+
+    latency_frames = LATENCY_FRAMES
+
+    def __init__(self, skeleton: Skeleton, *, params: RootParams | None = None):
+        geo = foot_geometry(skeleton)
+        if isinstance(geo, str):
+            raise ValueError(geo)
+        self.skeleton = skeleton
+        self.geometry = geo
+        self.params = params or RootParams()
+        self._state: _State | None = None
+        self._q_root_parent_inv = Q.conj(skeleton.root_parent)
+        self._rest_offset = skeleton.offsets[geo.root]
+
+    def reset(self) -> None:
+        """Start again: the next frame stands where the character stood at rest."""
+        self._state = None
+
+    def step(self, local, times) -> RootStep:
+        """Root motion of one frame (``local`` (J, 4), ``times`` a float) or a chunk
+        (``local`` (n, J, 4), ``times`` (n,)), following the frames already stepped."""
+        local = np.asarray(local, float)
+        one = local.ndim == 2
+        if one:
+            local = local[None]
+        t = np.atleast_1d(np.asarray(times, float))
+        if t.shape != (local.shape[0],):
+            raise ValueError(f"times {t.shape} do not match {local.shape[0]} frame(s)")
+        P = contact_points(self.skeleton, self.geometry, local)
+        n, K = P.shape[0], P.shape[1]
+        disp = np.empty((n, 3))
+        w = np.empty((n, K))
+        flight = np.zeros(n, bool)
+        for i in range(n):
+            disp[i], w[i], flight[i] = self._advance(P[i], float(t[i]))
+        rt = self._rest_offset + Q.rotate(self._q_root_parent_inv, disp)
+        return RootStep(root_translation=rt, displacement=disp, weights=w, flight=flight)
+
+    def _advance(self, p: np.ndarray, t: float):
+        g, c = self.geometry, self.params
+        up, L = g.up, g.leg_length
+        h = p @ up
+        lowest = float(h.min())
+        e = h - lowest
+        on_floor = g.floor - lowest  # the displacement along up that puts the lowest on it
+        s = self._state
+        if s is None:
+            down = e < c.enter_height * L
+            self._state = _State(t=t, p=p.copy(), disp=on_floor * up, down=down,
+                                 w=down.astype(float), v=np.zeros(3))
+            return self._state.disp.copy(), self._state.w.copy(), False
+        dt = t - s.t
+        dp = p - s.p
+        dp_h = dp - np.outer(dp @ up, up)
+        if dt > 0:
+            # each point's implied world velocity with the root moving as it has lately
+            speed = np.linalg.norm(dp_h / dt + s.v, axis=-1)
+            down = s.down & ~((e > c.exit_height * L) | (speed > c.exit_speed * L))
+            # in flight the landing speed is only as good as the held velocity: be lenient
+            enter = c.enter_speed if s.down.any() else c.exit_speed
+            down |= (e < c.enter_height * L) & (speed < enter * L)
+            rate = dt / c.blend_s if c.blend_s > 0 else 1.0
+            # a point ramps in over blend_s; a lifted one stops counting at once (its motion
+            # is the swing's, which must not drag the body)
+            wt = np.where(down, np.clip(np.where(s.down, s.w, 0.0) + rate, 0.0, 1.0), 0.0)
+        else:  # a repeated or out-of-order time stamp: nothing moves
+            down, wt = s.down, s.w
+        total = wt.sum()
+        disp = s.disp.copy()
+        if total > 0 and dt > 0:
+            d_h = -(wt @ dp_h) / total
+            s.flight_s = 0.0
+            v = s.v + (d_h / dt - s.v) * min(1.0, dt / c.velocity_s)
+            top = c.max_speed * L
+            v = v if np.linalg.norm(v) <= top else v * (top / np.linalg.norm(v))
+        elif total > 0:
+            d_h, v = np.zeros(3), s.v
+        else:
+            s.flight_s += max(dt, 0.0)
+            v = s.v if s.flight_s <= c.max_flight_s else np.zeros(3)
+            d_h = v * max(dt, 0.0)
+        disp += d_h
+        height = float(disp @ up)
+        if down.any():
+            if s.flight_s == 0.0 and s.landing_left > 0:
+                s.landing_left = max(0.0, s.landing_left - max(dt, 0.0))
+                frac = s.landing_left / c.blend_s if c.blend_s > 0 else 0.0
+                new_h = max(on_floor, on_floor + frac * s.landing)
+            else:
+                new_h = on_floor
+        else:  # flight: keep the height, never below the floor
+            new_h = max(height, on_floor)
+            s.landing = new_h - on_floor
+            s.landing_left = c.blend_s
+        disp += (new_h - height) * up
+        s.t, s.p, s.disp, s.down, s.w, s.v = t, p.copy(), disp, down, wt, v
+        return disp.copy(), wt.copy(), not down.any()
+
+
+@dataclass(frozen=True)
+class RootReport:
+    """What root motion did (``Animation.report["root_motion"]``): ``mode`` ``"legs"`` or
+    ``"fixed"``, ``why`` the reason when fixed, ``points`` the contact points, per point
+    ``stances`` (how many times it was planted), ``stride_length`` (the median distance between
+    a heel's successive plants, world units) and ``distance`` travelled by the hips
+    horizontally, ``flight_frames`` frames without contact, ``floor`` the floor height."""
+
+    mode: str = "fixed"
+    why: str | None = None
+    points: tuple[str, ...] = ()
+    stances: dict = field(default_factory=dict)
+    stride_length: float | None = None
+    distance: float | None = None
+    flight_frames: int = 0
+    floor: float | None = None
+
+    def lines(self) -> list[str]:
+        if self.mode != "legs":
+            return [f"root fixed at its rest position: {self.why}"] if self.why else \
+                ["root fixed at its rest position (--root fixed)"]
+        out = [f"root motion from the legs: {self.distance:.3g} travelled, "
+               + ", ".join(f"{k} {v} stances" for k, v in self.stances.items())]
+        if self.stride_length is not None:
+            out.append(f"stride length {self.stride_length:.3g} (median distance between a "
+                       "heel's plants)")
+        if self.flight_frames:
+            out.append(f"{self.flight_frames} frames without contact: height and the last "
+                       "stance's velocity held (flight is not observable from orientations)")
+        return out
+
+    def as_dict(self) -> dict:
+        return {"mode": self.mode, "why": self.why, "points": list(self.points),
+                "stances": dict(self.stances), "stride_length": self.stride_length,
+                "distance": self.distance, "flight_frames": self.flight_frames,
+                "floor": self.floor}
+
+
+def stances(weights: np.ndarray) -> list[tuple[int, int]]:
+    """Runs ``(first, last + 1)`` of frames where a weight (n,) is positive."""
+    on = np.concatenate(([False], np.asarray(weights) > 0, [False]))
+    d = np.diff(on.astype(int))
+    return list(zip(np.nonzero(d == 1)[0].tolist(), np.nonzero(d == -1)[0].tolist(),
+                    strict=True))
+
+
+def root_motion(sk: Skeleton, local: np.ndarray, times: np.ndarray, *,
+                params: RootParams | None = None, chunk: int = 1 << 14
+                ) -> tuple[np.ndarray, RootReport, RootStep | None]:
+    """Root translation (N, 3) for the whole take ``local`` (N, J, 4) at ``times`` (N,), its
+    :class:`RootReport` and the per-frame :class:`RootStep` (:class:`RootMotion` run over the
+    frames in chunks). A rig without usable feet gives the rest offset and the reason."""
+    try:
+        rm = RootMotion(sk, params=params)
+    except ValueError as e:
+        roots = np.nonzero(sk.parents < 0)[0]
+        return (np.tile(sk.offsets[roots[0]], (len(times), 1)),
+                RootReport(mode="fixed", why=str(e)), None)
+    parts = [rm.step(local[a:a + chunk], times[a:a + chunk])
+             for a in range(0, len(times), chunk)]
+    res = RootStep(*(np.concatenate([getattr(p, f) for p in parts])
+                     for f in ("root_translation", "displacement", "weights", "flight")))
+    geo = rm.geometry
+    up = geo.up
+    counts, plants = {}, {}
+    for k, label in enumerate(geo.labels):
+        runs = stances(res.weights[:, k])
+        counts[label] = len(runs)
+        if label.endswith("heel") and runs:
+            first = [a for a, _ in runs]
+            plants[label] = contact_points(sk, geo, local[first])[:, k] \
+                + res.displacement[first]
+    strides = []
+    for pts in plants.values():
+        if len(pts) > 1:
+            d = np.diff(pts, axis=0)
+            d = d - np.outer(d @ up, up)
+            strides.extend(np.linalg.norm(d, axis=-1).tolist())
+    dh = np.diff(res.displacement, axis=0)
+    dh = dh - np.outer(dh @ up, up)
+    report = RootReport(mode="legs", points=geo.labels, stances=counts,
+                        stride_length=float(np.median(strides)) if strides else None,
+                        distance=float(np.linalg.norm(dh, axis=-1).sum()),
+                        flight_frames=int(res.flight.sum()), floor=geo.floor)
+    return res.root_translation, report, res

@@ -18,6 +18,9 @@ const BACKGROUND = 0xdfe2e6;
 const MODEL_COLORS = [0x2f64c9, 0xd2383c];
 const GHOST_TINT = new THREE.Color(0x3f7fe0); // the second character in the overlay layout
 const ERROR_RED_DEG = 20; // error markers: green at 0°, red at >= this many degrees (max error)
+const CONTACT_COLOR = 0xf08c00; // the marker under a planted foot
+const FOLLOW_SIGMA_S = 0.5;  // the camera follows the hips' path smoothed over this many seconds
+const FOLLOW_MIN = 0.25;     // ... when the hips travel more than this share of the height
 
 let resolveReady;
 api.whenReady = new Promise((r) => { resolveReady = r; });
@@ -80,7 +83,12 @@ let needsRender = true;
 let height = 1.7;      // the characters' size, for helpers and the camera
 let floorY = 0;
 let cameraPreset = { name: 'front', azimuth: null, elevation: null, phase: 0 };
-const show = { grid: true, skeleton: false, axes: false, sensors: true, ui: true };
+const show = { grid: true, skeleton: false, axes: false, sensors: true, ui: true, follow: true,
+  contact: true };
+// the camera following the first character: its hips' horizontal path over the clip, smoothed
+// (null when the character stays in place); `offset` is where the camera was moved to follow
+let follow = null;
+const followOffset = new THREE.Vector3();
 
 // ---------------------------------------------------------------------------------- loading
 function longestTrackTimes(clip) {
@@ -213,25 +221,19 @@ function boneSticks(model, unit) {
 }
 
 // ------------------------------------------------------------------------------------ time
-function frameOf(t) {
-  // nearest frame of the master timeline
-  let lo = 0, hi = times.length - 1;
+function nearest(list, t) {
+  // index of the value of the increasing `list` nearest to t
+  let lo = 0, hi = list.length - 1;
   while (hi - lo > 1) {
     const mid = (lo + hi) >> 1;
-    if (times[mid] <= t) lo = mid; else hi = mid;
+    if (list[mid] <= t) lo = mid; else hi = mid;
   }
-  return (t - times[lo] <= times[hi] - t) ? lo : hi;
+  return (t - list[lo] <= list[hi] - t) ? lo : hi;
 }
 
-function sampleOf(t) {
-  const st = cfg.sensorTimes;
-  let lo = 0, hi = st.length - 1;
-  while (hi - lo > 1) {
-    const mid = (lo + hi) >> 1;
-    if (st[mid] <= t) lo = mid; else hi = mid;
-  }
-  return (t - st[lo] <= st[hi] - t) ? lo : hi;
-}
+function frameOf(t) { return nearest(times, t); } // nearest frame of the master timeline
+
+function sampleOf(t) { return nearest(cfg.sensorTimes, t); }
 
 function applyTime(t) {
   current = t;
@@ -242,6 +244,7 @@ function applyTime(t) {
     }
   }
   scene.updateMatrixWorld(true);
+  followCamera();
   updateOverlay();
   needsRender = true;
 }
@@ -341,6 +344,117 @@ function updateOverlay() {
       mk.mesh.updateMatrixWorld(true);
     }
   }
+  updateContacts();
+}
+
+// ----------------------------------------------------------------- follow camera, contact
+function buildFollow() {
+  // the first character's hips (its root joint without a humanoid map) at every frame (at
+  // most 4000 of them), smoothed with a Gaussian of FOLLOW_SIGMA_S: the camera glides along
+  // the walked path instead of bobbing with each step
+  const m = models[0];
+  const hips = nodeOf(0, 'hips') || (m.cfg.joints.length ? m.joints.get(m.cfg.joints[0].name)
+    : null);
+  if (!hips || !m.action || times.length < 2) return null;
+  const step = Math.max(1, Math.ceil(times.length / 4000));
+  const ts = [], xs = [], zs = [];
+  const p = new THREE.Vector3();
+  for (let f = 0; f < times.length; f += step) {
+    m.action.time = Math.min(times[f], m.duration);
+    m.mixer.update(0);
+    m.group.updateMatrixWorld(true);
+    hips.getWorldPosition(p);
+    ts.push(times[f]); xs.push(p.x); zs.push(p.z);
+  }
+  const bounds = new THREE.Box3();
+  for (let i = 0; i < ts.length; i++) bounds.expandByPoint(new THREE.Vector3(xs[i], 0, zs[i]));
+  const size = bounds.getSize(new THREE.Vector3());
+  if (Math.max(size.x, size.z) < FOLLOW_MIN * height) return null;
+  // past either end the path is mirrored through its end point (odd reflection), so that a
+  // walk at constant speed stays a straight line to its last frame instead of lagging
+  const n = ts.length;
+  const at = (a, k) => (k < 0 ? 2 * a[0] - a[-k] : k >= n ? 2 * a[n - 1] - a[2 * n - 2 - k]
+    : a[k]);
+  const reach = Math.max(1, Math.ceil(3 * FOLLOW_SIGMA_S / ((ts[n - 1] - ts[0]) / (n - 1))));
+  const sx = [], sz = [];
+  for (let i = 0; i < n; i++) {
+    let w = 0, x = 0, z = 0;
+    for (let k = i - reach; k <= i + reach; k++) {
+      if (k <= -n || k >= 2 * n - 1) continue;
+      const g = Math.exp(-0.5 * ((at(ts, k) - ts[i]) / FOLLOW_SIGMA_S) ** 2);
+      w += g; x += g * at(xs, k); z += g * at(zs, k);
+    }
+    sx.push(x / w); sz.push(z / w);
+  }
+  return { live: false, times: ts, x: sx, z: sz, bounds, joint: hips };
+}
+
+function followAt(t, out = new THREE.Vector3()) {
+  // the camera's horizontal offset at clip time t (zero without a path to follow)
+  if (!follow || !show.follow) return out.set(0, 0, 0);
+  if (follow.live) return out.copy(follow.live);
+  const ts = follow.times;
+  let i = 0, hi = ts.length - 1; // ts[i] <= t < ts[hi], linear in between
+  while (hi - i > 1) {
+    const mid = (i + hi) >> 1;
+    if (ts[mid] <= t) i = mid; else hi = mid;
+  }
+  const u = Math.min(Math.max((t - ts[i]) / (ts[hi] - ts[i]), 0), 1);
+  return out.set(follow.x[i] + u * (follow.x[hi] - follow.x[i]), 0,
+    follow.z[i] + u * (follow.z[hi] - follow.z[i]));
+}
+
+const _follow = new THREE.Vector3();
+function followCamera() {
+  // move the camera, its orbit target and the lights by how far the followed point went
+  // since the last frame: an orbit or zoom the user made is kept
+  followAt(current, _follow);
+  const d = _follow.clone().sub(followOffset);
+  if (d.lengthSq() === 0) return;
+  followOffset.copy(_follow);
+  camera.position.add(d);
+  controls.target.add(d);
+  for (const o of [sun, sun.target, fill, fill.target, rim, rim.target]) o.position.add(d);
+  sun.target.updateMatrixWorld();
+  controls.update();
+}
+
+function buildContacts(unit) {
+  // a flat ring on the floor under each foot the scene has stance flags for
+  const geo = new THREE.RingGeometry(unit * 0.035, unit * 0.055, 40);
+  geo.rotateX(-Math.PI / 2);
+  const mat = new THREE.MeshBasicMaterial({ color: CONTACT_COLOR, side: THREE.DoubleSide });
+  for (const m of models) {
+    m.contacts = [];
+    if (!m.cfg.contact && !(cfg.live && m.index === 0)) continue;
+    (m.cfg.feet || []).forEach((foot, i) => {
+      const joint = m.joints.get(foot.joint);
+      if (!joint) return;
+      const mesh = new THREE.Mesh(geo, mat);
+      mesh.name = 'contact:' + foot.side;
+      mesh.visible = false;
+      overlay.add(mesh);
+      m.contacts.push({ side: foot.side, index: i, joint, mesh, live: false });
+    });
+  }
+}
+
+function planted(m, c) {
+  const cc = m.cfg.contact;
+  if (cfg.live) return c.live;
+  if (!cc.times || !cc.times.length) return false;
+  return Boolean(cc.planted[c.index][nearest(cc.times, current)]);
+}
+
+function updateContacts() {
+  for (const m of models) {
+    for (const c of m.contacts || []) {
+      c.joint.getWorldPosition(c.mesh.position);
+      c.mesh.position.y = floorY + height * 0.002;
+      c.mesh.visible = show.contact && m.group.visible && planted(m, c);
+      c.mesh.updateMatrixWorld(true);
+    }
+  }
 }
 
 // ------------------------------------------------------------------------------ helpers
@@ -393,14 +507,18 @@ function facing() {
   return v.lengthSq() > 1e-9 ? v.normalize() : new THREE.Vector3(0, 0, 1);
 }
 
-function pointsOf(objects, frames) {
+function pointsOf(objects, frames, followed = false) {
   // world points that bound the characters over some frames: the corners of every mesh's
-  // box (skinned meshes in their animated pose) and every bone
+  // box (skinned meshes in their animated pose) and every bone; `followed`: each frame's
+  // points relative to where the camera follows the character then (the character's size,
+  // not the length of its walk)
   const pts = [];
   const keep = current;
   const b = new THREE.Box3();
+  const off = new THREE.Vector3();
   for (const f of frames) {
     applyTime(times[f]);
+    const first = pts.length;
     for (const model of objects) {
       for (const mesh of model.meshes) {
         if (mesh.isSkinnedMesh) mesh.boundingBox = null;
@@ -412,6 +530,10 @@ function pointsOf(objects, frames) {
         }
       }
       for (const bone of model.bones) pts.push(bone.getWorldPosition(new THREE.Vector3()));
+    }
+    if (followed) {
+      followAt(times[f], off);
+      for (let i = first; i < pts.length; i++) pts[i].sub(off);
     }
   }
   applyTime(keep);
@@ -509,14 +631,17 @@ function setCamera(name = 'front', opts = {}) {
   cameraPreset = { name, azimuth: az0, elevation: el, phase };
   const frames = opts.frames ? sampleFrames(opts.frames[0], opts.frames[1])
     : sampleFrames();
-  const points = opts.keepBox && fitted ? fitted.points : pointsOf(models, frames);
+  const points = opts.keepBox && fitted ? fitted.points : pointsOf(models, frames, true);
   // an orbit keeps one distance all the way round
   const dirs = name === 'orbit' && !opts.still
     ? [0, 45, 90, 135, 180, 225, 270, 315].map((a) => cameraDirection(a, el))
     : [cameraDirection(az0, el)];
   // with the panels showing, leave them some room
   const margin = opts.margin ?? (show.ui ? 1.3 : 1.12);
-  const { center, dist, box } = fitCamera(points, dirs, margin);
+  const fit = fitCamera(points, dirs, margin);
+  const { dist, box } = fit;
+  // the fit is relative to the followed path: put it where the character is now
+  const center = fit.center.clone().add(followAt(current, followOffset));
   fitted = { points, box, dist, center };
   const az = name === 'orbit' ? az0 + 360 * phase : az0;
   camera.position.copy(center).addScaledVector(cameraDirection(az, el), dist);
@@ -528,7 +653,7 @@ function setCamera(name = 'front', opts = {}) {
   camera.updateProjectionMatrix();
   controls.target.copy(center);
   controls.update();
-  placeGround(box);
+  placeGround(box.clone().translate(followOffset));
   needsRender = true;
   render();
   return { center: center.toArray(), distance: dist };
@@ -537,18 +662,25 @@ function setCamera(name = 'front', opts = {}) {
 function placeGround(box) {
   const size = box.getSize(new THREE.Vector3());
   const span = Math.max(size.x, size.z, height) * 3;
+  // the grid and the shadow floor reach over the whole walked path, the lights stay on the
+  // character (followCamera moves them along)
+  const ground = box.clone();
+  if (follow && follow.bounds) ground.union(follow.bounds.clone().expandByScalar(span / 2));
+  const gsize = ground.getSize(new THREE.Vector3());
+  const gspan = Math.max(gsize.x, gsize.z, span);
+  const gc = ground.getCenter(new THREE.Vector3());
   grid.clear();
   const cell = Math.pow(10, Math.round(Math.log10(height / 4)));
-  const n = Math.max(4, Math.round(span / cell / 2) * 2);
+  const n = Math.max(4, Math.round(gspan / cell / 2) * 2);
   const g = new THREE.GridHelper(n * cell, n, 0x8f969f, 0xc3c7cc);
   g.material.transparent = true;
   g.material.opacity = 0.9;
   const c = box.getCenter(new THREE.Vector3());
-  g.position.set(Math.round(c.x / cell) * cell, floorY, Math.round(c.z / cell) * cell);
+  g.position.set(Math.round(gc.x / cell) * cell, floorY, Math.round(gc.z / cell) * cell);
   grid.add(g);
   grid.visible = show.grid;
-  shadowFloor.scale.set(span * 2, span * 2, 1);
-  shadowFloor.position.set(c.x, floorY - height * 0.0005, c.z);
+  shadowFloor.scale.set(gspan * 2, gspan * 2, 1);
+  shadowFloor.position.set(gc.x, floorY - height * 0.0005, gc.z);
   // key light from the front-right, above; shadow camera around the characters
   const key = cameraDirection(-35, 55);
   sun.position.copy(c).addScaledVector(key, span);
@@ -617,7 +749,8 @@ function setOption(name, value) {
     if (name === 'axes') for (const ax of m.helpers.axes) ax.visible = show.axes;
   }
   if (name === 'grid') grid.visible = show.grid;
-  if (name === 'sensors') updateOverlay();
+  if (name === 'follow') followCamera();
+  if (name === 'sensors' || name === 'contact') updateOverlay();
   if (name === 'ui') {
     $('hud').hidden = !show.ui;
     $('errors').hidden = !show.ui || !cfg.errors;
@@ -649,6 +782,10 @@ function wireHud() {
   for (const el of document.querySelectorAll('[data-needs="two"]')) {
     el.hidden = models.length < 2;
   }
+  const walks = Boolean(follow) || (cfg.live && models[0].cfg.rootJoint);
+  for (const el of document.querySelectorAll('[data-needs="path"]')) el.hidden = !walks;
+  const contact = models.some((m) => m.contacts && m.contacts.length);
+  for (const el of document.querySelectorAll('[data-needs="contact"]')) el.hidden = !contact;
   // live: the stream drives the pose, so the clip's play, timeline and speed mean nothing
   for (const el of document.querySelectorAll('[data-needs="clip"]')) el.hidden = !!cfg.live;
   window.addEventListener('keydown', (e) => {
@@ -695,9 +832,16 @@ async function start() {
     buildSensors(m, height);
   }
   buildErrors(height);
+  buildContacts(height);
   setLayout(cfg.layout || 'side');
-  // the floor: under the lowest point of the whole clip (it does not follow a jump)
-  floorY = boxOf(models, sampleFrames(0, times.length - 1, 32)).min.y;
+  // the floor: the first character's rest floor where the scene knows it (root motion puts
+  // the planted foot there), else under the lowest point of the whole clip (it does not
+  // follow a jump)
+  const rigFloor = models[0].cfg.floor;
+  floorY = typeof rigFloor === 'number' ? rigFloor
+    : boxOf(models, sampleFrames(0, times.length - 1, 32)).min.y;
+  follow = cfg.live ? null : buildFollow();
+  applyTime(current);
   wireHud();
   resize();
   window.addEventListener('resize', () => { resize(); render(); });
@@ -713,12 +857,18 @@ async function start() {
 
 // ------------------------------------------------------------------------------ live mode
 // `imurig live --view` streams {t, bones: {joint: [x, y, z, w]}} local rotations of the first
-// model's joints; the stream drives the pose instead of the clip.
+// model's joints, with root motion also "root": [x, y, z] (the root joint's position in its
+// parent node) and "contact": [planted per foot of the config's contact.feet]; the stream
+// drives the pose instead of the clip, and the camera follows the hips (smoothed over
+// FOLLOW_SIGMA_S as they arrive).
 function startLive(url) {
   setPlaying(false);
   const m = models[0];
   if (m.action) m.action.stop();
   api.live = { frames: 0, t: null };
+  const root = m.cfg.rootJoint ? m.joints.get(m.cfg.rootJoint) : null;
+  const hips = nodeOf(0, 'hips') || root;
+  const p = new THREE.Vector3();
   const ws = new WebSocket(url);
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
@@ -726,10 +876,19 @@ function startLive(url) {
       const o = m.joints.get(name);
       if (o) o.quaternion.set(q[0], q[1], q[2], q[3]);
     }
+    if (root && Array.isArray(msg.root)) root.position.fromArray(msg.root);
+    for (const c of m.contacts || []) c.live = Boolean(msg.contact && msg.contact[c.index]);
+    scene.updateMatrixWorld(true);
+    if (hips && Array.isArray(msg.root)) {
+      hips.getWorldPosition(p).setY(0);
+      const dt = api.live.t === null ? Infinity : Math.max(msg.t - api.live.t, 0);
+      if (!follow) follow = { live: p.clone() };
+      follow.live.lerp(p, 1 - Math.exp(-dt / FOLLOW_SIGMA_S));
+      followCamera();
+    }
     api.live.frames += 1;
     api.live.t = msg.t;
     if (api.live.frames === 1) status('');
-    scene.updateMatrixWorld(true);
     updateOverlay();
     needsRender = true;
   };
@@ -795,6 +954,16 @@ Object.assign(api, {
   bonePosition(model, name) {
     const o = nodeOf(model, name);
     return o ? o.getWorldPosition(new THREE.Vector3()).toArray() : null;
+  },
+  // the floor grid's height, the camera's orbit target and whether it follows the character
+  ground() {
+    return { floor: floorY, grid: grid.children.length ? grid.children[0].position.toArray()
+      : null, target: controls.target.toArray(), following: Boolean(follow && show.follow) };
+  },
+  // the contact markers of a model: [{side, visible, position}]
+  contactMarkers(model = 0) {
+    return (models[model].contacts || []).map((c) => ({ side: c.side, visible: c.mesh.visible,
+      position: c.mesh.position.toArray() }));
   },
   // canvas pixel (x right, y down) of a joint (imurig or humanoid name) of a model
   project(model, name) {

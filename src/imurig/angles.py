@@ -1,0 +1,607 @@
+"""Joint angles from segment orientations: a model's coordinates (OpenSim) and ISB angles.
+
+Frames: ``G`` OpenSim's ground (:mod:`imurig.frames` ``opensim``: x forward, y up, z the
+subject's right), ``B`` a body (segment), ``F``/``M`` a joint's frames fixed in its parent
+and child body. Quaternions as in :mod:`imurig.quat` (w first, ``q_AC = q_AB ⊗ q_BC``).
+
+**Segment orientations.** The mapper (:mod:`imurig.mapping`) gives each sensored segment's
+rotation since the calibration pose, ``Δ_G(t)``, turned so that the subject faced +x then.
+As OpenSense's IMUPlacer does, the subject is taken to stand at that moment in the model's
+default pose (all coordinates zero), so a body's orientation is
+``q_GB(t) = Δ_G(t) ⊗ q_GB(default)`` (:func:`segments_from_animation`,
+:meth:`Model.default_world`).
+
+**Model coordinates.** A joint turns its child ``C`` in its parent ``P`` by
+``q_PC(x) = q_PF ⊗ R(x) ⊗ q_CM*`` where ``R(x) = rot(a1, f1(x)) ⊗ rot(a2, f2(x)) ⊗
+rot(a3, f3(x))`` is OpenSim's CustomJoint spatial transform (body-fixed: each axis turns with
+the rotations before it; ``f`` a linear, constant or spline function of the coordinates), a
+PinJoint one rotation about z, a UniversalJoint x then y. Between two bodies whose
+orientations are known (or the ground), the coordinates of the joints on the path are those
+that best reproduce the measured relative rotation (:func:`coordinates`): exact Euler angles
+for three orthogonal axes each driven by its own coordinate, else a damped Gauss-Newton
+least-squares fit (a hinge with coupled rotations such as the Rajagopal knee, the ankle and
+subtalar pins between the tibia and the calcaneus). Coordinates no sensor determines (the
+pelvis translations, the toes, the arms without arm sensors) are reported, never guessed.
+
+**ISB angles** (:func:`isb_angles`): the joint coordinate systems of Wu et al. 2002 (lower
+limb, pelvis, trunk; the knee's is Grood & Suntay's) and 2005 (upper limb), on segment frames
+that are x anterior, y superior, z right at the calibration pose. Each is a Cardan (ZXY:
+flexion about the parent's z, the floating axis, axial rotation about the child's y) or, for
+the shoulder, Euler (YXY) decomposition of ``q_PC``, signed so that flexion, adduction,
+internal rotation, dorsiflexion, inversion and pronation are positive on both sides.
+
+**Gait cycles** (:func:`heel_strikes`, :func:`gait_cycles`): heel strikes are the first
+minimum of the shank's (or the foot's) sagittal angular rate after each mid-swing peak
+(Aminian et al. 2002); strides between two heel strikes of one side are resampled to 0-100 %
+of the cycle, mean and SD per angle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import euler
+from . import frames as fr
+from . import quat as Q
+
+GROUND = "ground"
+DEG = 180.0 / np.pi
+
+#: humanoid bone -> the body its sensor moves in the Rajagopal and gait models (the sensor
+#: on the lower arm sits at the wrist, on the radius, which turns with pronation)
+BONE_TO_BODY: dict[str, str] = {
+    "hips": "pelvis", "chest": "torso", "upperChest": "torso", "spine": "torso",
+    **{f"{s}{b}": f"{body}_{s[0]}" for s in ("right", "left") for b, body in (
+        ("UpperLeg", "femur"), ("LowerLeg", "tibia"), ("Foot", "calcn"), ("Toes", "toes"),
+        ("UpperArm", "humerus"), ("LowerArm", "radius"), ("Hand", "hand"))},
+}
+
+
+# --- the model --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Function:
+    """An OpenSim function of one coordinate: ``linear`` (slope, intercept), ``constant``
+    (value,), ``spline`` (knots x, values y: a cubic spline), ``polynomial`` (coefficients,
+    highest power first)."""
+
+    kind: str
+    a: tuple = ()
+    b: tuple = ()
+
+    def __call__(self, x) -> np.ndarray:
+        x = np.asarray(x, float)
+        if self.kind == "linear":
+            return self.a[0] * x + self.a[1]
+        if self.kind == "constant":
+            return np.full_like(x, self.a[0])
+        if self.kind == "polynomial":
+            return np.polyval(self.a, x)
+        return _spline(self.a, self.b)(x)
+
+    def inverse_slope(self) -> float | None:
+        """1/slope of a linear function (how a turned angle becomes the coordinate)."""
+        return 1.0 / self.a[0] if self.kind == "linear" and self.a[0] != 0 else None
+
+
+_SPLINES: dict = {}
+
+
+def _spline(x, y):
+    key = (x, y)
+    if key not in _SPLINES:
+        from scipy.interpolate import CubicSpline
+
+        _SPLINES[key] = CubicSpline(np.array(x), np.array(y), extrapolate=True) \
+            if len(x) >= 2 else (lambda v: np.full_like(np.asarray(v, float), y[0]))
+    return _SPLINES[key]
+
+
+@dataclass(frozen=True)
+class Turn:
+    """One rotation of a joint: about ``axis`` (3,) of the frame turned so far, by
+    ``function(coordinate)`` radians (no coordinate: a constant)."""
+
+    axis: tuple
+    coordinate: str | None
+    function: Function
+
+
+@dataclass(frozen=True)
+class Joint:
+    """``q_PC(x) = q_PF ⊗ R(x) ⊗ q_CM*`` (module docstring); ``q_PF`` (4,) the joint's frame
+    in the parent body, ``q_CM`` (4,) in the child body."""
+
+    name: str
+    parent: str
+    child: str
+    q_PF: tuple
+    q_CM: tuple
+    turns: tuple
+
+    @property
+    def coordinates(self) -> tuple[str, ...]:
+        """The coordinates the joint's rotations depend on, in order of first use."""
+        return tuple(dict.fromkeys(t.coordinate for t in self.turns
+                                   if t.coordinate and t.function.kind != "constant"))
+
+    def rotation(self, values: dict[str, np.ndarray], n: int) -> np.ndarray:
+        """``q_PC`` (n, 4) for the coordinate values (radians, each (n,) or scalar)."""
+        q = np.broadcast_to(np.asarray(self.q_PF, float), (n, 4))
+        for t in self.turns:
+            x = values.get(t.coordinate, 0.0) if t.coordinate else 0.0
+            ang = np.broadcast_to(t.function(x), (n,))
+            q = Q.mul(q, Q.from_axis_angle(np.asarray(t.axis, float), ang))
+        return Q.mul(q, Q.conj(np.asarray(self.q_CM, float)))
+
+
+@dataclass(frozen=True)
+class Model:
+    """A model's joints (a tree rooted at the ground) and its coordinates, in file order."""
+
+    name: str
+    joints: tuple
+    coordinates: tuple  # every coordinate of the model
+    rotational: frozenset = field(default_factory=frozenset)  # those that are angles
+
+    def joint_of(self, body: str) -> Joint | None:
+        """The joint whose child is ``body``."""
+        return next((j for j in self.joints if j.child == body), None)
+
+    @property
+    def bodies(self) -> tuple[str, ...]:
+        return tuple(j.child for j in self.joints)
+
+    def default_world(self) -> dict[str, np.ndarray]:
+        """``q_GB`` (4,) of every body with all coordinates at zero."""
+        out = {GROUND: Q.identity()}
+        todo = list(self.joints)
+        while todo:
+            left = [j for j in todo if j.parent not in out]
+            if len(left) == len(todo):
+                break  # bodies not connected to the ground: left out
+            for j in todo:
+                if j.parent in out:
+                    out[j.child] = Q.mul(out[j.parent], j.rotation({}, 1)[0])
+            todo = left
+        return out
+
+
+def frame_orientation(x, y, z) -> tuple:
+    """OpenSim's frame orientation: body-fixed x-y-z angles (radians)."""
+    return tuple(euler.from_euler([x, y, z], "XYZ"))
+
+
+def _lin(s=1.0):
+    return Function("linear", (float(s), 0.0))
+
+
+def _custom(name, parent, child, coords, axes=((0, 0, 1), (1, 0, 0), (0, 1, 0)),
+            signs=(1, 1, 1), orient=(0.0, 0.0, 0.0)):
+    q = frame_orientation(*orient)
+    return Joint(name, parent, child, q, q, tuple(
+        Turn(a, c, _lin(s)) for a, c, s in zip(axes, coords, signs, strict=True)))
+
+
+def _pin(name, parent, child, coord, orient, sign=1.0):
+    q = frame_orientation(*orient)
+    return Joint(name, parent, child, q, q, (Turn((0, 0, 1), coord, _lin(sign)),))
+
+
+def _rajagopal() -> Model:
+    """The Rajagopal et al. 2015 full-body model's joints (their axes, rotation orders and
+    frame orientations, and the knee's coupled rotations, as the model defines them)."""
+    knee_x = (0, 0.174533, 0.349066, 0.523599, 0.698132, 0.872665, 1.0472, 1.22173, 1.39626,
+              1.5708, 1.74533, 1.91986, 2.0944)
+    knee_z = (0, 0.0126809, 0.0226969, 0.0296054, 0.0332049, 0.0335354, 0.0308779, 0.0257548,
+              0.0189295, 0.011407, 0.00443314, -0.00050475, -0.0016782)
+    knee_y = (0, 0.059461, 0.109399, 0.150618, 0.18392, 0.210107, 0.229983, 0.24435,
+              0.254012, 0.25977, 0.262428, 0.262788, 0.261654)
+    joints = [_custom("ground_pelvis", GROUND, "pelvis",
+                      ("pelvis_tilt", "pelvis_list", "pelvis_rotation"))]
+    for s, m in (("r", 1.0), ("l", -1.0)):
+        joints.append(_custom(f"hip_{s}", "pelvis", f"femur_{s}",
+                              (f"hip_flexion_{s}", f"hip_adduction_{s}", f"hip_rotation_{s}"),
+                              signs=(1, m, m)))
+        kq = frame_orientation(-1.64157 * m, 1.44618 * m, 1.5708)
+        k = f"knee_angle_{s}"
+        joints.append(Joint(f"walker_knee_{s}", f"femur_{s}", f"tibia_{s}", kq, kq, (
+            Turn((m, 0, 0), k, _lin()), Turn((0, 0, 1), k, Function("spline", knee_x, knee_z)),
+            Turn((0, 1, 0), k, Function("spline", knee_x, tuple(m * v for v in knee_y))))))
+        joints.append(_pin(f"ankle_{s}", f"tibia_{s}", f"talus_{s}", f"ankle_angle_{s}",
+                           (0.175895 * m, -0.105208 * m, 0.0186622)))
+        joints.append(_pin(f"subtalar_{s}", f"talus_{s}", f"calcn_{s}", f"subtalar_angle_{s}",
+                           (-1.76819 * m, 0.906223 * m, 1.8196)))
+        joints.append(_pin(f"mtp_{s}", f"calcn_{s}", f"toes_{s}", f"mtp_angle_{s}",
+                           (-3.14159, 0.619901 * m, 0.0)))
+    joints.append(_custom("back", "pelvis", "torso",
+                          ("lumbar_extension", "lumbar_bending", "lumbar_rotation")))
+    for s, m in (("r", 1.0), ("l", -1.0)):
+        joints.append(_custom(f"acromial_{s}", "torso", f"humerus_{s}",
+                              (f"arm_flex_{s}", f"arm_add_{s}", f"arm_rot_{s}"),
+                              signs=(1, m, m)))
+        joints.append(_pin(f"elbow_{s}", f"humerus_{s}", f"ulna_{s}", f"elbow_flex_{s}",
+                           (-0.0228627 * m, 0.228018 * m, 0.0051689)))
+        joints.append(_pin(f"radioulnar_{s}", f"ulna_{s}", f"radius_{s}", f"pro_sup_{s}",
+                           (-1.56884 * m, 0.056428 * m, 1.53614)))
+        joints.append(_custom(f"radius_hand_{s}", f"radius_{s}", f"hand_{s}",
+                              (f"wrist_flex_{s}", f"wrist_dev_{s}"),
+                              axes=((1, 0, 0), (0, 1, 0)), signs=(1, 1),
+                              orient=(-1.5708 * m, 0.0, -1.5708 * m)))
+    coords = [c for j in joints for c in j.coordinates]
+    coords[3:3] = ["pelvis_tx", "pelvis_ty", "pelvis_tz"]
+    rot = frozenset(c for c in coords if not c.startswith("pelvis_t"))
+    return Model("Rajagopal 2015", tuple(joints), tuple(coords), rot)
+
+
+RAJAGOPAL = _rajagopal()
+
+
+# --- segments from an animation -----------------------------------------------------------
+
+
+def segments_from_animation(anim, bones=None) -> dict[str, np.ndarray]:
+    """``q_GB`` (N, 4) per humanoid bone that a sensor drove (or ``bones``), in OpenSim's
+    ground: each bone's world rotation since the T-pose, ``q_WJ(t) ⊗ q_WJ(T)*``, written in
+    the ``opensim`` frame. At the T-pose every segment is aligned with the ground."""
+    sk = anim.skeleton
+    bones = list(bones if bones is not None else (anim.driven_bones or sk.humanoid))
+    world = anim.world()
+    ref = sk.tpose_world()
+    C = fr.matrix("opensim", sk.frame)
+    out = {}
+    for b in bones:
+        j = sk.humanoid.get(b)
+        if j is None:
+            continue
+        delta_W = Q.mul(world[:, j], Q.conj(ref[j]))
+        out[b] = fr.convert_quat_by(delta_W, C)
+    return out
+
+
+def bodies_of(segments: dict[str, np.ndarray], model: Model) -> dict[str, np.ndarray]:
+    """Segment orientations keyed by bone -> keyed by the model's body, turned into the
+    body's default orientation: ``q_GB = Δ_G ⊗ q_GB(default)``."""
+    default = model.default_world()
+    out: dict[str, np.ndarray] = {}
+    for bone in ("hips", "chest", "upperChest", "spine", *BONE_TO_BODY):
+        body = BONE_TO_BODY.get(bone)
+        if bone in segments and body in default and body not in out:
+            out[body] = Q.mul(segments[bone], default[body])
+    return out
+
+
+# --- model coordinates --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Coordinates:
+    """``values`` (N, K) of the ``names`` the sensors determine (radians for rotational
+    coordinates), ``undetermined`` the model's other coordinates, ``residual_deg`` per chain
+    (child body -> RMS angle between the measured and the model's relative rotation)."""
+
+    names: tuple
+    values: np.ndarray
+    undetermined: tuple
+    residual_deg: dict
+
+
+def _chains(model: Model, known) -> list[tuple[str, str, list[Joint]]]:
+    """(top body, bottom body, joints from top to bottom) between two known bodies."""
+    out = []
+    for body in model.bodies:
+        if body not in known:
+            continue
+        path, b = [], body
+        while True:
+            j = model.joint_of(b)
+            if j is None:
+                path = None
+                break
+            path.insert(0, j)
+            b = j.parent
+            if b == GROUND or b in known:
+                break
+        if path:
+            out.append((b, body, path))
+    return out
+
+
+def _chain_rotation(path, x: np.ndarray, names) -> np.ndarray:
+    vals = {c: x[:, i] for i, c in enumerate(names)}
+    q = Q.identity((x.shape[0],))
+    for j in path:
+        q = Q.mul(q, j.rotation(vals, x.shape[0]))
+    return q
+
+
+def _euler_closed_form(j: Joint, q_PC: np.ndarray):
+    """Exact coordinates of a joint whose three turns are orthogonal axes each linear in its
+    own coordinate (hip, pelvis, back, shoulder); None when the joint is not such."""
+    turns = j.turns
+    if len(turns) != 3 or len({t.coordinate for t in turns}) != 3 or any(
+            t.function.inverse_slope() is None for t in turns):
+        return None
+    A = np.array([t.axis for t in turns], float)
+    A /= np.linalg.norm(A, axis=1, keepdims=True)
+    if not np.allclose(A @ A.T, np.eye(3), atol=1e-9):
+        return None
+    s = np.sign(np.linalg.det(A))
+    M = np.column_stack((A[0], A[1], s * A[2]))  # a proper rotation: e_i -> the axes
+    q_M = Q.from_matrix(M)
+    R = Q.mul(Q.mul(Q.conj(np.asarray(j.q_PF)), q_PC), np.asarray(j.q_CM))
+    ang = euler.to_euler(Q.mul(Q.mul(Q.conj(q_M), R), q_M), "XYZ")
+    ang = euler.continuous_euler(ang, "XYZ")
+    ang[:, 2] *= s
+    return np.column_stack([(ang[:, i] - t.function.a[1]) * t.function.inverse_slope()
+                            for i, t in enumerate(turns)])
+
+
+def _twist_start(j: Joint, q_PC: np.ndarray) -> np.ndarray:
+    """A hinge's starting value: the twist of ``q_PC`` about its first linear axis."""
+    t = next((t for t in j.turns if t.function.inverse_slope() is not None), None)
+    if t is None:
+        return np.zeros(q_PC.shape[0])
+    R = Q.mul(Q.mul(Q.conj(np.asarray(j.q_PF)), q_PC), np.asarray(j.q_CM))
+    a = np.asarray(t.axis, float) / np.linalg.norm(t.axis)
+    ang = 2.0 * np.arctan2(R[:, 1:] @ a, R[:, 0])
+    return (Q.wrap_angle(ang) - t.function.a[1]) * t.function.inverse_slope()
+
+
+def _fit(path, names, q_meas: np.ndarray, x0: np.ndarray, iters: int = 30) -> np.ndarray:
+    """Least-squares coordinates: damped Gauss-Newton on the rotation vector of
+    ``q_model(x)* ⊗ q_meas``, every frame at once (finite-difference Jacobian)."""
+    x = x0.copy()
+    K = len(names)
+    h = 1e-6
+    lam = 1e-6
+    for _ in range(iters):
+        r = Q.to_rotvec(Q.mul(Q.conj(_chain_rotation(path, x, names)), q_meas))  # (N, 3)
+        Jm = np.empty(r.shape + (K,))
+        for k in range(K):
+            xk = x.copy()
+            xk[:, k] += h
+            rk = Q.to_rotvec(Q.mul(Q.conj(_chain_rotation(path, xk, names)), q_meas))
+            Jm[..., k] = (rk - r) / h
+        JtJ = np.einsum("nik,nil->nkl", Jm, Jm) + lam * np.eye(K)
+        step = np.linalg.solve(JtJ, -np.einsum("nik,ni->nk", Jm, r)[..., None])[..., 0]
+        x += step
+        if np.max(np.abs(step)) < 1e-12:
+            break
+    return x
+
+
+def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = True
+                ) -> Coordinates:
+    """The model's coordinates that the known body orientations ``bodies`` (body -> q_GB
+    (N, 4), ground known) determine: per chain between two known bodies, the coordinates of
+    its joints (module docstring). A chain with more than three rotational coordinates (a
+    sensored thigh with no pelvis sensor: six) determines none of them. ``joint``: then all
+    of them at once, the best fit of every known body together (:func:`_fit_all`, as
+    OpenSense's IMU inverse kinematics weighs each sensor equally), else each chain alone
+    (a body's own chain reproduced exactly where its joint has three axes)."""
+    if not bodies:
+        raise ValueError("no body orientation given")
+    n = next(iter(bodies.values())).shape[0]
+    known = dict(bodies)
+    found: dict[str, np.ndarray] = {}
+    residual = {}
+    for top, bottom, path in _chains(model, known):
+        names = tuple(dict.fromkeys(c for j in path for c in j.coordinates))
+        if not names or len(names) > 3 or any(c in found for c in names):
+            continue
+        q_top = Q.identity((n,)) if top == GROUND else known[top]
+        q_meas = Q.mul(Q.conj(q_top), known[bottom])
+        x = _euler_closed_form(path[0], q_meas) if len(path) == 1 else None
+        if x is None:
+            x0 = (_twist_start(path[0], q_meas)[:, None] if len(names) == 1
+                  else np.zeros((n, len(names))))
+            x = _fit(path, names, q_meas, x0)
+        err = Q.angle(Q.mul(Q.conj(_chain_rotation(path, x, names)), q_meas))
+        residual[bottom] = float(np.sqrt(np.mean(err ** 2)) * DEG)
+        for i, c in enumerate(names):
+            found[c] = np.unwrap(x[:, i])
+    names = tuple(c for c in model.coordinates if c in found)
+    values = np.column_stack([found[c] for c in names]) if names else np.zeros((n, 0))
+    if joint and names:
+        targets = {b: q for b, q in known.items() if b in residual}
+        values = _fit_all(model, names, targets, values)
+        fk = set_coordinates(model, dict(zip(names, values.T, strict=True)), n)
+        residual = {b: float(np.sqrt(np.mean(Q.angle(Q.mul(Q.conj(fk[b]), q)) ** 2)) * DEG)
+                    for b, q in targets.items()}
+    return Coordinates(names, values, tuple(c for c in model.coordinates if c not in found),
+                       residual)
+
+
+def _fit_all(model: Model, names, targets: dict, x0: np.ndarray, iters: int = 12):
+    """All coordinates at once: damped Gauss-Newton on the rotation vectors between every
+    known body's measured and modelled orientation (equal weights, as an IMU IK does)."""
+    x = x0.copy()
+    n, K = x.shape
+    bodies = list(targets)
+    meas = np.stack([targets[b] for b in bodies], axis=1)  # (n, B, 4)
+
+    def resid(xv):
+        fk = set_coordinates(model, dict(zip(names, xv.T, strict=True)), n)
+        model_q = np.stack([fk[b] for b in bodies], axis=1)
+        return Q.to_rotvec(Q.mul(Q.conj(model_q), meas)).reshape(n, -1)
+
+    h = 1e-6
+    for _ in range(iters):
+        r = resid(x)
+        Jm = np.empty(r.shape + (K,))
+        for k in range(K):
+            xk = x.copy()
+            xk[:, k] += h
+            Jm[..., k] = (resid(xk) - r) / h
+        JtJ = np.einsum("nik,nil->nkl", Jm, Jm) + 1e-6 * np.eye(K)
+        step = np.linalg.solve(JtJ, -np.einsum("nik,ni->nk", Jm, r)[..., None])[..., 0]
+        x += step
+        if np.max(np.abs(step)) < 1e-10:
+            break
+    return x
+
+
+def set_coordinates(model: Model, values: dict[str, np.ndarray], n: int) -> dict:
+    """Forward kinematics: ``q_GB`` (n, 4) of every body for the coordinate ``values``
+    (radians; the others zero)."""
+    out = {GROUND: Q.identity((n,))}
+    for j in model.joints:  # parents precede children in a model's joint list
+        if j.parent in out:
+            out[j.child] = Q.mul(out[j.parent], j.rotation(values, n))
+    return out
+
+
+# --- ISB angles ---------------------------------------------------------------------------
+
+#: ISB joint -> (parent bone or ground, child bone, sequence, angle names with their sign on
+#: the right side; the left side mirrors the second and third)
+_ISB = (
+    ("pelvis", GROUND, "hips", "ZXY", (("pelvis_tilt", -1), ("pelvis_obliquity", -1),
+                                        ("pelvis_rotation", 1))),
+    ("trunk", "hips", "chest", "ZXY", (("trunk_flexion", -1), ("trunk_lateral_bending", 1),
+                                       ("trunk_axial_rotation", 1))),
+)
+_ISB_SIDED = (
+    ("hip", "hips", "UpperLeg", "ZXY", (("hip_flexion", 1), ("hip_adduction", 1),
+                                        ("hip_internal_rotation", 1))),
+    ("knee", "UpperLeg", "LowerLeg", "ZXY", (("knee_flexion", -1), ("knee_adduction", 1),
+                                             ("knee_internal_rotation", 1))),
+    ("ankle", "LowerLeg", "Foot", "ZXY", (("ankle_dorsiflexion", 1), ("ankle_inversion", 1),
+                                          ("ankle_internal_rotation", 1))),
+    ("shoulder", "chest", "UpperArm", "YXY", (("shoulder_plane_of_elevation", 1),
+                                              ("shoulder_elevation", -1),
+                                              ("shoulder_internal_rotation", 1))),
+    ("elbow", "UpperArm", "LowerArm", "ZXY", (("elbow_flexion", 1), ("elbow_adduction", 1),
+                                              ("forearm_pronation", 1))),
+    ("wrist", "LowerArm", "Hand", "ZXY", (("wrist_flexion", 1), ("wrist_ulnar_deviation", 1),
+                                          ("wrist_internal_rotation", 1))),
+)
+
+
+def isb_joints() -> list[tuple[str, str, str, str, tuple]]:
+    """(joint, parent bone or ground, child bone, sequence, ((angle, sign), ...)) for every
+    ISB joint, sided ones with ``_r``/``_l`` names and the left side's signs mirrored."""
+    out = list(_ISB)
+    for side, s in (("right", "r"), ("left", "l")):
+        for name, parent, child, seq, angs in _ISB_SIDED:
+            p = parent if parent in ("hips", "chest") else side + parent
+            m = 1 if s == "r" else -1
+            out.append((f"{name}_{s}", p, side + child, seq,
+                        tuple((f"{a}_{s}", sg * (m if i else 1))
+                              for i, (a, sg) in enumerate(angs))))
+    return out
+
+
+def isb_angles(segments: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """ISB joint angles in degrees (N,) for every joint whose two segments are known
+    (``segments``: humanoid bone -> q_GB (N, 4), segment frames x anterior, y superior,
+    z right at the calibration pose). ``shoulder_plane_of_elevation`` is undefined with the
+    arm at the side (elevation 0: gimbal lock), as in Wu et al. 2005."""
+    if not segments:
+        return {}
+    n = next(iter(segments.values())).shape[0]
+    out = {}
+    for _, parent, child, seq, angs in isb_joints():
+        if child not in segments or (parent != GROUND and parent not in segments):
+            continue
+        q_P = Q.identity((n,)) if parent == GROUND else segments[parent]
+        q_PC = Q.mul(Q.conj(q_P), segments[child])
+        a = euler.to_euler(q_PC, seq)
+        if seq in euler.TAIT_BRYAN:
+            a = euler.continuous_euler(a, seq)
+        for i, (name, sign) in enumerate(angs):
+            out[name] = sign * np.unwrap(a[:, i]) * DEG
+    return out
+
+
+def coordinates_deg(c: Coordinates, model: Model) -> dict[str, np.ndarray]:
+    """The coordinates as a dict, rotational ones in degrees (OpenSim's .mot convention)."""
+    return {name: c.values[:, i] * (DEG if name in model.rotational else 1.0)
+            for i, name in enumerate(c.names)}
+
+
+# --- gait cycles --------------------------------------------------------------------------
+
+
+def sagittal_rate(times: np.ndarray, q_GB: np.ndarray) -> np.ndarray:
+    """Angular rate (rad/s, (N,)) of a segment about its own mediolateral axis z (positive:
+    the distal end swings forward), at each sample (central differences)."""
+    w = Q.body_rates(q_GB, np.diff(times))[:, 2]
+    mid = 0.5 * (times[1:] + times[:-1])
+    return np.interp(times, mid, w)
+
+
+def heel_strikes(times: np.ndarray, rate: np.ndarray, *, min_swing: float = 1.5,
+                 window: float = 0.5) -> np.ndarray:
+    """Times (s) of heel strikes from a shank's or foot's sagittal angular rate
+    (:func:`sagittal_rate`): the first negative minimum (else the lowest value) within
+    ``window`` s after each mid-swing peak (a maximum above ``min_swing`` rad/s and above
+    half the 95th percentile of the rate, peaks at least 0.5 s apart). The rate is smoothed
+    over 40 ms first."""
+    from scipy.signal import find_peaks
+
+    dt = float(np.median(np.diff(times)))
+    k = max(1, int(round(0.04 / dt)))
+    w = np.convolve(rate, np.ones(k) / k, mode="same")
+    height = max(min_swing, 0.5 * float(np.percentile(w, 95)))
+    peaks, _ = find_peaks(w, height=height, distance=max(1, int(0.5 / dt)))
+    out = []
+    span = max(2, int(round(window / dt)))
+    for p in peaks:
+        if p + span > w.size:
+            break  # the recording ends before the strike could be seen
+        seg = w[p:p + span]
+        mins, _ = find_peaks(-seg)
+        mins = mins[seg[mins] < 0]  # the strike stops the forward swing: the rate turns
+        out.append(times[p + (mins[0] if mins.size else int(np.argmin(seg)))])
+    return np.array(out)
+
+
+@dataclass(frozen=True)
+class GaitCycles:
+    """Per angle: ``mean`` and ``sd`` (101,) over the strides at 0, 1, ..., 100 % of the
+    cycle, and ``strides`` the (start, end) times used; ``side`` the foot whose strides."""
+
+    percent: np.ndarray
+    mean: dict
+    sd: dict
+    strides: dict
+    count: dict
+
+
+def strides_of(strikes: np.ndarray, tolerance: float = 0.25) -> list[tuple[float, float]]:
+    """Consecutive heel strikes of one foot as strides, those whose duration is within
+    ``tolerance`` of the median (a turn or a pause is left out)."""
+    if len(strikes) < 2:
+        return []
+    d = np.diff(strikes)
+    med = np.median(d)
+    return [(float(a), float(b)) for a, b, x in zip(strikes[:-1], strikes[1:], d, strict=True)
+            if abs(x - med) <= tolerance * med]
+
+
+def gait_cycles(times: np.ndarray, angles: dict[str, np.ndarray],
+                strikes: dict[str, np.ndarray], skip: float = 0.0) -> GaitCycles:
+    """Mean ± SD curves per angle over normalised strides: a ``_r`` angle over the right
+    foot's strides (``strikes["r"]``), ``_l`` over the left's, the others over the right's
+    (or the left's when the right has none). Strides starting before ``skip`` s are left
+    out."""
+    pct = np.linspace(0.0, 100.0, 101)
+    sides = {s: [x for x in strides_of(np.asarray(strikes.get(s, ())))
+                 if x[0] >= times[0] + skip] for s in ("r", "l")}
+    mean, sd, used, count = {}, {}, {}, {}
+    for name, y in angles.items():
+        side = name[-1] if name[-2:] in ("_r", "_l") else ("r" if sides["r"] else "l")
+        st = sides[side]
+        if not st:
+            continue
+        curves = np.array([np.interp(a + pct / 100.0 * (b - a), times, y) for a, b in st])
+        mean[name] = curves.mean(axis=0)
+        sd[name] = curves.std(axis=0, ddof=1) if len(st) > 1 else np.zeros_like(pct)
+        used[name] = side
+        count[name] = len(st)
+    return GaitCycles(pct, mean, sd, {s: tuple(v) for s, v in sides.items()}, count)

@@ -127,7 +127,7 @@ def test_both_builtin_rigs_move_the_same(G, heading, seed):
 def test_unsensored_joints_follow_their_parent():
     D, rec, _ = scenario("enu", 30.0, 5)
     rig = builtin_rig("b")
-    anim = retarget(rec, rig, heading=30.0)
+    anim = retarget(rec, rig, heading=30.0, free_limbs="tpose")  # the T-pose of before
     for name in ("spine", "chest", "head", "leftUpperArm", "rightFoot"):
         j = rig.humanoid[name]
         np.testing.assert_allclose(np.abs(np.sum(anim.local[:, j] * rig.rest_local[j], -1)),

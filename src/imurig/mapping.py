@@ -41,7 +41,10 @@ from . import vec as V
 from . import window
 from .animation import Animation
 from .errors import MappingError
+from .freelimbs import MODES as FREE_MODES
+from .freelimbs import reference_world
 from .recording import Recording, resolve_bones
+from .rootmotion import ROOT_MODES, RootReport, legs_driven, root_motion
 from .skeleton import Skeleton
 
 _AXIS = re.compile(r"^\s*(?P<bone>[A-Za-z]+)\s*:\s*(?P<vec>[+-]?[xyz]|"
@@ -263,8 +266,10 @@ class Mapper:
 
     @classmethod
     def build(cls, sk: Skeleton, joints, q0_GS: np.ndarray, G: str, H: np.ndarray, *,
-              interpolate: bool = False) -> Mapper:
-        """``joints`` (S,) the joint each sensor drives; ``q0_GS`` (S, 4) its T-pose sample."""
+              interpolate: bool = False, reference: np.ndarray | None = None) -> Mapper:
+        """``joints`` (S,) the joint each sensor drives; ``q0_GS`` (S, 4) its T-pose sample;
+        ``reference`` (J, 4) ``q_WJ(ref)`` (default the canonical T-pose; the free limbs'
+        pose, :func:`imurig.freelimbs.reference_world`)."""
         J = sk.n_joints
         sensored = np.zeros(J, bool)
         sensored[list(joints)] = True
@@ -287,7 +292,7 @@ class Mapper:
         D = Q.left_matrix(H) @ Q.right_matrix(Q.conj(H)) @ K_WG \
             @ Q.right_matrix(Q.conj(np.asarray(q0_GS, float)))            # (S, 4, 4)
         D = np.concatenate((np.eye(4)[None], D))                          # identity source
-        q_WJ_T = sk.tpose_world()
+        q_WJ_T = sk.tpose_world() if reference is None else np.asarray(reference, float)
         A = Q.right_matrix(q_WJ_T) @ D[src_a]                             # (J, 4, 4)
         # a joint driven like its parent keeps its T-pose local rotation: only the others
         # (and their parents) need computing, so the work grows with sensors, not joints
@@ -355,7 +360,8 @@ def _gemm_blocks(A: np.ndarray, src: np.ndarray, n_src: int) -> np.ndarray:
 
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
              tpose=None, heading=DEFAULT_HEADING, target_frame: str | None = None,
-             interpolate: bool = False, align=None) -> Animation:
+             interpolate: bool = False, align=None, root: str = "auto",
+             free_limbs: str = "relaxed") -> Animation:
     """Map a recording onto a rig (module docstring) and return the :class:`Animation`.
 
     ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
@@ -367,9 +373,19 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     ``interpolate`` spreads the motion over unsensored joints between two sensored ones;
     ``align`` a time or window of ``recording`` where the performer stands as at the T-pose:
     each sensor's T-pose heading is re-aligned there (:func:`align_headings`; for a T-pose
-    from another session). Missing samples hold the last valid pose; the counts are in
+    from another session); ``root`` ``"legs"`` (root translation from the legs,
+    :mod:`imurig.rootmotion`; needs sensors on both thighs and shanks), ``"fixed"`` (the root
+    at its rest position) or ``"auto"`` (legs when those sensors exist); ``free_limbs`` the
+    pose of bones no sensor drives, ``"relaxed"``, ``"rest"`` or ``"tpose"``
+    (:mod:`imurig.freelimbs`). Missing samples hold the last valid pose; the counts are in
     ``animation.report``.
     """
+    if root not in ("auto",) + ROOT_MODES:
+        raise MappingError(f"unknown root mode {root!r}", expected="legs, fixed or auto",
+                           fix="use --root legs or --root fixed")
+    if free_limbs not in FREE_MODES:
+        raise MappingError(f"unknown free-limbs mode {free_limbs!r}",
+                           expected=", ".join(FREE_MODES), fix="use --free-limbs relaxed")
     sk = rig.in_frame(target_frame) if target_frame else rig
     bones = dict(recording.bones)
     if sensor_map:
@@ -418,7 +434,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
                           sk.facing())
     report.update(hrep)
 
-    mapper = Mapper.build(sk, joints, q0_GS, recording.frame, H, interpolate=interpolate)
+    reference, free_report = reference_world(sk, joints, free_limbs)
+    mapper = Mapper.build(sk, joints, q0_GS, recording.frame, H, interpolate=interpolate,
+                          reference=reference)
     q_PJ = np.empty((recording.n_frames, sk.n_joints, 4))
     var = np.nonzero(mapper.varying)[0]
     prev = None
@@ -433,4 +451,15 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
     report["tpose_frames"] = [int(win[0]), int(win[-1])]
     report["frame"] = sk.frame
-    return Animation(skeleton=sk, times=recording.times.copy(), local=q_PJ, report=report)
+    report["free_limbs"] = free_report
+    why = legs_driven(bone_list)
+    if root == "legs" and why:
+        raise MappingError(f"--root legs: {why}", file=recording.source,
+                           fix="add the leg sensors to the map, or use --root fixed")
+    root_translation = None
+    if root == "fixed" or why:
+        report["root_motion"] = RootReport(mode="fixed", why=None if root == "fixed" else why)
+    else:
+        root_translation, report["root_motion"], _ = root_motion(sk, q_PJ, recording.times)
+    return Animation(skeleton=sk, times=recording.times.copy(), local=q_PJ,
+                     root_translation=root_translation, report=report)

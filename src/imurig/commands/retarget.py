@@ -23,6 +23,7 @@ EXAMPLE = """example:
   imurig retarget walk.csv --rig character.glb --map sensors.toml --tpose 0:1 -o walk.glb
   imurig retarget walk.csv --rig a --heading 90 --target-frame unity -o walk.csv
   imurig retarget trial.sto --calibration standing.sto --align 0:0.3 --rig b -o trial.bvh
+  imurig retarget walk.csv --rig a --root fixed --free-limbs tpose -o in_place.bvh
   imurig retarget trackers-raw.csv --no-mag --tpose 0:2 --second-pose 4:5 --rig a -o take.glb
 
 The output format follows the extension of -o (.fbx through Blender when `blender` is on
@@ -74,6 +75,14 @@ def register(sub) -> None:
                         "pelvis:+x)")
     r.add_argument("--frame", help="earth frame of the recording if the file does not say")
     r.add_argument("--target-frame", help="frame of the output rotations (default: the rig's)")
+    r.add_argument("--root", choices=("legs", "fixed"), default=None,
+                   help="legs: the hips move with the steps, feet planted on the rig's floor "
+                        "(default when both thighs and shanks have sensors); fixed: the "
+                        "hips stay at their rest position (in place)")
+    r.add_argument("--free-limbs", choices=("relaxed", "rest", "tpose"), default="relaxed",
+                   help="bones without a sensor below them: relaxed (arms hang at the sides, "
+                        "or the rig's own A-pose; default), rest (the rig's rest pose) or "
+                        "tpose (held in the T-pose)")
     r.add_argument("--interpolate", action="store_true",
                    help="spread motion over joints between two sensors (spine)")
     r.add_argument("--bvh-order", default="ZXY", choices=BVH_ORDERS, type=str.upper,
@@ -178,7 +187,7 @@ def convert(args, notes: list[str] | None = None):
     step("mapping")
     anim = retarget(rec, rig, tpose=tpose, heading=heading,
                     target_frame=args.target_frame, interpolate=args.interpolate,
-                    align=args.align)
+                    align=args.align, root=args.root or "auto", free_limbs=args.free_limbs)
     if args.resample is not None:
         anim = anim.resample(args.resample)
     step(f"writing {out.name}")
@@ -220,4 +229,7 @@ def report(out, anim, rig) -> int:
     for key in ("unmapped_sensors", "bones_not_in_rig"):
         if r.get(key):
             print(f"{key.replace('_', ' ')}: {', '.join(r[key])}")
+    if "root_motion" in r:
+        for line in r["root_motion"].lines():
+            print(line)
     return 0

@@ -1,0 +1,141 @@
+"""Root motion from the legs and the pose of free limbs, on the packaged walking recording
+(eight real Xsens sensors on the pelvis, torso, thighs, shanks and feet)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from imurig.errors import MappingError
+from imurig.freelimbs import ARM_DOWN_DEG, ELBOW_BEND_DEG
+from imurig.mapping import retarget
+from imurig.recording import Recording, read_recording
+from imurig.rigs import builtin_rig
+from imurig.rootmotion import RootMotion, contact_points, foot_geometry, root_motion
+
+WALK = Path(__file__).resolve().parents[1] / "src" / "imurig" / "samples" / "files" / "walking"
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return read_recording(WALK / "IMUData", sensor_map=WALK / "myIMUMappings.xml")
+
+
+@pytest.fixture(scope="module")
+def walked(walk):
+    return retarget(walk, builtin_rig("a"), heading="pelvis:+z")
+
+
+def _up(anim):
+    return foot_geometry(anim.skeleton).up
+
+
+def test_the_online_class_frame_by_frame_gives_the_offline_take(walk, walked):
+    sk = walked.skeleton
+    rm = RootMotion(sk)
+    assert rm.latency_frames == 0
+    one = np.array([rm.step(walked.local[i], walked.times[i]).root_translation[0]
+                    for i in range(walked.n_frames)])
+    np.testing.assert_allclose(one, walked.root_translation, atol=1e-12)
+    rt, _, _ = root_motion(sk, walked.local, walked.times, chunk=97)  # chunks of any size
+    np.testing.assert_allclose(rt, walked.root_translation, atol=1e-12)
+
+
+def test_the_walking_sample_walks_on_its_floor(walked):
+    rep = walked.report["root_motion"]
+    assert rep.mode == "legs"
+    geo = foot_geometry(walked.skeleton)
+    up = geo.up
+    pos = walked.positions()  # the skeleton's own forward kinematics with the root moved
+    hips = pos[:, walked.skeleton.humanoid["hips"]]
+    path = np.diff(hips, axis=0)
+    path = path - np.outer(path @ up, up)
+    travelled = np.linalg.norm(path, axis=-1).sum()
+    assert travelled > 4 * geo.leg_length  # 13 s: standing, then several strides
+    assert rep.stride_length is not None and 1.0 < rep.stride_length / geo.leg_length < 2.0
+    # no foot joint ever goes below the floor (the floor is the lowest foot point at rest)
+    feet = [j for b, j in walked.skeleton.humanoid.items() if b.endswith(("Foot", "Toes"))]
+    assert (pos[:, feet] @ up).min() >= geo.floor - 1e-9
+    # the contact points from the animation's own positions: the lowest is on the floor
+    P = contact_points(walked.skeleton, geo, walked.local)
+    rest_root = walked.skeleton.positions(walked.local)[:, geo.root]
+    P = P + (pos[:, geo.root] - rest_root)[:, None]
+    np.testing.assert_allclose((P @ up).min(axis=1), geo.floor, atol=1e-9)
+
+
+def test_a_planted_point_does_not_slide(walked):
+    sk = walked.skeleton
+    geo = foot_geometry(sk)
+    _, _, steps = root_motion(sk, walked.local, walked.times)
+    pos = walked.positions()
+    P = contact_points(sk, geo, walked.local) \
+        + (pos[:, geo.root] - sk.positions(walked.local)[:, geo.root])[:, None]
+    up = geo.up
+    H = P - (P @ up)[..., None] * up
+    w = steps.weights[1:]
+    moved = H[1:] - H[:-1]  # each point's horizontal motion in the world, frame to frame
+    contact = w.sum(axis=1) > 0
+    assert contact.mean() > 0.9  # a walk: a foot is on the floor almost always
+    # foot locking: the contacts' weighted mean does not move in the world
+    locked = np.einsum("nk,nkc->nc", w, moved)[contact] / w.sum(axis=1)[contact, None]
+    assert np.abs(locked).max() < 1e-9 * geo.leg_length
+    # and a point planted alone stays where it is
+    alone = (w > 0).sum(axis=1) == 1
+    k = np.argmax(w, axis=1)
+    slide = np.linalg.norm(moved[np.arange(len(k)), k], axis=-1)[alone]
+    assert alone.sum() > 10 and slide.max() < 1e-9 * geo.leg_length
+
+
+def test_without_leg_sensors_the_root_stays_and_the_report_says_why(walk):
+    keep = [k for k, s in enumerate(walk.sensors) if walk.bones.get(s) in ("hips", "spine",
+                                                                           "chest",
+                                                                           "upperChest")]
+    rec = Recording(times=walk.times, sensors=[walk.sensors[k] for k in keep],
+                    q_GS=walk.q_GS[:, keep], frame=walk.frame,
+                    bones={walk.sensors[k]: walk.bones[walk.sensors[k]] for k in keep})
+    rig = builtin_rig("a")
+    anim = retarget(rec, rig, heading="pelvis:+z")
+    rep = anim.report["root_motion"]
+    assert rep.mode == "fixed" and "leftUpperLeg" in rep.why
+    assert "leftUpperLeg" in rep.lines()[0]
+    root = int(np.nonzero(rig.parents < 0)[0][0])
+    np.testing.assert_array_equal(anim.root_translation, np.tile(rig.offsets[root],
+                                                                 (anim.n_frames, 1)))
+    with pytest.raises(MappingError, match="thighs and shanks"):
+        retarget(rec, rig, heading="pelvis:+z", root="legs")
+
+
+def test_root_fixed_and_tpose_limbs_are_the_old_output(walk, walked):
+    old = retarget(walk, builtin_rig("a"), heading="pelvis:+z", root="fixed",
+                   free_limbs="tpose")
+    rig = old.skeleton
+    root = int(np.nonzero(rig.parents < 0)[0][0])
+    np.testing.assert_array_equal(old.root_translation, np.tile(rig.offsets[root],
+                                                                (old.n_frames, 1)))
+    # the free arms held in the T-pose: their local rotations are the T-pose's
+    j = rig.humanoid["leftLowerArm"]
+    np.testing.assert_allclose(np.abs(np.sum(old.local[:, j] * rig.tpose_local()[j], -1)), 1,
+                               atol=1e-12)
+    # the driven bones move the same whatever the free limbs do
+    driven = [rig.humanoid[v["bone"]] for v in walked.report["sensors"].values()]
+    w_new, w_old = walked.world()[:, driven], old.world()[:, driven]
+    np.testing.assert_allclose(np.abs(np.sum(w_new * w_old, -1)), 1.0, atol=1e-12)
+
+
+def test_free_arms_hang_at_the_sides_with_the_elbows_bent(walked):
+    sk = walked.skeleton
+    up = _up(walked)
+    pos = walked.positions()[0]
+    h = sk.humanoid
+    for side in ("left", "right"):
+        upper = pos[h[side + "LowerArm"]] - pos[h[side + "UpperArm"]]
+        fore = pos[h[side + "Hand"]] - pos[h[side + "LowerArm"]]
+        below = np.degrees(np.arcsin(-upper @ up / np.linalg.norm(upper)))
+        bend = np.degrees(np.arccos(upper @ fore / np.linalg.norm(upper) / np.linalg.norm(fore)))
+        assert below == pytest.approx(ARM_DOWN_DEG, abs=0.5)
+        assert bend == pytest.approx(ELBOW_BEND_DEG, abs=0.5)
+        # the hand hangs beside the hips, on its own side
+        assert (pos[h[side + "Hand"]] - pos[h["hips"]]) @ up < 0
+    assert walked.report["free_limbs"]["pose"] == "arms hanging"

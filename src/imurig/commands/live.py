@@ -17,6 +17,8 @@ EXAMPLE = """example:
       --rate 100 --acc-unit g --gyr-unit deg/s --mag --vmc --record take1.csv
   imurig live --source udp://127.0.0.1:9000 --map suit.toml --frame enu --rate 100 \\
       --no-mag --squat --vmc             # 6-axis: T-pose, then squat + s Enter
+  imurig live --source slimevr://0.0.0.0:6969 --host --map trackers.toml --vmc
+                                         # SlimeVR trackers (ids MAC/sensor, --squat on)
 
 Packets: JSON {"t": s, "sensors": {"<id>": [w,x,y,z]}} over UDP, or OSC
 /imurig/sensor s f f f f [f] (id, w, x, y, z, time); /imurig/tpose captures the T-pose.
@@ -45,7 +47,8 @@ def register(sub) -> None:
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--source", required=True,
                    help="udp://HOST:PORT | osc://HOST:PORT | serial:///dev/ttyUSB0 | "
-                        "replay:FILE[?speed=N]")
+                        "replay:FILE[?speed=N] | slimevr://HOST:PORT (SlimeVR trackers, "
+                        "docs/devices.md)")
     p.add_argument("--rig", help="character for the viewer and the recorded frames")
     p.add_argument("--map", help="sensor map (TOML): ids -> bones, earth frame")
     p.add_argument("--sensors", help="comma-separated bone names used as sensor ids (no map)")
@@ -57,10 +60,11 @@ def register(sub) -> None:
     p.add_argument("--tpose", default="still:2",
                    help="first (the first complete sample), still:N (after N s standing "
                         "still, default still:2) or manual (/imurig/tpose, or t + Enter)")
-    p.add_argument("--squat", nargs="?", const="manual", metavar="manual|still:N",
+    p.add_argument("--squat", nargs="?", const="manual", metavar="manual|still:N|off",
                    help="6-axis heading procedure: after the T-pose, capture a held squat "
                         "(s + Enter, POST /squat, /imurig/squat; still:N also after N s "
-                        "holding it still) and correct each sensor's heading from it")
+                        "holding it still) and correct each sensor's heading from it "
+                        "(the default for slimevr://; off turns it off)")
     p.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", metavar="HOST:PORT",
                    help="send VMC (default 127.0.0.1:39539)")
     p.add_argument("--view", nargs="?", const=0, type=int, metavar="PORT",
@@ -112,6 +116,7 @@ def _bones(args, source):
                           fix="pass --map suit.toml or --sensors hips,rightUpperArm,...")
     if rec is not None:
         frame = frame or rec.frame
+    frame = frame or getattr(source, "frame", None)  # a device protocol's own earth frame
     return bones, frame or "xsens-nwu"
 
 
@@ -195,6 +200,10 @@ def run(args) -> int:
     source = open_source(args.source, host_allowed=args.host, sensor_map=args.map,
                          mag=args.mag, units=units, rate=args.rate)
     bones, frame = _bones(args, source)
+    if args.squat is None and getattr(source, "squat_default", False):
+        args.squat = "manual"  # 6-axis trackers (SlimeVR): T-pose, then the squat
+    elif args.squat == "off":
+        args.squat = None
     mode = args.tpose
     still = _seconds(mode, "--tpose")
     squat_still = _seconds(args.squat, "--squat") if args.squat else None

@@ -1,1 +1,3 @@
 """Live capture: sources, the online mapper, sinks (VMC, WebSocket), the recorder."""
+
+from . import ngimu, slimevr  # noqa: F401 - device protocols add their URL schemes

@@ -468,7 +468,9 @@ class Session:
         rates = " ".join(f"{s}:{r:.0f}" for s, r in zip(m.sensors, rate, strict=True))
         silent = m.silent(now)
         state = self._state_text(m)
-        return (f"{state} | sensors {seen}/{len(m.sensors)} | Hz {rates} | frames {self.frames}"
+        src = self.source.status_text()  # a tracker server's devices: before the long parts
+        return (f"{state} | sensors {seen}/{len(m.sensors)}" + (f" | {src}" if src else "")
+                + f" | Hz {rates} | frames {self.frames}"
                 + (f" | fused {len(self.raw.sensors)} raw at {self.raw.rate:g} Hz"
                    if self.raw.sensors else "")
                 + f" | drops malformed {self.source.malformed} late "

@@ -217,34 +217,38 @@ def parse_json(data: bytes, now: float) -> list[tuple]:
             for k, v in sensors.items()]
 
 
+def osc_messages(dgram: bytes, depth: int = 0, tag: int | None = None):
+    """``(time tag, message)`` of each message of an OSC datagram, the time tag the 64-bit
+    NTP value of the innermost bundle (None for a bare message). Bundles are split here:
+    python-osc's bundle parser loops for ever on a negative element size, and recurses
+    without bound."""
+    from pythonosc.osc_message import OscMessage
+
+    if not dgram.startswith(b"#bundle\0"):
+        yield tag, OscMessage(dgram)
+        return
+    if depth >= MAX_DEPTH:
+        raise PacketError(f"OSC bundles nested deeper than {MAX_DEPTH} levels")
+    i = 16  # "#bundle\0" and the time tag
+    if len(dgram) < i:
+        raise PacketError("OSC bundle without its time tag")
+    inner = int.from_bytes(dgram[8:16], "big")
+    while i < len(dgram):
+        size = int.from_bytes(dgram[i:i + 4], "big", signed=True)
+        i += 4
+        if size <= 0 or size % 4 or i + size > len(dgram):
+            raise PacketError(f"OSC bundle element of {size} bytes at byte {i - 4}")
+        yield from osc_messages(dgram[i:i + size], depth + 1, inner)
+        i += size
+
+
 def parse_osc(data: bytes, now: float) -> list[tuple]:
     """Samples of one OSC datagram: a message or a bundle of ``/imurig/sensor`` and
     ``/imurig/raw`` messages (module docstring)."""
-    from pythonosc.osc_message import OscMessage
-
-    def messages(dgram, depth=0):
-        """The messages of a bundle, split here: python-osc's bundle parser loops for ever on
-        a negative element size, and recurses without bound."""
-        if not dgram.startswith(b"#bundle\0"):
-            yield OscMessage(dgram)
-            return
-        if depth >= MAX_DEPTH:
-            raise PacketError(f"OSC bundles nested deeper than {MAX_DEPTH} levels")
-        i = 16  # "#bundle\0" and the time tag
-        if len(dgram) < i:
-            raise PacketError("OSC bundle without its time tag")
-        while i < len(dgram):
-            size = int.from_bytes(dgram[i:i + 4], "big", signed=True)
-            i += 4
-            if size <= 0 or size % 4 or i + size > len(dgram):
-                raise PacketError(f"OSC bundle element of {size} bytes at byte {i - 4}")
-            yield from messages(dgram[i:i + size], depth + 1)
-            i += size
-
     _size(data)
     out = []
     try:
-        for m in messages(data):
+        for _, m in osc_messages(data):
             if m.address.startswith("/imurig/") and m.address[8:] in REQUESTS:
                 out.append((now, REQUESTS[m.address[8:]], None, now))
                 continue
@@ -362,6 +366,11 @@ class Source:
             while q and out and q[0][0] == out[-1][0]:
                 out.append(q.popleft())
         return out
+
+    def status_text(self) -> str:
+        """What the source adds to the session's status line ('' for nothing): a tracker
+        server's devices with battery, signal, temperature and ping."""
+        return ""
 
     def _run(self) -> None:  # pragma: no cover - overridden
         raise NotImplementedError
@@ -492,6 +501,12 @@ def _query(spec: str, query: str, key: str, kind, default, check, expected: str)
     return value
 
 
+# scheme -> opener(host, port or None, query, spec) of a device family's own protocol; each
+# device module adds its line when imported (imurig/live/__init__.py imports them all)
+DEVICE_SCHEMES: dict = {}
+MULTI_PORT = frozenset({"ngimu"})  # ngimu://HOST:8001,8002
+
+
 def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
                 mag: bool | None = None, units: dict | None = None,
                 rate: float | None = None) -> Source:
@@ -511,12 +526,13 @@ def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
         u = urlparse(spec)
     except ValueError:  # e.g. an unclosed [ of an IPv6 address
         u = urlparse("")
-    if u.scheme in ("udp", "osc"):
+    if u.scheme in ("udp", "osc") or u.scheme in DEVICE_SCHEMES:
         try:
             port = u.port
         except ValueError:
             port = -1
-        if port is None and u.netloc.endswith(":") or port == -1:
+        if (port is None and u.netloc.endswith(":") or port == -1) \
+                and u.scheme not in MULTI_PORT:  # those read their own port list
             raise ImuRigError(f"cannot read the port of the source {spec!r}",
                               expected="a port number from 0 to 65535",
                               fix=f"write e.g. {u.scheme}://127.0.0.1:9000")
@@ -524,6 +540,8 @@ def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
         if not host_allowed and not (host.startswith("127.") or host in ("localhost", "::1")):
             raise ImuRigError(f"refusing to listen on {host}: only loopback by default",
                               fix="pass --host to listen on another interface on purpose")
+        if u.scheme in DEVICE_SCHEMES:  # a device family's own protocol (docs/devices.md)
+            return DEVICE_SCHEMES[u.scheme](host, port, u.query, spec)
         return UdpSource(host, 9000 if port is None else port,
                          parse_json if u.scheme == "udp" else parse_osc)
     if u.scheme == "serial":
@@ -532,5 +550,6 @@ def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
         return SerialSource(u.path, baud)
     raise ImuRigError(f"unknown live source {spec!r}",
                       expected="udp://127.0.0.1:9000, osc://127.0.0.1:9000, "
-                               "serial:///dev/ttyUSB0 or replay:FILE",
+                               "serial:///dev/ttyUSB0, replay:FILE, "
+                               + ", ".join(f"{k}://..." for k in DEVICE_SCHEMES),
                       fix="write the source as one of the forms listed")

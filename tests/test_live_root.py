@@ -1,5 +1,7 @@
 """Root motion on the live path: the VMC root message a real OSC receiver gets, in Unity's
-frame, against the animation's hips path converted with hand-written axes."""
+frame, against the animation's hips path converted with hand-written axes; a live session
+with leg sensors sends and records the root path the offline retarget finds, through bad
+packets; the root modes."""
 
 from __future__ import annotations
 
@@ -7,12 +9,20 @@ import threading
 import time
 
 import numpy as np
+import pytest
 from pythonosc.dispatcher import Dispatcher
 from pythonosc.osc_server import BlockingOSCUDPServer
+from scipy.spatial.transform import Rotation
 
 from imurig.animation import Animation
-from imurig.live.sinks import VmcSink
-from imurig.rigs import builtin_rig
+from imurig.errors import ImuRigError
+from imurig.live.root import LiveRoot
+from imurig.live.session import Session
+from imurig.live.sinks import VmcSink, normalised_humanoid
+from imurig.live.sources import Source
+from imurig.mapping import retarget
+from imurig.rigs import builtin_rig, load_rig
+from imurig.synth import virtual_recording
 
 from .conftest import AXES_BY_HAND, seed
 
@@ -118,3 +128,121 @@ def test_vmc_without_root_motion_sends_the_rest_position_and_a_nan_root_is_no_st
         assert a == b
     finally:
         sink.close()
+
+
+# --------------------------------------------------------------------------------------------
+# a live session: leg sensors in, the root walks out on VMC and in the recorded frames
+# --------------------------------------------------------------------------------------------
+class Feed(Source):
+    """A source the test fills by hand (never started)."""
+
+    def __init__(self):
+        super().__init__(max_age=None)
+
+    def _run(self):  # pragma: no cover - not started
+        pass
+
+
+def walking_truth(rate: float = 60.0, seconds: float = 5.0, period: float = 1.0):
+    """Times and the truth ``{bone: D_R (N, 4)}`` of a walk in the reference frame (x
+    forward, y left, z up), built with scipy: after 0.5 s standing in the T-pose, thighs
+    swing ±22° in anti-phase about the left axis, each knee bends up to 55° while its leg
+    swings forward; pelvis still."""
+    t = np.arange(int(seconds * rate)) / rate
+    s = np.clip(t - 0.5, 0, None)
+    ramp = np.clip(s / 0.5, 0, 1)
+    truth = {"hips": np.tile([1.0, 0, 0, 0], (len(t), 1))}
+    for side, ph in (("left", 0.0), ("right", np.pi)):
+        a = 2 * np.pi * s / period + ph
+        hip = np.deg2rad(22) * np.sin(a) * ramp
+        knee = np.deg2rad(55) * np.clip(np.cos(a), 0, None) ** 2 * ramp
+        thigh = Rotation.from_rotvec(np.outer(-hip, [0, 1, 0]))
+        shank = thigh * Rotation.from_rotvec(np.outer(knee, [0, 1, 0]))
+        truth[side + "UpperLeg"] = thigh.as_quat(scalar_first=True)
+        truth[side + "LowerLeg"] = shank.as_quat(scalar_first=True)
+    return t, truth
+
+
+HEADING = 30.0
+
+
+@pytest.fixture(scope="module")
+def walk_rec():
+    t, truth = walking_truth()
+    return virtual_recording(t, truth, frame="enu", heading_deg=HEADING, seed=seed("walk"))
+
+
+def test_live_root_motion_reaches_vmc_and_the_recorder_as_offline(walk_rec, tmp_path):
+    rec = walk_rec
+    off_vmc = retarget(rec, normalised_humanoid(), heading=HEADING, root="legs")
+    rig = load_rig("a")
+    off_rig = retarget(rec, rig, heading=HEADING, root="legs")
+    assert np.ptp(off_rig.root_translation[:, 2]) > 3.0  # it walks (+z: rig a's forward)
+    rx = RootReceiver()
+    src = Feed()
+    out = tmp_path / "take.csv"
+    session = Session(src, dict(rec.bones), rec.frame, rig=rig, heading=HEADING,
+                      vmc=("127.0.0.1", rx.port), record=str(out), tpose_first=True,
+                      root="legs")
+    # samples of an unknown id, a NaN and a zero quaternion: counted, nothing stops
+    bad = {100: [(float(rec.times[100]), "nobody", (1.0, 0.0, 0.0, 0.0), 0.0)],
+           150: [(float(rec.times[150]), "leftLowerLeg", (0.0,) * 4, 0.0)],
+           200: [(float(rec.times[200]), "leftLowerLeg", (np.nan,) * 4, 0.0)]}
+    try:
+        emitted = 0
+        for i in range(rec.n_frames):
+            t = float(rec.times[i])
+            src.queue.extend((t, s, tuple(rec.q_GS[i, j]), t)
+                             for j, s in enumerate(rec.sensors))
+            src.queue.extend(bad.get(i, []))
+            emitted += session.step()
+            time.sleep(0.0005)  # paced, so that loopback UDP keeps every datagram
+        rx.wait(emitted)
+    finally:
+        session.close()
+        rx.close()
+    assert emitted >= rec.n_frames and len(rx.frames) == emitted
+    # VMC: root + hips offset = the offline hips path of the normalised humanoid (Unity)
+    times = sorted(rx.frames)
+    got = np.array([np.add(rx.frames[k]["root"][:3], rx.frames[k]["Hips"][:3])
+                    for k in times])
+    idx = np.searchsorted(rec.times, np.array(times) - 1e-6)
+    want = off_vmc.positions()[idx, 0]
+    assert off_vmc.skeleton.frame == "unity"
+    ok = np.abs(np.array(times) - rec.times[idx]) < 1e-5  # the frames of the recording
+    np.testing.assert_allclose(got[ok], want[ok], atol=1e-4)
+    assert np.ptp(got[:, [0, 2]], axis=0).max() > 3.0
+    # the recorded frames carry the rig's root translation
+    frames = np.loadtxt(str(out) + ".frames.csv", delimiter=",", skiprows=1)
+    fi = np.searchsorted(rec.times, frames[:, 0] - 1e-6)
+    keep = np.abs(frames[:, 0] - rec.times[fi]) < 1e-5
+    np.testing.assert_allclose(frames[keep, 1:4], off_rig.root_translation[fi[keep]],
+                               atol=1e-5)
+
+
+def test_live_root_modes(walk_rec):
+    rec = walk_rec
+    arms = {"hips": "hips", "rightUpperArm": "rightUpperArm"}
+    with pytest.raises(ImuRigError, match="thighs and shanks"):
+        Session(Feed(), arms, rec.frame, root="legs")
+    s = Session(Feed(), arms, rec.frame)  # auto: in place, and says why once
+    assert not any(r.moving for r in s.roots)
+    assert sum("root fixed" in m for m in s.messages) == 1
+    s = Session(Feed(), dict(rec.bones), rec.frame, root="fixed")
+    assert not any(r.moving for r in s.roots) and not s.messages
+    with pytest.raises(ImuRigError, match="root mode"):
+        Session(Feed(), dict(rec.bones), rec.frame, root="walk")
+
+
+def test_a_frame_root_motion_cannot_use_keeps_the_last_root():
+    rig = load_rig("a")
+    legs = ["hips", "leftUpperLeg", "leftLowerLeg", "rightUpperLeg", "rightLowerLeg"]
+    r = LiveRoot(rig, legs, "legs")
+    first = r.step(0.0, rig.rest_local).copy()
+    bad = rig.rest_local.copy()
+    bad[3] = np.nan
+    np.testing.assert_array_equal(r.step(0.1, bad), first)
+    assert r.errors == 1
+    np.testing.assert_array_equal(r.step(np.inf, rig.rest_local), first)
+    assert r.errors == 2
+    assert np.all(np.isfinite(r.step(0.2, rig.rest_local)))

@@ -74,6 +74,10 @@ def register(sub) -> None:
                    help="with --view: the port of the frames' WebSocket (default: a free "
                         "one), e.g. --ws-port 8081")
     p.add_argument("--record", metavar="OUT", help="append every sample (and mapped frame)")
+    p.add_argument("--root", default="auto", choices=("auto", "legs", "fixed"),
+                   help="root motion as imurig retarget: legs (from the thigh and shank "
+                        "sensors: the character walks, to VMC, the viewer and the recorded "
+                        "frames), fixed (in place), auto (legs when mapped; default)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--control-port", type=int, default=0, metavar="PORT",
                    help="HTTP control on 127.0.0.1 (POST /tpose, /squat, /reset with the "
@@ -224,7 +228,7 @@ def run(args) -> int:
                       view_port=None if args.view is None else args.ws_port,
                       record=args.record, still_seconds=still,
                       tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag,
-                      squat=bool(args.squat), squat_still=squat_still)
+                      squat=bool(args.squat), squat_still=squat_still, root=args.root)
     viewer = control = None
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
     try:  # a port in use (--view, --control-port) closes what was opened before it

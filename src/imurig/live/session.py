@@ -37,6 +37,7 @@ from ..errors import ImuRigError
 from ..mapping import DEFAULT_HEADING
 from .clock import SenderClocks
 from .online import LiveHeading6, OnlineMapper
+from .root import LiveRoot
 from .sinks import VmcSink, WebSocketSink, normalised_humanoid
 from .sources import CONTROL_IDS, ID_RULE, REQUEST_IDS, SQUAT, RawSample, Source, valid_id
 
@@ -240,7 +241,8 @@ class Session:
                  record=None, still_seconds: float | None = None, tpose_first: bool = False,
                  stale_after: float = 0.5, rate: float | None = None,
                  units: dict | None = None, mag: bool | None = None, squat: bool = False,
-                 squat_still: float | None = None, heading_window: float = 1.0):
+                 squat_still: float | None = None, heading_window: float = 1.0,
+                 root: str = "auto"):
         bad = [s for s in bones if not valid_id(s)]
         if bad:
             raise ImuRigError(f"sensor id {bad[0]!r} cannot be streamed or recorded",
@@ -253,10 +255,14 @@ class Session:
         if not self.mappers:
             self.rig_mapper = OnlineMapper(normalised_humanoid(), bones, frame, **kw)
             self.mappers = [self.rig_mapper]
+        # root motion per mapper (live/root.py): VMC's humanoid and the rig walk alike
+        self.roots = [LiveRoot(m.rig, m.bones, root) for m in self.mappers]
         self.vmc = VmcSink(*vmc) if vmc else None
         self.ws = None
         if view_port is not None and self.rig_mapper is not None:
-            self.ws = WebSocketSink(self.rig_mapper.rig.names, port=view_port)
+            rig = self.rig_mapper.rig
+            self.ws = WebSocketSink(rig.names, port=view_port,
+                                    root_scale=rig.source.root_parent_scale or 1.0)
         self.recorder = None
         if record:
             from .recorder import Recorder
@@ -278,6 +284,9 @@ class Session:
         self.still_seconds = still_seconds
         self.messages: deque[str] = deque(maxlen=200)  # what the session said, latest last
         self._outbox: deque[str] = deque(maxlen=200)     # ... not printed yet
+        why = next((r.why for r in self.roots if r.why and root != "fixed"), None)
+        if why:  # --root auto without leg sensors: said once, the session goes on in place
+            self.say(f"root fixed at its rest position: {why}")
         self.heading6 = None
         self._squat_pending = self._reset_pending = False
         if squat or squat_still is not None:
@@ -354,10 +363,13 @@ class Session:
             now = time.monotonic()
             captures = [m.captures for m in self.mappers]
             used = 0
-            for m in self.mappers:
+            for m, r in zip(self.mappers, self.roots, strict=True):
                 if self._tpose_pending or (self.tpose_first and m.mapper is None):
                     m.tpose_requested = True
+                before = m.captures
                 used += m.update(group, now)
+                if m.captures != before:  # a new T-pose: stand again where the rest is
+                    r.reset()
                 while m.notes:  # each mapper refuses the same T-pose: said once
                     note = m.notes.pop(0)
                     if note not in list(self.messages)[-len(self.mappers):]:
@@ -441,15 +453,21 @@ class Session:
 
     def _emit(self, group) -> None:
         t = group[-1][0]
-        if self.vmc is not None:
-            self.vmc.send(t, self.vmc_mapper.local())
-        if self.rig_mapper is not None and (self.ws or self.recorder):
-            local = self.rig_mapper.local()
-            if self.ws:
-                self.ws.send(t, local)
-            if self.recorder:
-                root = self.rig_mapper.rig.offsets[int(np.argmax(self.rig_mapper.rig.parents < 0))]
-                self.recorder.add_frame(t, root, local)
+        for m, r in zip(self.mappers, self.roots, strict=True):
+            vmc = m is self.vmc_mapper and self.vmc is not None
+            rig = m is self.rig_mapper and (self.ws or self.recorder)
+            if not (vmc or rig):  # nobody gets this mapper's frames, in the whole session
+                continue
+            local = m.local()
+            root = r.step(t, local)
+            if vmc:
+                self.vmc.send(t, local, root if r.moving else None)
+            if rig:
+                if self.ws:
+                    self.ws.send(t, local, root=root if r.moving else None,
+                                 contact=r.planted.tolist() if r.moving else None)
+                if self.recorder:
+                    self.recorder.add_frame(t, root, local)
         self.frames += 1
         now = time.monotonic()
         self.latency.append(now - max(s[3] for s in group))

@@ -131,7 +131,10 @@ class VmcSink:
 
 class WebSocketSink:
     """Broadcasts ``{"t": s, "bones": {joint name: [x, y, z, w]}}`` (local rotations of the
-    session's rig, glTF order) to every connected browser; a slow client is skipped.
+    session's rig, glTF order) to every connected browser; a slow client is skipped. With
+    root motion the frame also has ``"root": [x, y, z]``, the root joint's position in its
+    parent node's units (the translation a glTF node takes: :attr:`root_scale` divided out),
+    and ``"contact": [left, right]``, whether each foot is planted.
 
     Only loopback may connect: the opening handshake needs ``Host`` = a loopback name with this
     port and no ``Origin`` (a non-browser client) or one of :attr:`origins` (the live viewer
@@ -141,11 +144,12 @@ class WebSocketSink:
     open_timeout = 10.0  # seconds for a client's opening handshake; then it is dropped
 
     def __init__(self, names: list[str], host: str = "127.0.0.1", port: int = 0,
-                 flag: str = "--ws-port"):
+                 flag: str = "--ws-port", root_scale: float = 1.0):
         import websockets.asyncio.server as ws_server
 
         check_port(port, flag)
         self.names = names
+        self.root_scale = float(root_scale) or 1.0
         self.clients: set = set()
         self.origins: set[str] = set()
         self.last: str | None = None  # sent to a viewer as soon as it connects
@@ -190,9 +194,16 @@ class WebSocketSink:
             raise listen_error(port, flag, failed[0])
         self.url = f"ws://{host}:{self.port}"
 
-    def send(self, t: float, local: np.ndarray) -> None:
+    def send(self, t: float, local: np.ndarray, root=None, contact=None) -> None:
+        """One frame: local rotations (J, 4) w-first; ``root`` (3,) the root joint's
+        translation in world units (None: at rest); ``contact`` planted flags per foot."""
         xyzw = np.round(Q.to_xyzw(local), 6).tolist()
-        text = json.dumps({"t": t, "bones": dict(zip(self.names, xyzw, strict=True))})
+        msg = {"t": t, "bones": dict(zip(self.names, xyzw, strict=True))}
+        if root is not None:
+            msg["root"] = np.round(np.asarray(root, float) / self.root_scale, 6).tolist()
+        if contact is not None:
+            msg["contact"] = [bool(c) for c in contact]
+        text = json.dumps(msg)
         self.last = text
         if not self.clients:
             return

@@ -33,6 +33,7 @@ from .. import quat as Q
 from .. import window
 from ..errors import FormatError, ImuRigError
 from ..mapping import DEFAULT_HEADING
+from .ground import clip_ground, ground_info
 from .server import Site
 
 GLTF_EXT = (".glb", ".vrm", ".gltf")
@@ -111,7 +112,7 @@ def _looks_like_recording(path: Path) -> bool:
 
 def _rig_info(sk) -> dict:
     """Joint names (imurig's), glTF node indices, humanoid map and facing of a skeleton."""
-    nodes = sk.source.get("nodes") if sk.source.get("kind") == "gltf" else None
+    nodes = sk.source.nodes if sk.source.kind == "gltf" else None
     pos = sk.rest_positions()
     height = float(np.ptp(pos @ fr.get(sk.frame).up)) if sk.n_joints > 1 else 1.0
     return {
@@ -215,11 +216,14 @@ def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, 
         index, names = _gltf_animation_index(path, opts.animation, doc.gltf)
         sk = _try_rig(lambda: read_gltf_rig(doc))
         entry.update(kind="gltf", url=site.add_file(path), animation=index, clips=names)
+        if sk is not None and index is not None:
+            entry.update(clip_ground(path, animation=index))
     elif ext == ".bvh":
         from ..io.bvh import read_bvh_skeleton
 
         sk = read_bvh_skeleton(path)
         entry.update(kind="bvh", url=site.add_file(path), animation=0, clips=["bvh"])
+        entry.update(clip_ground(path))
     elif ext == ".csv":
         if _looks_like_recording(path):
             raise ImuRigError(
@@ -242,7 +246,7 @@ def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, 
         entry.update(kind="gltf", url=site.add_bytes(glb.read_bytes(), glb.name),
                      animation=len(_gltf_animation_index(glb, None, doc.gltf)[1]) - 1,
                      clips=["imurig"],
-                     rig=Path(str(opts.rig)).name)
+                     rig=Path(str(opts.rig)).name, **ground_info(anim))
     else:
         raise ImuRigError(f"cannot view {path.name}: unknown format {ext!r}", file=path,
                           expected=".glb, .vrm, .gltf, .bvh or an animation .csv (with --rig)",
@@ -296,7 +300,7 @@ def build_scene(site: Site, files: list[str], opts: SceneOptions) -> dict:
         "errors": errors,
         "layout": opts.layout,
         "show": {"grid": True, "skeleton": False, "axes": False, "sensors": True, "ui": True,
-                 **opts.show},
+                 "follow": True, "contact": True, **opts.show},
     }
     site.set_config(config)
     return config

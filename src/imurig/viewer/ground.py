@@ -1,0 +1,82 @@
+"""The floor and the foot contacts the viewer draws for a character (``/config.json``).
+
+The floor is the rig's rest floor, the height root motion puts a planted foot on
+(:func:`imurig.rootmotion.foot_geometry`), used where the clip's feet do stand on it (a motion
+capture clip with its own floor, or an in-place clip whose feet float, keeps the page's own
+floor: the lowest point of the clip). The contacts are the stance weights of root motion run
+on the clip's rotations (:func:`imurig.rootmotion.root_motion`, the result a retarget with
+``--root legs`` computed), per foot: planted while a contact point of that foot carries at
+least half its weight. They are drawn only when the clip's root moves: a character held in
+place slides its "planted" foot.
+
+Heights are along the rig frame's up axis, which is the page's y (glTF and BVH are y up).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import quat as Q
+from ..errors import ImuRigError
+
+ON_FLOOR = 0.02     # × leg length: the clip's feet stand on the rig floor (median lowest point)
+PLANTED = 0.5       # a foot is planted while one of its points has this much contact weight
+_SIDES = ("left", "right")
+
+
+def feet(sk, geo) -> list[dict]:
+    """``[{"side", "joint"}]``: the foot joint of each side, where its marker is drawn (the
+    order of the live stream's ``contact`` flags)."""
+    return [{"side": side, "joint": sk.names[int(geo.joints[np.nonzero(geo.side == k)[0][0]])]}
+            for k, side in enumerate(_SIDES)]
+
+
+def planted(geo, weights: np.ndarray) -> np.ndarray:
+    """(n, 2) bool, left and right: a point of that foot carries at least :data:`PLANTED` of
+    its contact weight (``weights`` (n, K) of :class:`imurig.rootmotion.RootStep`)."""
+    w = np.atleast_2d(weights)
+    return np.stack([w[:, geo.side == k].max(axis=1) >= PLANTED for k in range(2)], axis=1)
+
+
+def ground_info(anim) -> dict:
+    """``{"floor", "rootJoint", "feet", "contact"}`` for the page from an :class:`Animation`
+    whose skeleton is T-pose normalised as :func:`imurig.rigs.load_rig` does it: ``floor``
+    the rig floor's height or None, ``rootJoint`` the root joint's name (the live stream moves
+    it), ``feet`` (:func:`feet`, empty for a rig without), ``contact`` None or ``{"times":
+    [s], "planted": [[0/1 per frame] per foot]}``."""
+    from ..rootmotion import contact_points, foot_geometry, root_motion
+
+    sk = anim.skeleton
+    root = int(np.nonzero(sk.parents < 0)[0][0])
+    out = {"floor": None, "rootJoint": sk.names[root], "feet": [], "contact": None}
+    geo = foot_geometry(sk)
+    if isinstance(geo, str) or anim.n_frames == 0:
+        return out
+    out["feet"] = feet(sk, geo)
+    p = contact_points(sk, geo, anim.local)  # (N, K, 3) in W, the root at its rest offset
+    # ... moved by the root's displacement from that offset (the clip's root translation)
+    moved = Q.rotate(sk.root_parent, anim.root_translation - sk.offsets[geo.root])
+    lowest = (p @ geo.up).min(axis=1) + moved @ geo.up
+    if abs(float(np.median(lowest)) - geo.floor) <= ON_FLOOR * geo.leg_length:
+        out["floor"] = round(float(geo.floor), 6)
+    moves = np.ptp(anim.root_translation, axis=0).max() > 1e-3 * geo.leg_length
+    if not moves:
+        return out
+    _, _, step = root_motion(sk, anim.local, anim.times)
+    if step is None:
+        return out
+    out["contact"] = {"planted": planted(geo, step.weights).T.astype(int).tolist(),
+                      "times": np.round(anim.times - anim.times[0], 6).tolist()}
+    return out
+
+
+def clip_ground(path, *, animation=None, rig=None) -> dict:
+    """:func:`ground_info` of the clip in ``path`` (.glb/.gltf/.vrm animation ``animation``,
+    .bvh); a file imurig cannot read a clip from gets no floor and no contacts."""
+    from ..synth import load_clip
+
+    try:
+        anim = load_clip(path, animation=-1 if animation is None else animation, rig=rig)
+    except ImuRigError:
+        return {"floor": None, "rootJoint": None, "feet": [], "contact": None}
+    return ground_info(anim)

@@ -318,14 +318,13 @@ def _chain_rotation(path, x: np.ndarray, names) -> np.ndarray:
     return q
 
 
-def _euler_closed_form(j: Joint, q_PC: np.ndarray):
-    """Exact coordinates of a joint whose three turns are orthogonal axes each linear in its
-    own coordinate (hip, pelvis, back, shoulder); None when the joint is not such."""
-    turns = j.turns
-    if len(turns) != 3 or len({t.coordinate for t in turns}) != 3 or any(
-            t.function.inverse_slope() is None for t in turns):
+def _joint_euler(j: Joint, q_PC: np.ndarray) -> np.ndarray | None:
+    """The angles (N, 3) about a joint's own three turn axes, in their order, of ``q_PC``
+    (the intrinsic Euler angles in the joint's frames), or None when its turns are not
+    three orthogonal axes."""
+    if len(j.turns) != 3:
         return None
-    A = np.array([t.axis for t in turns], float)
+    A = np.array([t.axis for t in j.turns], float)
     A /= np.linalg.norm(A, axis=1, keepdims=True)
     if not np.allclose(A @ A.T, np.eye(3), atol=1e-9):
         return None
@@ -333,9 +332,35 @@ def _euler_closed_form(j: Joint, q_PC: np.ndarray):
     M = np.column_stack((A[0], A[1], s * A[2]))  # a proper rotation: e_i -> the axes
     q_M = Q.from_matrix(M)
     R = Q.mul(Q.mul(Q.conj(np.asarray(j.q_PF)), q_PC), np.asarray(j.q_CM))
-    ang = euler.to_euler(Q.mul(Q.mul(Q.conj(q_M), R), q_M), "XYZ")
-    ang = euler.continuous_euler(ang, "XYZ")
+    ang = euler.continuous_euler(euler.to_euler(Q.mul(Q.mul(Q.conj(q_M), R), q_M), "XYZ"),
+                                 "XYZ")
     ang[:, 2] *= s
+    return ang
+
+
+def _primary(j: Joint, q_PC: np.ndarray) -> tuple[str, np.ndarray] | None:
+    """(coordinate, values) of a joint's first turn when it is linear in its coordinate:
+    the angle about the joint's primary axis (flexion for the hip, knee, shoulder, back;
+    tilt for the pelvis) measured directly, the first of :func:`_joint_euler`."""
+    t = j.turns[0] if j.turns else None
+    if t is None or t.coordinate is None or t.function.inverse_slope() is None:
+        return None
+    ang = _joint_euler(j, q_PC)
+    if ang is None:
+        return None
+    return t.coordinate, (ang[:, 0] - t.function.a[1]) * t.function.inverse_slope()
+
+
+def _euler_closed_form(j: Joint, q_PC: np.ndarray):
+    """Exact coordinates of a joint whose three turns are orthogonal axes each linear in its
+    own coordinate (hip, pelvis, back, shoulder); None when the joint is not such."""
+    turns = j.turns
+    if len({t.coordinate for t in turns}) != 3 or any(
+            t.function.inverse_slope() is None for t in turns):
+        return None
+    ang = _joint_euler(j, q_PC)
+    if ang is None:
+        return None
     return np.column_stack([(ang[:, i] - t.function.a[1]) * t.function.inverse_slope()
                             for i, t in enumerate(turns)])
 
@@ -374,20 +399,27 @@ def _fit(path, names, q_meas: np.ndarray, x0: np.ndarray, iters: int = 30) -> np
     return x
 
 
-def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = True
-                ) -> Coordinates:
+def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = True,
+                primary_held: bool = True) -> Coordinates:
     """The model's coordinates that the known body orientations ``bodies`` (body -> q_GB
     (N, 4), ground known) determine: per chain between two known bodies, the coordinates of
     its joints (module docstring). A chain with more than three rotational coordinates (a
     sensored thigh with no pelvis sensor: six) determines none of them. ``joint``: then all
     of them at once, the best fit of every known body together (:func:`_fit_all`, as
     OpenSense's IMU inverse kinematics weighs each sensor equally), else each chain alone
-    (a body's own chain reproduced exactly where its joint has three axes)."""
+    (a body's own chain reproduced exactly where its joint has three axes).
+    ``primary_held``: the primary angle of a joint between two known bodies (the hip's and
+    the knee's flexion, the pelvis tilt, the lumbar extension: its first turn) is the angle
+    its two segments show about that axis, never traded against other sensors' errors; the
+    joint fit then finds the rest (adduction, axial rotation, the ankle and subtalar). The
+    model driven by the coordinates so shows exactly the measured flexions, and the axial
+    rotations, which a thigh sensor measures worst (soft tissue), follow the shank."""
     if not bodies:
         raise ValueError("no body orientation given")
     n = next(iter(bodies.values())).shape[0]
     known = dict(bodies)
     found: dict[str, np.ndarray] = {}
+    held: dict[str, np.ndarray] = {}
     residual = {}
     for top, bottom, path in _chains(model, known):
         names = tuple(dict.fromkeys(c for j in path for c in j.coordinates))
@@ -396,6 +428,9 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
         q_top = Q.identity((n,)) if top == GROUND else known[top]
         q_meas = Q.mul(Q.conj(q_top), known[bottom])
         x = _euler_closed_form(path[0], q_meas) if len(path) == 1 else None
+        primary = _primary(path[0], q_meas) if len(path) == 1 else None
+        if primary is not None:
+            held[primary[0]] = primary[1]
         if x is None:
             x0 = (_twist_start(path[0], q_meas)[:, None] if len(names) == 1
                   else np.zeros((n, len(names))))
@@ -406,9 +441,14 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
             found[c] = np.unwrap(x[:, i])
     names = tuple(c for c in model.coordinates if c in found)
     values = np.column_stack([found[c] for c in names]) if names else np.zeros((n, 0))
+    if primary_held and held:  # a hinge's flexion exactly as its two segments measure it
+        for c, v in held.items():
+            found[c] = np.unwrap(v)
+        values = np.column_stack([found[c] for c in names])
     if joint and names:
         targets = {b: q for b, q in known.items() if b in residual}
-        values = _fit_all(model, names, targets, values)
+        free = [i for i, c in enumerate(names) if not (primary_held and c in held)]
+        values = _fit_all(model, names, targets, values, free)
         fk = set_coordinates(model, dict(zip(names, values.T, strict=True)), n)
         residual = {b: float(np.sqrt(np.mean(Q.angle(Q.mul(Q.conj(fk[b]), q)) ** 2)) * DEG)
                     for b, q in targets.items()}
@@ -416,11 +456,17 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
                        residual)
 
 
-def _fit_all(model: Model, names, targets: dict, x0: np.ndarray, iters: int = 12):
-    """All coordinates at once: damped Gauss-Newton on the rotation vectors between every
-    known body's measured and modelled orientation (equal weights, as an IMU IK does)."""
+def _fit_all(model: Model, names, targets: dict, x0: np.ndarray, free=None,
+             iters: int = 12):
+    """The coordinates ``free`` (indices into ``names``; default all) at once, the others
+    held at ``x0``: damped Gauss-Newton on the rotation vectors between every known body's
+    measured and modelled orientation (equal weights, as an IMU IK does)."""
     x = x0.copy()
-    n, K = x.shape
+    n = x.shape[0]
+    free = list(range(x.shape[1])) if free is None else list(free)
+    K = len(free)
+    if K == 0:
+        return x
     bodies = list(targets)
     meas = np.stack([targets[b] for b in bodies], axis=1)  # (n, B, 4)
 
@@ -433,13 +479,13 @@ def _fit_all(model: Model, names, targets: dict, x0: np.ndarray, iters: int = 12
     for _ in range(iters):
         r = resid(x)
         Jm = np.empty(r.shape + (K,))
-        for k in range(K):
+        for k, col in enumerate(free):
             xk = x.copy()
-            xk[:, k] += h
+            xk[:, col] += h
             Jm[..., k] = (resid(xk) - r) / h
         JtJ = np.einsum("nik,nil->nkl", Jm, Jm) + 1e-6 * np.eye(K)
         step = np.linalg.solve(JtJ, -np.einsum("nik,ni->nk", Jm, r)[..., None])[..., 0]
-        x += step
+        x[:, free] += step
         if np.max(np.abs(step)) < 1e-10:
             break
     return x
@@ -458,7 +504,7 @@ def set_coordinates(model: Model, values: dict[str, np.ndarray], n: int) -> dict
 # --- ISB angles ---------------------------------------------------------------------------
 
 #: ISB joint -> (parent bone or ground, child bone, sequence, angle names with their sign on
-#: the right side; the left side mirrors the second and third)
+#: the right side; the left side's are mirrored, :func:`isb_joints`)
 _ISB = (
     ("pelvis", GROUND, "hips", "ZXY", (("pelvis_tilt", -1), ("pelvis_obliquity", -1),
                                         ("pelvis_rotation", 1))),
@@ -490,8 +536,10 @@ def isb_joints() -> list[tuple[str, str, str, str, tuple]]:
         for name, parent, child, seq, angs in _ISB_SIDED:
             p = parent if parent in ("hips", "chest") else side + parent
             m = 1 if s == "r" else -1
+            # the mirror through the sagittal plane (z -> -z) turns the sign of the
+            # rotations about x and y, not about z
             out.append((f"{name}_{s}", p, side + child, seq,
-                        tuple((f"{a}_{s}", sg * (m if i else 1))
+                        tuple((f"{a}_{s}", sg * (m if seq[i] in "XY" else 1))
                               for i, (a, sg) in enumerate(angs))))
     return out
 
@@ -513,6 +561,9 @@ def isb_angles(segments: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         a = euler.to_euler(q_PC, seq)
         if seq in euler.TAIT_BRYAN:
             a = euler.continuous_euler(a, seq)
+        elif angs[1][1] < 0:  # elevation is minus the middle angle: the other branch of the
+            # three, (a + π, -b, c + π), gives it positive
+            a = Q.wrap_angle(a + np.array([np.pi, 0.0, np.pi])) * np.array([1.0, -1.0, 1.0])
         for i, (name, sign) in enumerate(angs):
             out[name] = sign * np.unwrap(a[:, i]) * DEG
     return out

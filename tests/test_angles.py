@@ -1,0 +1,237 @@
+"""Joint angles: model coordinates, ISB angles against scipy, gait cycles, the .mot file."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from imurig import angles as A
+from imurig import quat as Q
+from imurig.errors import FormatError
+from imurig.io.osim import read_osim
+
+from .conftest import seed, shared
+
+WALK = ("data", "opensense_walking_xsens8")
+MODEL = (*WALK, "model", "Rajagopal_2015.osim")
+
+
+def sp(q):
+    """scipy Rotation of w-first quaternions."""
+    return Rotation.from_quat(np.asarray(q), scalar_first=True)
+
+
+def q_of(r: Rotation) -> np.ndarray:
+    return r.as_quat(scalar_first=True)
+
+
+def random_coordinates(model, n, rng):
+    vals = {c: rng.uniform(-0.6, 0.6, n) for c in model.coordinates}
+    for c in model.coordinates:
+        if c.startswith("knee_angle"):
+            vals[c] = rng.uniform(0.0, 1.8, n)
+    return vals
+
+
+def test_builtin_rajagopal_is_the_model_file():
+    """The built-in conventions drive every body of the Rajagopal 2015 .osim identically."""
+    m = read_osim(shared(*MODEL))
+    rng = np.random.default_rng(seed("rajagopal"))
+    vals = random_coordinates(m, 40, rng)
+    fa, fb = A.set_coordinates(m, vals, 40), A.set_coordinates(A.RAJAGOPAL, vals, 40)
+    assert set(fa) - set(fb) == {"patella_r", "patella_l"}  # no coordinate of ours moves them
+    for body, q in fb.items():
+        assert np.degrees(Q.angle(Q.mul(Q.conj(fa[body]), q)).max()) < 1e-4, body
+    assert set(A.RAJAGOPAL.coordinates) <= set(m.coordinates)
+
+
+def test_hip_and_pelvis_are_intrinsic_zxy_as_scipy_says():
+    """pelvis in ground and femur in pelvis: scipy's intrinsic ZXY of the coordinates (the
+    left hip's adduction and rotation mirrored)."""
+    rng = np.random.default_rng(seed("hip zxy"))
+    vals = random_coordinates(A.RAJAGOPAL, 30, rng)
+    fk = A.set_coordinates(A.RAJAGOPAL, vals, 30)
+    pel = Rotation.from_euler("ZXY", np.column_stack(
+        [vals["pelvis_tilt"], vals["pelvis_list"], vals["pelvis_rotation"]]))
+    assert np.allclose((sp(fk["pelvis"]).inv() * pel).magnitude(), 0, atol=1e-9)
+    for s, m in (("r", 1), ("l", -1)):
+        hip = Rotation.from_euler("ZXY", np.column_stack(
+            [vals[f"hip_flexion_{s}"], m * vals[f"hip_adduction_{s}"],
+             m * vals[f"hip_rotation_{s}"]]))
+        rel = sp(fk["pelvis"]).inv() * sp(fk[f"femur_{s}"])
+        assert np.allclose((rel.inv() * hip).magnitude(), 0, atol=1e-9)
+
+
+@pytest.mark.parametrize("joint", [True, False])
+def test_coordinates_recovered_from_segment_orientations(joint):
+    """Orientations of the eight bodies of OpenSense's lower-body set made from known
+    coordinates give those coordinates back; the others are reported as undetermined."""
+    rng = np.random.default_rng(seed("recover", joint))
+    n = 60
+    vals = random_coordinates(A.RAJAGOPAL, n, rng)
+    fk = A.set_coordinates(A.RAJAGOPAL, vals, n)
+    known = {b: fk[b] for b in ("pelvis", "torso", "femur_r", "femur_l", "tibia_r", "tibia_l",
+                                "calcn_r", "calcn_l")}
+    c = A.coordinates(A.RAJAGOPAL, known, joint=joint)
+    for i, name in enumerate(c.names):
+        assert np.degrees(np.abs(c.values[:, i] - vals[name])).max() < 1e-6, name
+    assert set(c.names) == {f"{j}_{s}" for j in ("hip_flexion", "hip_adduction",
+                                                  "hip_rotation", "knee_angle", "ankle_angle",
+                                                  "subtalar_angle") for s in "rl"} | {
+        "pelvis_tilt", "pelvis_list", "pelvis_rotation", "lumbar_extension",
+        "lumbar_bending", "lumbar_rotation"}
+    assert {"pelvis_tx", "mtp_angle_r", "arm_flex_r", "elbow_flex_l", "pro_sup_r",
+            "wrist_dev_l"} <= set(c.undetermined)
+    assert max(c.residual_deg.values()) < 1e-6
+
+
+def test_arm_sensors_determine_the_arm_coordinates():
+    rng = np.random.default_rng(seed("arm"))
+    n = 40
+    vals = random_coordinates(A.RAJAGOPAL, n, rng)
+    fk = A.set_coordinates(A.RAJAGOPAL, vals, n)
+    known = {b: fk[b] for b in ("pelvis", "torso", "humerus_r", "radius_r", "hand_r")}
+    c = A.coordinates(A.RAJAGOPAL, known)
+    for name in ("arm_flex_r", "arm_add_r", "arm_rot_r", "elbow_flex_r", "pro_sup_r",
+                 "wrist_flex_r", "wrist_dev_r"):
+        i = c.names.index(name)
+        assert np.degrees(np.abs(c.values[:, i] - vals[name])).max() < 1e-6, name
+    assert "arm_flex_l" in c.undetermined
+
+
+def test_a_thigh_without_pelvis_sensor_determines_nothing():
+    fk = A.set_coordinates(A.RAJAGOPAL, {}, 5)
+    c = A.coordinates(A.RAJAGOPAL, {"femur_r": fk["femur_r"]})
+    assert c.names == () and "hip_flexion_r" in c.undetermined
+
+
+def _isb_synth(rng, n):
+    """Segments from known ISB angles, built with scipy alone (the definitions: intrinsic
+    ZXY, YXY for the shoulder, the signs of Wu et al. for the right side, mirrored left)."""
+    truth, seg = {}, {}
+
+    def angles(names, lo=-50, hi=50):
+        out = []
+        for nm in names:
+            truth[nm] = rng.uniform(lo, hi, n)
+            out.append(truth[nm])
+        return out
+
+    tilt, obl, rot = angles(("pelvis_tilt", "pelvis_obliquity", "pelvis_rotation"))
+    pelvis = Rotation.from_euler("ZXY", np.column_stack([-tilt, -obl, rot]), degrees=True)
+    seg["hips"] = pelvis
+    fl, lat, ax = angles(("trunk_flexion", "trunk_lateral_bending", "trunk_axial_rotation"))
+    seg["chest"] = pelvis * Rotation.from_euler("ZXY", np.column_stack([-fl, lat, ax]),
+                                                degrees=True)
+    for s, side, m in (("r", "right", 1), ("l", "left", -1)):
+        f, ad, ir = angles((f"hip_flexion_{s}", f"hip_adduction_{s}",
+                            f"hip_internal_rotation_{s}"))
+        femur = pelvis * Rotation.from_euler("ZXY", np.column_stack([f, m * ad, m * ir]),
+                                             degrees=True)
+        f, ad, ir = angles((f"knee_flexion_{s}", f"knee_adduction_{s}",
+                            f"knee_internal_rotation_{s}"))
+        tibia = femur * Rotation.from_euler("ZXY", np.column_stack([-f, m * ad, m * ir]),
+                                            degrees=True)
+        f, inv, ir = angles((f"ankle_dorsiflexion_{s}", f"ankle_inversion_{s}",
+                             f"ankle_internal_rotation_{s}"))
+        foot = tibia * Rotation.from_euler("ZXY", np.column_stack([f, m * inv, m * ir]),
+                                           degrees=True)
+        truth[f"shoulder_plane_of_elevation_{s}"] = pl = rng.uniform(-80, 80, n)
+        truth[f"shoulder_elevation_{s}"] = el = rng.uniform(20, 160, n)
+        truth[f"shoulder_internal_rotation_{s}"] = ir = rng.uniform(-80, 80, n)
+        humerus = seg["chest"] * Rotation.from_euler(
+            "YXY", np.column_stack([m * pl, -m * el, m * ir]), degrees=True)
+        f, ad, pr = angles((f"elbow_flexion_{s}", f"elbow_adduction_{s}",
+                            f"forearm_pronation_{s}"))
+        radius = humerus * Rotation.from_euler("ZXY", np.column_stack([f, m * ad, m * pr]),
+                                               degrees=True)
+        f, dev, r = angles((f"wrist_flexion_{s}", f"wrist_ulnar_deviation_{s}",
+                            f"wrist_internal_rotation_{s}"))
+        hand = radius * Rotation.from_euler("ZXY", np.column_stack([f, m * dev, m * r]),
+                                            degrees=True)
+        seg |= {f"{side}UpperLeg": femur, f"{side}LowerLeg": tibia, f"{side}Foot": foot,
+                f"{side}UpperArm": humerus, f"{side}LowerArm": radius, f"{side}Hand": hand}
+    return truth, {b: q_of(r) for b, r in seg.items()}
+
+
+def test_isb_angles_against_scipy():
+    """Every ISB angle of synthesised motion with known joint rotations, to 1e-6°."""
+    rng = np.random.default_rng(seed("isb"))
+    truth, seg = _isb_synth(rng, 200)
+    got = A.isb_angles(seg)
+    assert set(got) == set(truth)
+    for name, want in truth.items():
+        err = np.abs((got[name] - want + 180) % 360 - 180)
+        assert err.max() < 1e-6, (name, err.max())
+
+
+def test_isb_knee_is_grood_suntay():
+    """The knee's angles built as Grood & Suntay do, from the axes alone: e1 the femur's
+    mediolateral axis, e3 the tibia's long axis, e2 = e3 x e1 the floating axis; flexion the
+    turn of the femur's x onto e2 about e1 (knee flexion positive: the other way), adduction
+    asin(e1 . e3), internal rotation the turn of e2 onto the tibia's x about e3."""
+    rng = np.random.default_rng(seed("grood suntay"))
+    n = 100
+    femur = Rotation.random(n, random_state=rng)
+    tibia = femur * Rotation.from_euler("ZXY", rng.uniform(-40, 40, (n, 3)), degrees=True)
+    got = A.isb_angles({"rightUpperLeg": q_of(femur), "rightLowerLeg": q_of(tibia)})
+    e1, e3 = femur.apply([0, 0, 1]), tibia.apply([0, 1, 0])
+    e2 = np.cross(e3, e1)
+    e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
+    fx, tx = femur.apply([1, 0, 0]), tibia.apply([1, 0, 0])
+
+    def dot(a, b):
+        return np.einsum("ij,ij->i", a, b)
+
+    flex = -np.degrees(np.arctan2(dot(np.cross(fx, e2), e1), dot(fx, e2)))
+    add = np.degrees(np.arcsin(dot(e1, e3)))
+    rot = np.degrees(np.arctan2(dot(np.cross(e2, tx), e3), dot(e2, tx)))
+    assert np.abs(got["knee_flexion_r"] - flex).max() < 1e-6
+    assert np.abs(got["knee_adduction_r"] - add).max() < 1e-6
+    assert np.abs(got["knee_internal_rotation_r"] - rot).max() < 1e-6
+
+
+def test_heel_strikes_of_a_synthetic_gait():
+    """Swing peaks then the strike's minimum: every known strike found within a sample."""
+    rate_hz = 100.0
+    t = np.arange(0, 12, 1 / rate_hz)
+    w = np.zeros_like(t)
+    strikes = np.arange(1.3, 11.0, 1.1)
+    for s in strikes:  # a swing peak 0.2 s before each strike, a dip at the strike
+        w += 4.0 * np.exp(-((t - (s - 0.2)) / 0.06) ** 2)
+        w -= 2.0 * np.exp(-((t - s) / 0.03) ** 2)
+    got = A.heel_strikes(t, w)
+    assert len(got) == len(strikes)
+    assert np.abs(got - strikes).max() <= 1.0 / rate_hz + 1e-9
+
+
+def test_gait_cycles_of_a_known_curve():
+    """A curve that repeats every stride: the mean is that curve, the SD zero."""
+    t = np.arange(0, 10, 0.01)
+    strikes = np.arange(0.5, 9.6, 1.0)
+    y = 30 * np.sin(2 * np.pi * (t - 0.5))
+    cyc = A.gait_cycles(t, {"knee_flexion_r": y}, {"r": strikes})
+    want = 30 * np.sin(2 * np.pi * cyc.percent / 100)
+    assert np.abs(cyc.mean["knee_flexion_r"] - want).max() < 0.05
+    assert cyc.sd["knee_flexion_r"].max() < 0.05
+    assert cyc.count["knee_flexion_r"] == len(strikes) - 1
+
+
+def test_strides_leave_out_turns():
+    assert A.strides_of(np.array([0, 1, 2, 3, 5.5, 6.5])) == [(0, 1), (1, 2), (2, 3),
+                                                               (5.5, 6.5)]
+
+
+def test_osim_reader_refuses_entities(tmp_path):
+    p = tmp_path / "m.osim"
+    p.write_text('<?xml version="1.0"?><!DOCTYPE x [<!ENTITY a "aaaa">]>'
+                 '<OpenSimDocument><Model name="m"/></OpenSimDocument>')
+    with pytest.raises(FormatError, match="document type"):
+        read_osim(p)
+    p.write_text('<OpenSimDocument><Model name="m"><BodySet/></Model></OpenSimDocument>')
+    with pytest.raises(FormatError, match="JointSet"):
+        read_osim(p)
+    p.write_text("<OpenSimDocument><Model")
+    with pytest.raises(FormatError, match="not valid XML"):
+        read_osim(p)

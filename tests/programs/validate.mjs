@@ -2,7 +2,7 @@
 //   node validate.mjs A.glb B.glb ... > OUT.json
 // [{"file", "numErrors", "numWarnings", "errors": [{"code", "message", "pointer"}], ...}]
 import { readFileSync } from "node:fs";
-import { basename } from "node:path";
+import { basename, dirname, join } from "node:path";
 import validator from "gltf-validator";
 
 const out = [];
@@ -10,7 +10,10 @@ for (const file of process.argv.slice(2)) {
   const report = await validator.validateBytes(new Uint8Array(readFileSync(file)), {
     uri: basename(file),
     maxIssues: 0,
-    externalResourceFunction: () => Promise.reject(new Error("external resources not allowed")),
+    // a .gltf's own .bin beside it; nothing else (no paths, no other folders)
+    externalResourceFunction: (uri) => /^[^/\\:]+\.bin$/.test(decodeURIComponent(uri))
+      ? Promise.resolve(new Uint8Array(readFileSync(join(dirname(file), decodeURIComponent(uri)))))
+      : Promise.reject(new Error("external resources not allowed")),
   });
   const pick = (sev) => report.issues.messages.filter((m) => m.severity === sev)
     .map((m) => ({ code: m.code, message: m.message, pointer: m.pointer }));

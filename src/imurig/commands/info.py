@@ -79,6 +79,9 @@ def run(args) -> int:
             print("humanoid map written to "
                   + write_map(args.file, args.write_humanoid_map, args.humanoid_map, args.rest))
         info = rig_info(args.file, args.humanoid_map, args.rest)
+        if Path(args.file).suffix.lower() == ".vrma":  # a VRM Animation: its motion too
+            from ..io.vrma import vrma_summary
+            info["animation"] = vrma_summary(args.file)
     else:
         from ..recording import read_recording
         from ..validate import captured

@@ -9,7 +9,9 @@ Run before anything is read or computed, so a mistake costs nothing:
   existing file likewise);
 * an output below an existing file (``take.csv/out.bvh``) is refused;
 * a missing parent folder is fine: the writer creates it (:mod:`imurig.io.atomic`);
-* the format is the extension; an unknown one is refused.
+* the format is the extension; an unknown one is refused;
+* a ``.gltf`` output writes a ``.bin`` beside it (``walk.gltf`` -> ``walk.bin``): that file is
+  checked as an output too.
 """
 
 from __future__ import annotations
@@ -87,4 +89,12 @@ def check_output(out, inputs, allowed, *, option: str = "-o", folder: bool = Fal
         raise ImuRigError(f"cannot write {out.name}: unknown output format {out.suffix!r}",
                           file=out, expected=" or ".join(allowed),
                           fix=f"give {option} a file name ending in " + " or ".join(allowed))
+    if ext == ".gltf" and not folder:  # its binary goes beside it, and is an output too
+        try:
+            check_output(out.with_suffix(".bin"), inputs, None, option=option)
+        except ImuRigError as e:
+            raise ImuRigError(f"{out.name} writes its binary beside it as "
+                              f"{out.with_suffix('.bin').name}: {e.message}", file=out,
+                              fix=f"choose another name with {option}, or write .glb "
+                                  "(one file)") from None
     return ext

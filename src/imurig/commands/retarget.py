@@ -39,7 +39,8 @@ def register(sub) -> None:
     r = sub.add_parser("retarget", help="map a recording onto a rig and write BVH/GLB/CSV",
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
     r.add_argument("recording", help=FormatsHelp("recording: {readers}"))
-    r.add_argument("--rig", required=True, help="rig file (.glb .gltf .vrm .bvh) or built-in a/b")
+    r.add_argument("--rig", help="rig file (.glb .gltf .vrm .bvh) or built-in a/b; not needed for "
+                              "-o x.vrma (the VRM normalised humanoid, built-in a)")
     r.add_argument("--humanoid-map", metavar="FILE.toml",
                    help='rig bone names when they are not detected: [bones] leftUpperArm = '
                         '"Arm_L" (`imurig info RIG --write-humanoid-map F` writes a template)')
@@ -125,6 +126,20 @@ def _refuse_motion_clip(given) -> None:
                           "then imurig retarget rec.csv --rig RIG -o OUT")
 
 
+def _rig_spec(rig, writer: str, out: Path) -> str:
+    """The rig to map onto: ``--rig``, or for a VRM Animation without one the built-in ``a``,
+    which is the normalised humanoid VRM Animation files are written on (y up, facing +z,
+    every joint frame the world's)."""
+    if rig is not None:
+        return rig
+    if writer == "vrma":
+        return "a"
+    raise ImuRigError(f"-o {out.name} needs a character to move: --rig is missing",
+                      expected="--rig FILE (.glb .gltf .vrm .bvh) or a built-in rig a/b",
+                      fix=f"add --rig character.glb (or --rig a), or write -o "
+                          f"{out.with_suffix('.vrma').name}, a VRM Animation, which needs none")
+
+
 def run(args) -> int:
     out, anim, rig = convert(args)
     return report(out, anim, rig)
@@ -162,6 +177,8 @@ def convert(args, notes: list[str] | None = None):
     check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
                  REGISTRY.writer_extensions())
     check_options(args)
+    writer = REGISTRY.writer(out).name
+    rig_spec = _rig_spec(args.rig, writer, out)
     heading = DEFAULT_HEADING if args.heading is None else args.heading
     step = progress.steps("retarget", 4)
     step(f"reading {Path(args.recording).name}")
@@ -176,7 +193,10 @@ def convert(args, notes: list[str] | None = None):
         say("heading offsets (6-axis procedure, degrees):")
         say(offsets.table())
     step("loading the rig")
-    rig = load_rig(args.rig, humanoid_map=args.humanoid_map, rest=args.rest)
+    rig = load_rig(rig_spec, humanoid_map=args.humanoid_map, rest=args.rest)
+    if writer == "vrm":
+        from ..io.vrm_write import check_vrm_rig
+        check_vrm_rig(rig, out)  # before the mapping: a refused output costs little
     tpose = args.tpose
     if args.calibration:
         with captured() as found:
@@ -191,9 +211,8 @@ def convert(args, notes: list[str] | None = None):
     if args.resample is not None:
         anim = anim.resample(args.resample)
     step(f"writing {out.name}")
-    writer = REGISTRY.writer(out).name
     opts = {"order": args.bvh_order, "names": args.bvh_names} if writer == "bvh" else {}
-    if args.keep_mesh and writer == "gltf":
+    if args.keep_mesh and writer in ("gltf", "vrm"):
         opts["keep_mesh"] = True
     with captured() as found:
         anim.save(out, **opts)

@@ -391,7 +391,8 @@ def _report_repairs(count: dict[str, int], source) -> None:
 
 def write_glb(anim: Animation, path, *, name: str = "imurig",
               root_motion: bool | None = None, keep_mesh: bool = False) -> Path:
-    """Write ``anim`` as a glTF binary (.glb or .vrm; .gltf writes JSON with the data embedded).
+    """Write ``anim`` as a glTF binary (.glb, or .vrm through :mod:`imurig.io.vrm_write`);
+    .gltf writes the JSON and its binary beside it (``walk.gltf`` + ``walk.bin``).
 
     A rig read from glTF is written into a copy of its original file with one animation
     ``name`` added: rotation channels on the joints' nodes, node rotation = ``anim.local``.
@@ -408,8 +409,11 @@ def write_glb(anim: Animation, path, *, name: str = "imurig",
     anim = anim.in_frame("gltf")
     path = Path(path)
     sk = anim.skeleton
+    inputs = []
     if sk.source.get("kind") == "gltf":
         g, blob, nodes, scale, doc = _original_document(sk, path)
+        inputs = [sk.source["path"], *doc.files.values()]  # a .gltf's .bin replaces none
+        _note_vrm_as_glb(sk.source.get("vrm"), path)
         if not keep_mesh:
             _report_repairs(repair_mesh_data(doc, g, blob, REPAIRS), sk.source.get("path"))
         if root_motion is None:
@@ -418,8 +422,19 @@ def write_glb(anim: Animation, path, *, name: str = "imurig",
         g, blob, nodes = new_document(sk)
         scale, root_motion = 1.0, root_motion is None or root_motion
     _add_animation(g, blob, anim, nodes, name, scale if root_motion else None)
-    save_document(g, blob, path)
+    save_document(g, blob, path, inputs=inputs)
     return path
+
+
+def _note_vrm_as_glb(vrm: str | None, path: Path) -> None:
+    """A VRM character written as .glb is still a VRM (its extension is kept): say so, as VRM
+    apps look for the .vrm extension."""
+    if vrm in ("0.x", "1.0") and path.suffix.lower() == ".glb":
+        from ..validate import ImuRigWarning
+
+        warnings.warn(f"{path.name} is a VRM {vrm} character (its VRM extension, meta, "
+                      "humanoid, expressions and spring bones are kept): name it .vrm for VRM "
+                      f"apps (-o {path.with_suffix('.vrm').name})", ImuRigWarning, stacklevel=3)
 
 
 def _original_document(sk: Skeleton, out: Path):
@@ -591,5 +606,5 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     return out.in_frame(frame)
 
 
-REGISTRY.add_writer("gltf", write_glb, extensions=(".glb", ".gltf", ".vrm"),
-                    describe="glTF binary")
+REGISTRY.add_writer("gltf", write_glb, extensions=(".glb", ".gltf"),
+                    describe="glTF (.gltf: JSON and a .bin beside it)")

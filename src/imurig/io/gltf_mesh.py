@@ -12,7 +12,6 @@ a capsule is fully weighted to the bone's parent joint, so the body moves rigidl
 
 from __future__ import annotations
 
-import base64
 import copy
 import json
 import os
@@ -20,6 +19,7 @@ import stat
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import quote
 
 import numpy as np
 
@@ -238,11 +238,30 @@ def document_json(g: dict, *, compact: bool = True) -> str:
                           fix="re-export the character without deeply nested extras") from None
 
 
-def save_document(g: dict, blob: bytearray, path: Path) -> None:
+def companion_bin(path) -> Path:
+    """The binary file written beside a ``.gltf`` output: ``walk.gltf`` -> ``walk.bin``."""
+    return Path(path).with_suffix(".bin")
+
+
+def save_document(g: dict, blob: bytearray, path: Path, *, inputs=()) -> None:
+    """Write the document as GLB (.glb, .vrm, .vrma...) or, for ``.gltf``, as JSON plus its
+    buffer 0 in :func:`companion_bin` (both atomic; the ``.bin`` first, so the JSON never
+    names a binary that is not there). ``inputs``: files the ``.bin`` must not replace (the
+    rig's own file and the files it references); refused with the fix."""
     g["buffers"][0]["byteLength"] = len(blob)
     if path.suffix.lower() == ".gltf":
-        g["buffers"][0]["uri"] = ("data:application/octet-stream;base64,"
-                                  + base64.b64encode(bytes(blob)).decode("ascii"))
+        bin_path = companion_bin(path)
+        for f in inputs:
+            if bin_path.exists() and os.path.exists(f) and os.path.samefile(bin_path, f):
+                raise ImuRigError(f"refusing to overwrite the input file {bin_path}: a .gltf "
+                                  f"output writes its binary beside it as {bin_path.name}",
+                                  file=path, expected="an output whose .bin is not an input",
+                                  fix="choose another output name with -o, or write .glb")
+        if blob:
+            g["buffers"][0]["uri"] = quote(bin_path.name)
+            write_bytes(bin_path, bytes(blob))
+        else:
+            g["buffers"][0].pop("uri", None)
         write_text(path, document_json(g, compact=False))
         return
     g["buffers"][0].pop("uri", None)

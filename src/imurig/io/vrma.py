@@ -75,3 +75,29 @@ def read_vrma(path, *, rig: Skeleton | None = None) -> Animation:
     same file: ``local`` (N, J, 4) node rotations, ``root_translation`` (N, 3) the hips'."""
     return read_gltf_animation(path, rig=read_vrma_rig(path) if rig is None else rig,
                                animation=0)
+
+
+def vrma_summary(path) -> dict:
+    """What ``imurig info`` shows of a .vrma's motion: frames, duration, mean rate, the human
+    bones with a rotation channel, whether the hips translate, and the bones the recording's
+    sensors drove (a file imurig wrote says)."""
+    sk = read_vrma_rig(path)
+    anim = read_vrma(path, rig=sk)
+    doc = sk.source.document
+    bone_of = {n: b for b, n in H.from_vrm1(doc.gltf["extensions"][EXTENSION]["humanoid"],
+                                           [x.get("name") or "" for x in doc.items("nodes")])
+               .items()}
+    a = doc.items("animations")[0]
+    rotated = [bone_of[c["target"]["node"]] for c in a["channels"]
+               if c["target"].get("node") in bone_of and c["target"]["path"] == "rotation"]
+    moved = any(bone_of.get(c["target"].get("node")) == "hips"
+                and c["target"]["path"] == "translation" for c in a["channels"])
+    out = {"frames": anim.n_frames,
+           "duration_s": round(float(anim.times[-1] - anim.times[0]), 3),
+           "rate_hz": round(anim.fps, 3),
+           "rotation_tracks": [b for b in H.BONES if b in rotated]
+           + sorted(set(rotated) - set(H.BONES)),
+           "hips_translation": moved}
+    if anim.driven_bones is not None:
+        out["driven_bones"] = anim.driven_bones
+    return out

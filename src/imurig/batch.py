@@ -31,6 +31,8 @@ import io
 import logging
 import os
 import secrets
+import signal
+import threading
 import time
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
@@ -278,20 +280,30 @@ def run_tasks(fn: Callable[[Task], dict], tasks: list[Task], *, scheduler: str |
 
 
 def _run_here(fn, tasks: list[Task]) -> list[Row]:
-    rows: list[Row] = []
+    rows: dict[int, Row] = {}
+    started = time.time()
     bar = progress.bar(total=len(tasks), desc="batch", unit="task")
     was = progress.enabled()
     progress.enable(False)  # a task's own step bars would draw over the batch's
     try:
-        for t in tasks:
-            rows.append(guarded(fn, t))
+        for i, t in enumerate(tasks):
+            rows[i] = guarded(fn, t)
             bar.update(1)
-    except KeyboardInterrupt:
-        raise Interrupted(rows) from None  # the task's atomic write removed its temporary
+    except KeyboardInterrupt:  # the task's atomic write removed its temporary file
+        raise Interrupted(_finished(tasks, rows, started)) from None
     finally:
         progress.enable(was)
         bar.close()
-    return rows
+    return [rows[i] for i in range(len(tasks))]
+
+
+def _finished(tasks: list[Task], rows: dict[int, Row], started: float) -> list[Row]:
+    """After Ctrl-C: the rows of the tasks that finished, including those whose output was
+    written (complete: atomic) after ``started`` but whose result had not come back."""
+    for i, t in enumerate(tasks):
+        if i not in rows and _written_since(t.output, started):
+            rows[i] = Row(t.shown_input, t.shown_rig, "ok", None, 0.0, t.shown_output)
+    return [rows[i] for i in sorted(rows)]
 
 
 def _quiet_dask() -> None:
@@ -307,17 +319,30 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int, say):
     _quiet_dask()
     if scheduler is None:
         n = workers or min(default_workers(), n_tasks)
-        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None, silence_logs=logging.CRITICAL)
+        # the worker processes inherit an ignored SIGINT: a Ctrl-C at the terminal reaches
+        # the whole process group, and this process, not each worker, stops the batch
+        main = threading.current_thread() is threading.main_thread()
+        old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
+        try:
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                               processes=True, dashboard_address=None,
+                                               silence_logs=logging.CRITICAL)
+        finally:
+            if main:
+                signal.signal(signal.SIGINT, old)
         say(f"running {n_tasks} task(s) on a local Dask cluster of {n} worker process(es)")
         return distributed.Client(cluster), cluster
+    def unreachable(why: str) -> ImuRigError:
+        return ImuRigError(f"cannot reach the Dask scheduler at {scheduler} ({why})",
+                           expected="the address `dask scheduler` prints, tcp://HOST:8786",
+                           fix="start the scheduler and its workers (dask scheduler; dask "
+                               "worker tcp://HOST:8786), or check the address")
+
+    _knock(scheduler, unreachable)
     try:
         client = distributed.Client(scheduler, timeout=30)
     except (OSError, TimeoutError, ValueError) as e:
-        raise ImuRigError(f"cannot reach the Dask scheduler at {scheduler} ({one_line(e)})",
-                          expected="the address `dask scheduler` prints, tcp://HOST:8786",
-                          fix="start the scheduler and its workers (dask scheduler; dask worker "
-                              "tcp://HOST:8786), or check the address") from None
+        raise unreachable(" ".join(str(e).split()) or type(e).__name__) from None
     need = workers or 1
     try:
         client.wait_for_workers(need, timeout=60)
@@ -331,9 +356,29 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int, say):
     return client, None
 
 
+def _knock(scheduler: str, unreachable) -> None:
+    """A refused or unanswered TCP connection to ``tcp://host:port`` told at once (Dask itself
+    retries for its whole timeout); other address schemes are left to Dask."""
+    import socket
+    from urllib.parse import urlsplit
+
+    try:
+        parts = urlsplit(scheduler)
+        host, port = parts.hostname, parts.port
+    except ValueError as e:
+        raise unreachable(f"not an address: {e}") from None
+    if parts.scheme != "tcp" or not host or not port:
+        return
+    try:
+        socket.create_connection((host, port), timeout=10).close()
+    except OSError as e:
+        raise unreachable(e.strerror or type(e).__name__) from None
+
+
 def _run_dask(fn, tasks: list[Task], scheduler, workers, say) -> list[Row]:
     import distributed
 
+    started = time.time()
     client, cluster = _connect(scheduler, workers, len(tasks), say)
     rows: dict[int, Row] = {}
     futures = {}
@@ -359,10 +404,17 @@ def _run_dask(fn, tasks: list[Task], scheduler, workers, say) -> list[Row]:
         bar.close()
         _stop(client, cluster, list(futures))
         _sweep(tasks)
-        raise Interrupted([rows[i] for i in sorted(rows)]) from None
+        raise Interrupted(_finished(tasks, rows, started)) from None
     bar.close()
     _stop(client, cluster, [])
     return [rows[i] for i in range(len(tasks))]
+
+
+def _written_since(path: str, since: float) -> bool:
+    try:
+        return os.stat(path).st_mtime >= since
+    except OSError:
+        return False
 
 
 def _stop(client, cluster, futures) -> None:
@@ -380,12 +432,13 @@ def _sweep(tasks: list[Task]) -> None:
     """Remove the temporary files of outputs a stopped worker was writing (io/atomic names
     them ``.imurig-tmp-<random>-<output name>`` beside the output); the outputs themselves
     are complete or absent."""
-    from .io.atomic import TMP_PREFIX
+    from .io.atomic import _NAME_MAX, TMP_PREFIX
 
     for t in tasks:
         out = Path(t.output)
-        for tmp in glob.glob(glob.escape(str(out.parent / TMP_PREFIX)) + "*-"
-                             + glob.escape(out.name)):
+        # tempfile's random part is eight characters: "*" could take another output's name
+        for tmp in glob.glob(glob.escape(str(out.parent / TMP_PREFIX)) + "?" * 8 + "-"
+                             + glob.escape(out.name[-_NAME_MAX:])):
             try:
                 os.unlink(tmp)
             except OSError:

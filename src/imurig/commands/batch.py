@@ -187,7 +187,8 @@ def run(args) -> int:
     for row in rows:
         for note in row.notes:
             progress.write(f"{row.input}: {note}")
-    print(batch.table(rows))
+    if rows:
+        print(batch.table(rows))
     failed = sum(not r.ok for r in rows)
     if interrupted:
         print(f"interrupted: {len(rows)} of {len(tasks)} task(s) done, listed in {summary}; "
@@ -323,8 +324,9 @@ def _write_index(outdir: Path, tasks, rows_by_output) -> None:
                 rec = read_synth_h5(t.output)
             except ImuRigError:
                 continue
-            info = index_row(Path(t.output).name, rec, str(rec.meta.get("clip", "")),
-                             int(rec.meta.get("seed", 0)))
+            params = rec.report.synthesis or {}
+            info = index_row(Path(t.output).name, rec, str(params.get("clip", "")),
+                             int(params.get("seed", 0)))
         lines.append(info)
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=INDEX_COLUMNS, lineterminator="\n")

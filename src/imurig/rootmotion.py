@@ -28,11 +28,15 @@ gives the root's translation that goes with them.
    it and a squat or a kneel lowers the hips.
 5. **Flight.** Orientations alone cannot observe flight: a leg tucked in the air and a leg
    bent on the floor have the same rotations, and nothing in them says how high or how far the
-   body flies. When no point qualifies for contact (the feet move apart or slide in the world,
-   as in a jumping jack's flight), the root keeps the horizontal velocity of the last stance
-   (for at most ``max_flight_s``, then it stops) and its height, never below the floor; on
-   landing it blends back onto the floor over ``blend_s``. A jump whose feet move like a
-   stance is taken for one: its feet stay on the floor.
+   body flies. Two cues remain. Gravity: the ground pushes and never pulls, so when keeping the
+   lowest point on the floor would make the rising body slow down faster than ``lift_off_g``
+   times gravity (for a human-sized character, :data:`HUMAN_LEG_M`), the feet have left the
+   ground. And sliding: no point qualifies for contact and even the slowest low one moves
+   faster than ``flight_speed`` in the world. In flight the root keeps the horizontal velocity
+   of the last stance (at most ``max_flight_s``) and its height follows the take-off's
+   vertical velocity under gravity, never below the floor, so it neither drifts nor sinks;
+   it lands when the feet reach the floor. A jump whose take-off shows neither cue is taken
+   for a stance: its feet stay on the floor.
 
 **Online (causal) API**, for the live path: :class:`RootMotion` ``(skeleton, *,
 params=RootParams())``; :meth:`RootMotion.step` ``(local, times) -> RootStep`` takes one frame
@@ -57,6 +61,8 @@ from .skeleton import Skeleton
 
 #: Frames of look-ahead the online version needs (it needs none).
 LATENCY_FRAMES = 0
+#: The leg length (hip to floor, metres) of the human the gravity cue assumes.
+HUMAN_LEG_M = 0.9
 #: The bones whose sensors root motion needs (feet optional).
 LEG_BONES = ("leftUpperLeg", "leftLowerLeg", "rightUpperLeg", "rightLowerLeg")
 ROOT_MODES = ("legs", "fixed")
@@ -71,11 +77,13 @@ class RootParams:
     enter_height: float = 0.02   # × L above the lowest point: low enough to plant
     exit_height: float = 0.05    # × L: lifted, leaves contact
     enter_speed: float = 0.6     # × L per s: slow enough in the world to plant
-    exit_speed: float = 0.9      # × L per s: sliding against the other contacts, leaves
+    exit_speed: float = 0.9      # × L per s: sliding in the world, leaves
+    flight_speed: float = 2.0    # × L per s: even the slowest low point slides: flight
     blend_s: float = 0.08        # a contact's weight ramps in or out over this
     max_flight_s: float = 0.5    # the last stance's velocity is held at most this long
     velocity_s: float = 0.05     # time constant of the root velocity the speeds refer to
     max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
+    lift_off_g: float = 1.0      # × g: the body leaves the ground when asked to fall faster
 
 
 @dataclass(frozen=True)
@@ -214,9 +222,12 @@ class _State:
     down: np.ndarray         # (K,) bool in contact
     w: np.ndarray            # (K,) weights
     v: np.ndarray            # (3,) horizontal root velocity (W units / s)
+    on_floor: float = 0.0    # the root height that put the lowest point on the floor
+    vu: float = 0.0          # its rate of change, smoothed
+    flying: bool = False
     flight_s: float = 0.0
-    landing: float = 0.0     # height above the floor still to blend away after a flight
-    landing_left: float = 0.0
+    hold: float = 0.0        # the height at take-off
+    vu_off: float = 0.0      # and the vertical velocity
 
 
 class RootMotion:
@@ -272,59 +283,66 @@ class RootMotion:
         if s is None:
             down = e < c.enter_height * L
             self._state = _State(t=t, p=p.copy(), disp=on_floor * up, down=down,
-                                 w=down.astype(float), v=np.zeros(3))
+                                 w=down.astype(float), v=np.zeros(3), on_floor=on_floor)
             return self._state.disp.copy(), self._state.w.copy(), False
         dt = t - s.t
         dp = p - s.p
         dp_h = dp - np.outer(dp @ up, up)
-        if dt > 0:
-            # each point's implied world velocity with the root moving as it has lately
-            speed = np.linalg.norm(dp_h / dt + s.v, axis=-1)
+        disp = s.disp.copy()
+        height = float(disp @ up)
+        if dt <= 0:  # a repeated or out-of-order time stamp: nothing moves
+            s.p = p.copy()
+            return disp, s.w.copy(), s.flying
+        rate = dt / c.blend_s if c.blend_s > 0 else 1.0
+        # the root's vertical velocity if the lowest point stays on the floor, and the
+        # acceleration that asks of the body: the ground pushes, it never pulls, so a body
+        # slowing its rise faster than gravity would has left the ground
+        vu = (on_floor - s.on_floor) / dt
+        acc = (vu - s.vu) / max(c.velocity_s, dt)
+        gravity = 9.81 * L / HUMAN_LEG_M  # in the rig's units, as if it were human-sized
+        speed = np.linalg.norm(dp_h / dt + s.v, axis=-1)  # implied world speed of each point
+        if not s.flying:
             down = s.down & ~((e > c.exit_height * L) | (speed > c.exit_speed * L))
-            # in flight the landing speed is only as good as the held velocity: be lenient
-            enter = c.enter_speed if s.down.any() else c.exit_speed
-            down |= (e < c.enter_height * L) & (speed < enter * L)
-            rate = dt / c.blend_s if c.blend_s > 0 else 1.0
+            down |= (e < c.enter_height * L) & (speed < c.enter_speed * L)
+            if not down.any():
+                # no point qualifies: the slowest low one carries the body unless even it
+                # moves faster than flight_speed in the world (the feet fly apart, or move
+                # against the velocity the body had)
+                k = int(np.argmin(np.where(e < c.enter_height * L, speed, np.inf)))
+                down[k] = speed[k] < c.flight_speed * L
+            if not down.any() or (s.vu > 0 and acc < -c.lift_off_g * gravity):
+                s.flying, s.flight_s, s.hold, s.vu_off = True, 0.0, height, max(s.vu, 0.0)
+        if s.flying:
+            s.flight_s += dt
+            down = np.zeros_like(s.down)
+            wt = np.zeros_like(s.w)
+            v = s.v if s.flight_s <= c.max_flight_s else np.zeros(3)
+            d_h = v * dt
+            # the arc of the take-off's vertical velocity under gravity, never below the floor
+            arc = s.hold + s.vu_off * s.flight_s - 0.5 * gravity * s.flight_s ** 2
+            new_h = max(arc, on_floor)
+            if on_floor >= arc or s.flight_s > c.max_flight_s:  # the feet reach the floor
+                s.flying = False
+                down = e < c.enter_height * L
+                wt = down * rate
+                new_h = on_floor
+        else:
             # a point ramps in over blend_s; a lifted one stops counting at once (its motion
             # is the swing's, which must not drag the body)
             wt = np.where(down, np.clip(np.where(s.down, s.w, 0.0) + rate, 0.0, 1.0), 0.0)
-        else:  # a repeated or out-of-order time stamp: nothing moves
-            down, wt = s.down, s.w
-        total = wt.sum()
-        disp = s.disp.copy()
-        if total > 0 and dt > 0:
-            d_h = -(wt @ dp_h) / total
-            s.flight_s = 0.0
+            d_h = -(wt @ dp_h) / wt.sum()
             v = s.v + (d_h / dt - s.v) * min(1.0, dt / c.velocity_s)
             top = c.max_speed * L
             v = v if np.linalg.norm(v) <= top else v * (top / np.linalg.norm(v))
-        elif total > 0:
-            d_h, v = np.zeros(3), s.v
-        else:
-            s.flight_s += max(dt, 0.0)
-            v = s.v if s.flight_s <= c.max_flight_s else np.zeros(3)
-            d_h = v * max(dt, 0.0)
-        disp += d_h
-        height = float(disp @ up)
-        if down.any():
-            if s.flight_s == 0.0 and s.landing_left > 0:
-                s.landing_left = max(0.0, s.landing_left - max(dt, 0.0))
-                frac = s.landing_left / c.blend_s if c.blend_s > 0 else 0.0
-                new_h = max(on_floor, on_floor + frac * s.landing)
-            else:
-                new_h = on_floor
-        else:  # flight: keep the height, never below the floor
-            new_h = max(height, on_floor)
-            s.landing = new_h - on_floor
-            s.landing_left = c.blend_s
-        disp += (new_h - height) * up
-        s.t, s.p, s.disp, s.down, s.w, s.v = t, p.copy(), disp, down, wt, v
-        return disp.copy(), wt.copy(), not down.any()
-
+            new_h = on_floor
+        disp += d_h + (new_h - height) * up
+        s.vu += (vu - s.vu) * min(1.0, dt / c.velocity_s)
+        s.t, s.p, s.disp, s.down, s.w, s.v, s.on_floor = t, p.copy(), disp, down, wt, v, on_floor
+        return disp.copy(), wt.copy(), s.flying
 
 @dataclass(frozen=True)
 class RootReport:
-    """What root motion did (``Animation.report["root_motion"]``): ``mode`` ``"legs"`` or
+    """What root motion did (``Animation.report.root_motion``): ``mode`` ``"legs"`` or
     ``"fixed"``, ``why`` the reason when fixed, ``points`` the contact points, per point
     ``stances`` (how many times it was planted), ``stride_length`` (the median distance between
     a heel's successive plants, world units) and ``distance`` travelled by the hips

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import rig_load
+from . import live_root, rig_load
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -340,6 +340,7 @@ def main(argv=None) -> int:
     step("live latency")
     res["online"] = online_latency(200 if tiny else 20_000)
     res["udp_vmc"] = udp_to_vmc_latency(50 if tiny else 2000)
+    res["live_root"] = live_root.measure(300 if tiny else None)
     # 4. readers, 5. footprint
     step("readers")
     res["readers"] = reader_speed(1 if tiny else 100)
@@ -450,6 +451,7 @@ def report(r: dict, argv) -> str:
               f"ms, p99 {r['online']['p99_ms']:.3f} ms.  ",
               f"UDP in -> VMC out on loopback: p50 {r['udp_vmc']['p50_ms']:.3f} ms, p99 "
               f"{r['udp_vmc']['p99_ms']:.3f} ms ({r['udp_vmc']['frames']} frames).", "",
+              *(live_root.lines(r["live_root"]) + [""] if "live_root" in r else []),
               "## Readers", ""]
     for k, v in r["readers"].items():
         lines.append(f"- {k}: " + (f"{v['MB_per_s']:.1f} MB/s on {v['MB']:.0f} MB"

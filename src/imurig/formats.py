@@ -227,6 +227,9 @@ def first_member(src, readers=()) -> Path | None:
     p = Path(src)
     if p.is_dir():
         files = sorted(f for f in p.iterdir() if f.is_file())
+        if not files:  # a folder of folders (an x-IMU3 log: one folder per device)
+            sub = sorted(f for f in p.iterdir() if f.is_dir() and not f.name.startswith("."))
+            files = sorted(f for f in sub[0].iterdir() if f.is_file()) if sub else []
     else:
         files = sorted(f for f in map(Path, glob.glob(str(src))) if f.is_file())
     taken = [f for f in files if any(r.takes(f.suffix.lower()) for r in readers)]

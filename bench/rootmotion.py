@@ -1,0 +1,121 @@
+"""Root motion's accuracy: virtual IMUs on CMU walking and playground clips, retargeted onto
+four rigs with root motion from the legs, judged against the clip's own root path.
+
+Run from the repository root::
+
+    python -m bench.rootmotion            # the table of docs/accuracy.md "Root motion"
+    python -m bench.rootmotion --walk     # and the real OpenSense walking trial's stride
+
+Each cell: the clip (``../shared/assets/motions``, its first ``SECONDS`` s) with the full
+17-sensor suit strapped on at random (:func:`imurig.synth.synthesize`, seeds ``SEEDS``),
+:func:`imurig.mapping.retarget` onto the rig with ``root="legs"``, and
+:func:`imurig.rooteval.evaluate_root` from the clip's first frame (the synthetic T-pose lead
+moves the legs with the hips held, which no walk does), the truth turned by the rotation
+evaluation's alignment and scaled by the leg-length ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+CLIPS = ("cmu_131_01_walk_3dsmax.bvh", "cmu_01_01_playground.bvh")
+#: the Mixamo Soldier and X Bot (T-pose), CesiumMan (A-pose, -27°), Ready Player Me (A-pose)
+RIGS = ("mixamo_Soldier.glb", "mixamo_Xbot_blender.glb", "khronos_CesiumMan.glb",
+        "rpm_brunette-t.glb")
+SEEDS = (1, 2)
+SECONDS = 30.0
+
+
+@dataclass(frozen=True)
+class Cell:
+    clip: str
+    rig: str
+    seed: int
+    path_error_pct: float
+    distance_cm: float
+    stances: int
+    skate_median_cm: float
+    skate_max_cm: float
+    on_floor_pct: float
+    below_cm: float
+    flight_frames: int
+    frames: int
+
+
+def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS) -> Cell:
+    from imurig import evaluate, mapping, rigs, rooteval, synth
+
+    anim = synth.load_clip(SHARED / "assets" / "motions" / clip)
+    if anim.times[-1] - anim.times[0] > seconds:
+        anim = synth.clip_slice(anim, 0.0, seconds)
+    res = synth.synthesize(anim, "full", seed=seed)
+    sk = rigs.load_rig(SHARED / "assets" / "characters" / rig)
+    out = mapping.retarget(res.recording, sk, tpose=res.tpose_window, heading=0.0,
+                           root="legs")
+    ev = evaluate.evaluate(out, res.truth)
+    re = rooteval.evaluate_root(out, res.truth, alignment=ev.alignment, start=res.offset)
+    rm = _root_report(out)
+    return Cell(clip=clip, rig=rig, seed=seed, path_error_pct=re.path_error_pct,
+                distance_cm=re.distance_cm, stances=int(re.skate_cm.size),
+                skate_median_cm=re.skate_median_cm, skate_max_cm=re.skate_max_cm,
+                on_floor_pct=100 * re.on_floor_fraction(1.5), below_cm=re.deepest_cm,
+                flight_frames=int(rm.flight_frames), frames=int(re.floor_cm.size))
+
+
+def _root_report(anim):
+    r = anim.report
+    return r["root_motion"] if isinstance(r, dict) else r.root_motion
+
+
+def table(cells) -> str:
+    lines = ["| clip | rig | seed | hips path error (worst, % of distance) | distance (cm) | "
+             "stances | skate median (cm) | skate worst (cm) | lower foot within 1.5 cm "
+             "of the floor | deepest below (cm) | flight frames |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for c in cells:
+        lines.append(f"| {c.clip.removesuffix('.bvh')} | {c.rig.removesuffix('.glb')} | "
+                     f"{c.seed} | {c.path_error_pct:.2f} | {c.distance_cm:.0f} | {c.stances} "
+                     f"| {c.skate_median_cm:.2f} | {c.skate_max_cm:.2f} | "
+                     f"{c.on_floor_pct:.1f}% | {c.below_cm:.2f} | {c.flight_frames} of "
+                     f"{c.frames} |")
+    return "\n".join(lines)
+
+
+def walking_trial():
+    """The real OpenSense walking trial onto the X Bot: stride length and distance."""
+    from imurig import mapping, rigs
+    from imurig.recording import read_recording
+
+    d = SHARED / "data" / "opensense_walking_xsens8"
+    rec = read_recording(d / "IMUData", sensor_map=d / "myIMUMappings.xml")
+    sk = rigs.load_rig(SHARED / "assets" / "characters" / "mixamo_Xbot_blender.glb")
+    anim = mapping.retarget(rec, sk, heading="pelvis:+z")
+    return anim, _root_report(anim)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--walk", action="store_true", help="also the real walking trial")
+    args = ap.parse_args(argv)
+    cells = [cell(c, r, s) for c in CLIPS for r in RIGS for s in SEEDS]
+    print(table(cells))
+    walk = [c for c in cells if "walk" in c.clip]
+    print(f"\nwalking: path error worst {max(c.path_error_pct for c in walk):.2f}%, skate "
+          f"median {np.median([c.skate_median_cm for c in walk]):.2f} cm, worst "
+          f"{max(c.skate_max_cm for c in walk):.2f} cm, on the floor "
+          f"{min(c.on_floor_pct for c in walk):.1f}% (least), deepest "
+          f"{max(c.below_cm for c in walk):.2f} cm below")
+    if args.walk:
+        anim, rep = walking_trial()
+        print("\nOpenSense walking trial onto mixamo_Xbot_blender: " + "; ".join(rep.lines()))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -19,7 +19,7 @@ from .errors import ImuRigError
 
 # in the order `imurig --help` lists them; a name whose module is absent is skipped
 COMMANDS = ("retarget", "demo", "samples", "info", "synth", "evaluate", "view", "render", "live",
-            "fuse", "bench", "batch", "angles")
+            "fuse", "bench", "batch", "angles", "blender_addon")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -5,12 +5,17 @@ A bar is drawn on stderr when the ``imurig`` command has turned bars on (:func:`
 one, and library calls stay silent unless the caller enables them. A disabled bar is still a
 tqdm object, so the code that reports progress is the same either way.
 
+With ``IMURIG_PROGRESS=lines`` in the environment, each stage of :func:`steps` is also printed
+as a line ``imurig-progress K/N what`` on stderr, for a program that runs imurig and shows its
+progress (the Blender add-on).
+
 Two shapes: :func:`bar` counts items (frames rendered, sensors fused, files read, cases run),
 :func:`steps` names the stages of work that is one vectorised step each (read, map, write).
 """
 
 from __future__ import annotations
 
+import os
 import sys
 
 from tqdm import tqdm
@@ -42,12 +47,16 @@ class Steps:
     def __init__(self, desc: str, n: int):
         self._bar = bar(total=n, desc=desc, unit="step")
         self._running = False
+        self._k, self._n = 0, n
 
     def __call__(self, what: str) -> None:
         if self._running:
             self._bar.update(1)
         self._running = True
+        self._k += 1
         self._bar.set_postfix_str(what, refresh=True)
+        if os.environ.get("IMURIG_PROGRESS") == "lines":  # for a front end reading stderr
+            print(f"imurig-progress {self._k}/{self._n} {what}", file=sys.stderr, flush=True)
 
     def close(self) -> None:
         self._bar.close()

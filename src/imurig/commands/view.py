@@ -11,10 +11,12 @@ EXAMPLE = """example:
   imurig view truth.glb result.glb --errors eval.json --layout overlay
   imurig view anim.csv --rig character.glb
   imurig view walk.bvh --no-browser
+  imurig view walk.vrma --rig model.vrm     (a VRM Animation played on a VRM by three-vrm)
   imurig view walk.glb --duration 60        (serves for a minute, then exits)
 
-FILE is a .glb/.vrm/.gltf character (mesh, skin and animation), a .bvh (drawn as a skeleton)
-or an animation .csv from `imurig retarget` (needs --rig). With --recording the sensors are
+FILE is a .glb/.vrm/.gltf character (mesh, skin and animation), a .bvh (drawn as a skeleton),
+an animation .csv from `imurig retarget` (needs --rig) or a .vrma VRM Animation (on the VRM
+given with --rig, else on its own skeleton). With --recording the sensors are
 drawn as boxes in their measured orientation (--heading/--map/--tpose as for retarget). The
 page's three.js ships with imurig: no network and no Node are needed."""
 
@@ -22,8 +24,10 @@ page's three.js ships with imurig: no network and no Node are needed."""
 def add_scene_arguments(p: argparse.ArgumentParser) -> None:
     """The options ``view`` and ``render`` share: what goes into the scene."""
     p.add_argument("files", nargs="+", metavar="FILE",
-                   help="one or two characters (.glb .vrm .gltf .bvh, or .csv with --rig)")
-    p.add_argument("--rig", help="rig of a CSV animation (.glb .vrm .bvh or built-in a/b)")
+                   help="one or two characters (.glb .vrm .gltf .bvh, .vrma, or .csv with "
+                        "--rig)")
+    p.add_argument("--rig", help="rig of a CSV animation (.glb .vrm .bvh or built-in a/b); "
+                                 "the VRM character a .vrma plays on")
     p.add_argument("--recording", metavar="REC",
                    help="draw this recording's sensors on their bones (native CSV)")
     p.add_argument("--map", help="TOML sensor map for the recording")

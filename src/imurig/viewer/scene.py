@@ -211,7 +211,9 @@ def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, 
         raise ImuRigError("file not found", file=path, fix="check the path")
     ext = path.suffix.lower()
     entry = {"name": path.name}
-    if ext in GLTF_EXT:
+    if ext == ".vrma":
+        sk = _vrma(site, path, opts, tmp, entry)
+    elif ext in GLTF_EXT:
         doc = load(path)  # parsed and checked once, for the clips and the rig
         index, names = _gltf_animation_index(path, opts.animation, doc.gltf)
         sk = _try_rig(lambda: read_gltf_rig(doc))
@@ -256,6 +258,45 @@ def _model(site: Site, spec: str, opts: SceneOptions, tmp: Path) -> tuple[dict, 
     else:
         entry.update(joints=[], humanoid={}, facing=[0.0, 0.0, 1.0], restHeight=None)
     return entry, sk
+
+
+def _vrma(site: Site, path: Path, opts: SceneOptions, tmp: Path, entry: dict):
+    """A VRM Animation: played by three-vrm in the page on ``--rig``'s VRM character, or
+    without ``--rig`` on its own skeleton with a capsule body. Fills ``entry``; returns the
+    skeleton whose joints the page reports."""
+    from dataclasses import replace
+
+    from ..animation import Animation
+    from ..io.gltf import read_gltf_rig
+    from ..io.gltf_mesh import load
+    from ..io.vrm_write import vrm_version
+    from ..io.vrma import read_vrma
+
+    if opts.rig is None:
+        anim = read_vrma(path)
+        sk = anim.skeleton
+        body = replace(sk, source=type(sk.source)())  # no file of its own: a capsule body
+        anim = Animation(skeleton=body, times=anim.times, local=anim.local,
+                         root_translation=anim.root_translation, report=anim.report)
+        glb = tmp / f"{len(list(tmp.iterdir()))}-{path.stem}.glb"
+        anim.save(glb)
+        doc = load(glb)
+        entry.update(kind="gltf", url=site.add_bytes(glb.read_bytes(), glb.name),
+                     animation=len(doc.items("animations")) - 1, clips=["vrma"],
+                     **ground_info(anim))
+        return read_gltf_rig(doc)
+    rig = Path(str(opts.rig))
+    sk = read_gltf_rig(rig) if rig.suffix.lower() == ".vrm" and rig.is_file() else None
+    if sk is None or vrm_version(sk) is None:
+        raise ImuRigError(f"{path.name} is a VRM Animation: it plays on a VRM character",
+                          file=path, expected="--rig a .vrm file (VRM 0.x or 1.0)",
+                          fix="give --rig model.vrm, or leave --rig out to see the motion on "
+                              "its own skeleton")
+    root = int(np.nonzero(sk.parents < 0)[0][0])
+    entry.update(kind="vrm", url=site.add_file(rig), vrma=site.add_file(path),
+                 vrmaName=path.name, rig=rig.name, animation=0, clips=["vrma"], floor=None,
+                 rootJoint=sk.names[root], feet=[], contact=None)
+    return sk
 
 
 def _try_rig(read):

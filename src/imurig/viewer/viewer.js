@@ -8,6 +8,8 @@ import * as THREE from 'three';
 import { OrbitControls } from 'three/addons/controls/OrbitControls.js';
 import { GLTFLoader } from 'three/addons/loaders/GLTFLoader.js';
 import { BVHLoader } from 'three/addons/loaders/BVHLoader.js';
+import { VRMLoaderPlugin } from '@pixiv/three-vrm';
+import { VRMAnimationLoaderPlugin, createVRMAnimationClip } from '@pixiv/three-vrm-animation';
 
 const api = { ready: false, error: null };
 window.imurigViewer = api;
@@ -103,14 +105,35 @@ async function fetchOk(m, as) {
   return r[as]();
 }
 
+// A VRM Animation (m.vrma) as a clip of the VRM character `vrm`: three-vrm turns its
+// humanoid tracks into tracks of the character's normalised bones (turned for VRM 0.x, the
+// hips' translation scaled to its height); vrm.update copies them onto the raw bones.
+async function vrmaClip(m, vrm) {
+  const r = await fetch(m.vrma);
+  if (!r.ok) throw new Error(`cannot load ${m.vrmaName}: HTTP ${r.status}`);
+  const loader = new GLTFLoader();
+  loader.register((parser) => new VRMAnimationLoaderPlugin(parser));
+  const anims = (await loader.parseAsync(await r.arrayBuffer(), '')).userData.vrmAnimations;
+  if (!anims || !anims.length) throw new Error(`${m.vrmaName} holds no VRM Animation`);
+  return createVRMAnimationClip(anims[0], vrm);
+}
+
+// the character at the mixer's time: a VRM's raw bones follow its normalised ones
+function pose(model) {
+  model.mixer.update(0);
+  if (model.vrm) model.vrm.update(0);
+}
+
 async function loadModel(m, index) {
   const group = new THREE.Group();
   const model = { cfg: m, index, group, root: null, mixer: null, action: null, duration: 0,
     times: [0], joints: new Map(), nodes: new Map(), bones: [], meshes: [], helpers: {},
     sensors: [], markers: [] };
   let clip = null;
-  if (m.kind === 'gltf') {
-    const gltf = await new GLTFLoader().parseAsync(await fetchOk(m, 'arrayBuffer'), '');
+  if (m.kind === 'gltf' || m.kind === 'vrm') {
+    const loader = new GLTFLoader();
+    if (m.kind === 'vrm') loader.register((parser) => new VRMLoaderPlugin(parser));
+    const gltf = await loader.parseAsync(await fetchOk(m, 'arrayBuffer'), '');
     model.root = gltf.scene;
     model.root.traverse((o) => {
       const a = gltf.parser.associations.get(o);
@@ -126,7 +149,10 @@ async function loadModel(m, index) {
         model.meshes.push(o);
       }
     });
-    clip = m.animation === null ? null : gltf.animations[m.animation];
+    if (m.kind === 'vrm') {
+      model.vrm = gltf.userData.vrm;
+      clip = await vrmaClip(m, model.vrm);
+    } else clip = m.animation === null ? null : gltf.animations[m.animation];
   } else {
     const text = await fetchOk(m, 'text');
     const result = new BVHLoader().parse(text);
@@ -139,7 +165,7 @@ async function loadModel(m, index) {
     }
   }
   for (const j of m.joints) {
-    const o = m.kind === 'gltf' && j.node !== null ? model.nodes.get(j.node)
+    const o = m.kind !== 'bvh' && j.node !== null ? model.nodes.get(j.node)
       : model.nodes.get(j.name);
     if (o) model.joints.set(j.name, o);
   }
@@ -240,7 +266,7 @@ function applyTime(t) {
   for (const model of models) {
     if (model.action) {
       model.action.time = Math.min(Math.max(t, 0), model.duration);
-      model.mixer.update(0);
+      pose(model);
     }
   }
   scene.updateMatrixWorld(true);
@@ -361,7 +387,7 @@ function buildFollow() {
   const p = new THREE.Vector3();
   for (let f = 0; f < times.length; f += step) {
     m.action.time = Math.min(times[f], m.duration);
-    m.mixer.update(0);
+    pose(m);
     m.group.updateMatrixWorld(true);
     hips.getWorldPosition(p);
     ts.push(times[f]); xs.push(p.x); zs.push(p.z);

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -44,7 +45,7 @@ def test_the_online_class_frame_by_frame_gives_the_offline_take(walk, walked):
 
 
 def test_the_walking_sample_walks_on_its_floor(walked):
-    rep = walked.report["root_motion"]
+    rep = walked.report.root_motion
     assert rep.mode == "legs"
     geo = foot_geometry(walked.skeleton)
     up = geo.up
@@ -97,7 +98,7 @@ def test_without_leg_sensors_the_root_stays_and_the_report_says_why(walk):
                     bones={walk.sensors[k]: walk.bones[walk.sensors[k]] for k in keep})
     rig = builtin_rig("a")
     anim = retarget(rec, rig, heading="pelvis:+z")
-    rep = anim.report["root_motion"]
+    rep = anim.report.root_motion
     assert rep.mode == "fixed" and "leftUpperLeg" in rep.why
     assert "leftUpperLeg" in rep.lines()[0]
     root = int(np.nonzero(rig.parents < 0)[0][0])
@@ -119,7 +120,7 @@ def test_root_fixed_and_tpose_limbs_are_the_old_output(walk, walked):
     np.testing.assert_allclose(np.abs(np.sum(old.local[:, j] * rig.tpose_local()[j], -1)), 1,
                                atol=1e-12)
     # the driven bones move the same whatever the free limbs do
-    driven = [rig.humanoid[v["bone"]] for v in walked.report["sensors"].values()]
+    driven = [rig.humanoid[v["bone"]] for v in walked.report.sensors.values()]
     w_new, w_old = walked.world()[:, driven], old.world()[:, driven]
     np.testing.assert_allclose(np.abs(np.sum(w_new * w_old, -1)), 1.0, atol=1e-12)
 
@@ -138,4 +139,40 @@ def test_free_arms_hang_at_the_sides_with_the_elbows_bent(walked):
         assert bend == pytest.approx(ELBOW_BEND_DEG, abs=0.5)
         # the hand hangs beside the hips, on its own side
         assert (pos[h[side + "Hand"]] - pos[h["hips"]]) @ up < 0
-    assert walked.report["free_limbs"]["pose"] == "arms hanging"
+    assert walked.report.free_limbs["pose"] == "arms hanging"
+
+
+@pytest.mark.parametrize("ext", [".bvh", ".glb", ".csv"])
+def test_the_moving_root_survives_the_file(walked, tmp_path, ext):
+    from imurig.evaluate import load_animation
+
+    out = walked.save(tmp_path / f"walk{ext}")
+    back = load_animation(out, rig="a" if ext == ".csv" else None)
+    hips = walked.skeleton.humanoid["hips"]
+    a = walked.positions()[:, hips]
+    b = back.positions()[:, back.skeleton.humanoid["hips"]]
+    if ext == ".bvh":  # read in the BVH's own frame (the same axes as glTF's) and units
+        assert back.skeleton.frame in ("bvh", "gltf")
+    travelled = np.linalg.norm(a - a[0], axis=-1).max()
+    assert travelled > 1.0
+    # the hips' path read back from the file is the one written, to the file's precision
+    np.testing.assert_allclose(b - b[0], a - a[0], atol=1e-4 * travelled)
+
+
+def test_evaluate_judges_root_motion_from_the_command_line(tmp_path, run_cli):
+    clip = Path(__file__).resolve().parents[1] / "src" / "imurig" / "samples" / "files" \
+        / "jumping_jacks.bvh"
+    rec, truth, anim, js = (tmp_path / n for n in ("jj.csv", "truth.bvh", "jj.glb", "e.json"))
+    assert run_cli("synth", str(clip), "--seed", "2", "--truth-out", str(truth), "-o",
+                   str(rec)).returncode == 0
+    r = run_cli("retarget", str(rec), "--rig", "a", "--heading", "0", "--tpose", "0:1", "-o",
+                str(anim))
+    assert r.returncode == 0, r.stderr
+    assert "root motion from the legs" in r.stdout
+    r = run_cli("evaluate", str(anim), "--truth", str(truth), "--root-from", "2", "--json",
+                str(js))
+    assert r.returncode == 0, r.stderr
+    assert "root motion: hips path error" in r.stdout
+    d = json.loads(js.read_text())["root_motion"]
+    assert d["below_floor_max_cm"] <= 1.0 and d["stances"] > 0
+    assert d["path_error_pct"] >= 0 and d["skate_median_cm"] >= 0

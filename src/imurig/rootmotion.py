@@ -367,8 +367,9 @@ class RootReport:
             out.append(f"stride length {self.stride_length:.3g} (median distance between a "
                        "heel's plants)")
         if self.flight_frames:
-            out.append(f"{self.flight_frames} frames without contact: height and the last "
-                       "stance's velocity held (flight is not observable from orientations)")
+            out.append(f"{self.flight_frames} frames in flight: the last stance's velocity "
+                       "held, the take-off's arc under gravity (orientations do not observe "
+                       "flight)")
         return out
 
     def as_dict(self) -> dict:

@@ -22,6 +22,21 @@ prints it). 'T-pose Δdir' is the angle between a limb's direction in the two T-
 rotation error cannot see a rig or clip whose T-pose is not one; this column does."""
 
 
+def _root_motion(anim, truth, ev, args):
+    """The root motion's evaluation (:mod:`imurig.rooteval`), or None with a note when
+    either skeleton has no feet to judge it by."""
+    from .. import progress
+    from ..errors import ImuRigError
+    from ..rooteval import evaluate_root
+
+    try:
+        return evaluate_root(anim, truth, alignment=ev.alignment, offset=args.offset,
+                             start=args.root_from)
+    except ImuRigError as e:
+        progress.write(f"note: root motion not judged: {e.message}")
+        return None
+
+
 def register(sub) -> None:
     e = sub.add_parser("evaluate", help="per-bone error of an animation against a ground truth",
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
@@ -43,6 +58,10 @@ def register(sub) -> None:
                    help="glTF files: which animation (index or name; default the last)")
     e.add_argument("--json", metavar="OUT", help="write the results as JSON")
     e.add_argument("--plot", metavar="OUT.png", help="plot error over time per bone")
+    e.add_argument("--root-from", type=float, metavar="S",
+                   help="judge root motion from this animation time (default the first "
+                        "common frame; for imurig synth's truth, its clip start: T-pose and "
+                        "blend seconds, 2 by default)")
     e.add_argument("--fail-above", type=float, metavar="DEG",
                    help="exit with code 1 if any compared bone's maximum error exceeds DEG")
     e.set_defaults(func=run)
@@ -86,6 +105,9 @@ def run(args) -> int:
     step.close()
     d = ev.to_dict()
     d["animation"], d["truth"] = str(args.animation), str(args.truth)
+    root = _root_motion(anim, truth, ev, args)
+    if root is not None:
+        d["root_motion"] = root.to_dict()
     if args.json:
         write_text(args.json, json.dumps(d, indent=2) + "\n")
     al = d["alignment"]
@@ -105,6 +127,8 @@ def run(args) -> int:
           f"heading error {al['heading_error_deg']:+.4g}°")
     print(ev.table())
     print(f"overall: rms {d['overall']['rms_deg']:.4g}°, max {d['overall']['max_deg']:.4g}°")
+    for line in root.lines() if root is not None else ():
+        print(f"root motion: {line}")
     if args.fail_above is not None and d["overall"]["max_deg"] > args.fail_above:
         worst = ev.bones[int(ev.max_deg.argmax())]
         print(f"FAIL: {worst} reaches {d['overall']['max_deg']:.4g}° > {args.fail_above:g}°")

@@ -142,7 +142,8 @@ def test_errors_missing_pelvis_when_heading_needs_it(tmp_path):
     t, truth = arm_circles(rate=20.0)
     truth.pop("hips")
     rec = write_recording_csv(virtual_recording(t, truth), tmp_path / "nohips.csv")
-    e = error_of(imurig("retarget", rec, "--rig", "a", "-o", tmp_path / "x.bvh"))
+    e = error_of(imurig("retarget", rec, "--rig", "a", "--heading", "pelvis:+x", "-o",
+                        tmp_path / "x.bvh"))
     assert "heading needs a sensor on 'hips'" in e and "--heading DEG" in e
 
 

@@ -182,7 +182,7 @@ def test_heading_needs_a_pelvis_sensor():
     D, rec, _ = scenario("enu", 0.0, 3)
     rec.bones.pop("hips")
     with pytest.raises(MappingError, match="heading needs a sensor on 'hips'") as e:
-        retarget(rec, builtin_rig("a"))
+        retarget(rec, builtin_rig("a"), heading="pelvis:+x")
     assert "--heading DEG" in str(e.value)
 
 

@@ -133,13 +133,26 @@ def test_wrong_pelvis_axes_are_rejected(tmp_path):
     # +x is the pelvis sensor's long axis, near vertical: the mapper refuses it
     r, _ = retarget_walk(tmp_path, "a", "pelvis:+x")
     assert r.returncode == 2 and "from horizontal" in r.stderr and "Traceback" not in r.stderr
-    # -z faces backwards: the knees bend the wrong way; +y: sideways, flexion becomes sway
-    for heading in ("pelvis:-z", "pelvis:+y"):
-        r, out = retarget_walk(tmp_path, "a", heading)
+    assert "hips:+z fits" in r.stderr
+    # -z faces backwards: the knees would bend the wrong way; +y: sideways, flexion would
+    # become sway. The knees' own axis shows it, and the axis that fits is named.
+    for heading, way in (("pelvis:-z", "backwards"), ("pelvis:+y", "sideways")):
+        r, _ = retarget_walk(tmp_path, "a", heading)
+        assert r.returncode == 2, r.stderr
+        assert f"the knees would bend {way}" in r.stderr and "use --heading hips:+z" in r.stderr
+
+
+def test_a_wrong_facing_bends_the_knees_wrongly(tmp_path):
+    """What the refusal spares: the facing turned by 180° or 90° (given in degrees, which
+    nothing checks) bends the knees backwards or turns flexion into sway."""
+    r, _ = retarget_walk(tmp_path, "a", "pelvis:+z")
+    az = float(r.stdout.split("subject faced ")[1].split("°")[0])
+    for turn in (180.0, 90.0):
+        r, out = retarget_walk(tmp_path, "a", f"{(az + turn) % 360:.3f}")
         assert r.returncode == 0, r.stderr
         g = gait(out)
         problems = walking_problems(g)
-        assert any("knee" in p for p in problems), (heading, problems)
+        assert any("knee" in p for p in problems), (turn, problems)
         assert g["left_knee"].max() < 40 and g["right_knee"].max() < 40
 
 

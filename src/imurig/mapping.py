@@ -50,7 +50,7 @@ from .skeleton import Skeleton
 _AXIS = re.compile(r"^\s*(?P<bone>[A-Za-z]+)\s*:\s*(?P<vec>[+-]?[xyz]|"
                    r"[-+0-9.eE]+\s*,\s*[-+0-9.eE]+\s*,\s*[-+0-9.eE]+)\s*$")
 _UNIT = {"x": (1.0, 0.0, 0.0), "y": (0.0, 1.0, 0.0), "z": (0.0, 0.0, 1.0)}
-DEFAULT_HEADING = "pelvis:+x"
+DEFAULT_HEADING = "auto"
 CHUNK = 1 << 15  # frames mapped per array operation in retarget
 
 
@@ -67,12 +67,15 @@ class Heading:
     bone: str | None = None
     sensor_axis: tuple[float, float, float] | None = None
     degrees: float | None = None
+    auto: bool = False  # from the motion (:mod:`imurig.heading_auto`) where there is one
 
     @classmethod
     def parse(cls, spec) -> Heading:
         if isinstance(spec, Heading):
             return spec
         s = str(spec).strip()
+        if s.lower() == "auto":
+            return cls(auto=True)
         try:
             deg = float(spec) if isinstance(spec, (int, float)) else float(s)
         except ValueError:
@@ -124,12 +127,17 @@ def align_headings(q0_GS: np.ndarray, q_GS: np.ndarray, up: np.ndarray, names=No
 
 
 def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
-                G: str, W: str, forward_W: np.ndarray) -> tuple[np.ndarray, dict]:
+                G: str, W: str, forward_W: np.ndarray, found: str = "") -> tuple[np.ndarray, dict]:
     """Yaw ``H`` (4,) about W's up that turns the subject's facing onto ``forward_W``.
 
-    ``q0_GS`` (S, 4) the T-pose orientations; returns H and a report of the facing found.
+    ``q0_GS`` (S, 4) the T-pose orientations; returns H and a report of the facing found
+    (``found``: how the heading was found, when not given).
     """
     FG, FW = fr.get(G), fr.get(W)
+    assumed = ""
+    if heading.auto:  # no motion to read (a live T-pose, a viewer): the pelvis's +x
+        heading, assumed = Heading(bone="hips", sensor_axis=(1.0, 0.0, 0.0)), \
+            " (assumed: --heading auto found no motion to read the facing from)"
     if heading.degrees is not None:
         # compass azimuth: clockwise seen from above = negative about up
         yaw = Q.from_axis_angle(FG.up, -np.deg2rad(heading.degrees))
@@ -153,14 +161,40 @@ def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
                 expected="the sensor axis that points forward (e.g. pelvis:+z)",
                 fix="name the axis that points forward, or give --heading DEG")
         facing_G = horiz / np.linalg.norm(horiz)
-        how = f"{heading.bone} sensor axis {np.round(heading.sensor_axis, 3).tolist()}"
+        how = (f"{heading.bone} sensor axis {np.round(heading.sensor_axis, 3).tolist()}"
+               + assumed)
     C_WG = fr.matrix(W, G)
     # in W's components, so for a left-handed W the sign is the one from_axis_angle applies
     H = Q.from_axis_angle(FW.up, V.yaw_between(C_WG @ facing_G, forward_W, FW.up))
     # compass azimuth: clockwise seen from above
     az = np.rad2deg(-V.signed_angle(FG.forward, facing_G, FG.up)) % 360
+    if found:
+        how = found if heading.degrees is not None else f"{how} (assumed: {found})"
     return H, {"heading_from": how, "facing_azimuth_deg": round(float(az), 3),
                "character_forward": np.round(forward_W, 4).tolist()}
+
+
+def _motion_heading(heading: Heading, q_GS, q0_GS, bones, recording: Recording):
+    """``--heading auto`` read from the motion, and an explicit pelvis axis checked against
+    it (:func:`imurig.heading_auto.decide`); returns the heading to use and how it was
+    found (empty when it is the one given)."""
+    from .heading_auto import decide
+
+    if not heading.auto and heading.bone is None:
+        return heading, ""
+    F = fr.get(recording.frame)
+    deg, how = decide(heading.auto, heading.bone, heading.sensor_axis, q_GS, q0_GS, bones,
+                      F.up, F.forward, recording.source)
+    if deg is not None:
+        return Heading(degrees=deg), how
+    if heading.auto and "hips" not in bones:
+        raise MappingError(f"--heading auto cannot find the facing: {how}, and there is no "
+                           "pelvis sensor", file=recording.source,
+                           fix="walk a few steps in the recording, or give --heading DEG "
+                               "(the subject's compass azimuth at the T-pose)")
+    if heading.auto:
+        return Heading(bone="hips", sensor_axis=(1.0, 0.0, 0.0)), how
+    return heading, ""
 
 
 def _chains(sk: Skeleton, sensored: np.ndarray):
@@ -430,8 +464,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
             "tilt_mismatch_deg": {s: round(float(np.degrees(t)), 3)
                                   for s, t in zip(names, tilt, strict=True)}}
 
-    H, hrep = heading_yaw(q0_GS, bone_list, Heading.parse(heading), recording.frame, sk.frame,
-                          sk.facing())
+    heading, found = _motion_heading(Heading.parse(heading), q_GS, q0_GS, bone_list, recording)
+    H, hrep = heading_yaw(q0_GS, bone_list, heading, recording.frame, sk.frame,
+                          sk.facing(), found)
     report.update(hrep)
 
     reference, free_report = reference_world(sk, joints, free_limbs)

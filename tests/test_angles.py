@@ -44,6 +44,9 @@ def test_builtin_rajagopal_is_the_model_file():
     for body, q in fb.items():
         assert np.degrees(Q.angle(Q.mul(Q.conj(fa[body]), q)).max()) < 1e-4, body
     assert set(A.RAJAGOPAL.coordinates) <= set(m.coordinates)
+    # the angles (written in degrees) and the translations (metres) told apart alike
+    assert A.RAJAGOPAL.rotational == m.rotational & set(A.RAJAGOPAL.coordinates)
+    assert {"pelvis_tilt", "knee_angle_r"} <= m.rotational and "pelvis_tx" not in m.rotational
 
 
 def test_hip_and_pelvis_are_intrinsic_zxy_as_scipy_says():

@@ -106,6 +106,9 @@ def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path):
 
     rows = range(0, anim.n_frames, 25)
     got = {k: [] for k in ("hip_r", "hip_l", "knee_r", "knee_l")}
+    coordinates = A.coordinates(A.RAJAGOPAL, A.bodies_of(seg, A.RAJAGOPAL))
+    fk = A.set_coordinates(A.RAJAGOPAL, dict(zip(coordinates.names, coordinates.values.T,
+                                                  strict=True)), anim.n_frames)
     for i in rows:
         row = table.getRowAtIndex(i)
         for k, name in enumerate(labels):
@@ -114,6 +117,11 @@ def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path):
             c.setClamped(state, False)  # our knee may hyperextend a little; OpenSim clamps at 0
             c.setValue(state, np.radians(row[k]), False)
         model.realizePosition(state)
+        for body in ("pelvis", "torso", "femur_r", "tibia_l", "calcn_r", "calcn_l"):
+            # every body where imurig's own model puts it: the file's angles, units, order
+            # (the knee's coupled turns are splines: OpenSim's SimmSpline and the cubic
+            # spline of scipy that imurig evaluates differ by hundredths of a degree)
+            assert (rot(body).inv() * sp(fk[body][i])).magnitude() < np.radians(0.1), body
         for s in "rl":
             got[f"hip_{s}"].append(rot("pelvis").inv() * rot(f"femur_{s}"))
             got[f"knee_{s}"].append(rot(f"femur_{s}").inv() * rot(f"tibia_{s}"))

@@ -233,7 +233,7 @@ def _rajagopal() -> Model:
                               orient=(-1.5708 * m, 0.0, -1.5708 * m)))
     coords = [c for j in joints for c in j.coordinates]
     coords[3:3] = ["pelvis_tx", "pelvis_ty", "pelvis_tz"]
-    rot = frozenset(c for c in coords if not c.startswith("pelvis_t"))
+    rot = frozenset(c for c in coords if c not in ("pelvis_tx", "pelvis_ty", "pelvis_tz"))
     return Model("Rajagopal 2015", tuple(joints), tuple(coords), rot)
 
 

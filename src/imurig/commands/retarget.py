@@ -25,6 +25,8 @@ EXAMPLE = """example:
   imurig retarget trial.sto --calibration standing.sto --align 0:0.3 --rig b -o trial.bvh
   imurig retarget walk.csv --rig a --root fixed --free-limbs tpose -o in_place.bvh
   imurig retarget trackers-raw.csv --no-mag --tpose 0:2 --second-pose 4:5 --rig a -o take.glb
+  imurig retarget walk.csv --rig model.vrm -o walk.vrm     (a VRM character with the motion)
+  imurig retarget walk.csv -o walk.vrma                    (a VRM Animation: no rig needed)
 
 The output format follows the extension of -o (.fbx through Blender when `blender` is on
 PATH). --heading is either the

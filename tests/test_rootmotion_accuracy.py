@@ -42,7 +42,7 @@ def test_the_character_never_sinks_below_its_floor(playground):
 
 
 def test_the_hips_follow_the_jumps_of_the_playground_clip(playground):
-    # the X Bot and CesiumMan travel the clip's 8-13 m of forward jumps and turns within 5 %
+    # the X Bot and Ready Player Me travel the clip's 13 m of forward jumps and turns within 5 %
     for c in playground:
-        if c.rig in ("mixamo_Xbot_blender.glb", "khronos_CesiumMan.glb"):
+        if c.rig in ("mixamo_Xbot_blender.glb", "rpm_brunette-t.glb"):
             assert c.path_error_pct <= 5.0, c

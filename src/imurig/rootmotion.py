@@ -84,6 +84,7 @@ class RootParams:
     velocity_s: float = 0.05     # time constant of the root velocity the speeds refer to
     max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
     lift_off_g: float = 1.0      # × g: the body leaves the ground when asked to fall faster
+    landing_height: float = 0.03  # × L: coming down, the feet land this far above the arc
 
 
 @dataclass(frozen=True)
@@ -321,7 +322,11 @@ class RootMotion:
             # the arc of the take-off's vertical velocity under gravity, never below the floor
             arc = s.hold + s.vu_off * s.flight_s - 0.5 * gravity * s.flight_s ** 2
             new_h = max(arc, on_floor)
-            if on_floor >= arc or s.flight_s > c.max_flight_s:  # the feet reach the floor
+            # the feet reach the floor (coming down, within landing_height: the arc is only an
+            # estimate of the body's)
+            falling = s.flight_s * gravity > s.vu_off
+            if on_floor >= arc - (c.landing_height * L if falling else 0.0) \
+                    or s.flight_s > c.max_flight_s:
                 s.flying = False
                 down = e < c.enter_height * L
                 wt = down * rate

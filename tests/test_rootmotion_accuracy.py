@@ -5,6 +5,7 @@ table of docs/accuracy.md)."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 from bench.rootmotion import RIGS, cell
 
@@ -46,3 +47,49 @@ def test_the_hips_follow_the_jumps_of_the_playground_clip(playground):
     for c in playground:
         if c.rig in ("mixamo_Xbot_blender.glb", "rpm_brunette-t.glb"):
             assert c.path_error_pct <= 5.0, c
+
+
+def test_the_real_walking_trial_walks_its_path_on_the_floor_with_arms_hanging():
+    shared("data", "opensense_walking_xsens8")
+    from bench.rootmotion import walking_trial
+
+    from imurig.rootmotion import contact_points, foot_geometry
+
+    anim, rep = walking_trial()
+    sk = anim.skeleton
+    geo = foot_geometry(sk)
+    up = geo.up
+    assert 1.0 < rep.stride_length < 1.6  # metres: a human stride on the X Bot's legs
+    pos = anim.positions()
+    hips = pos[:, sk.humanoid["hips"]]
+    flat = hips - np.outer(hips @ up, up)
+    flat = flat - flat.mean(axis=0)
+    axis = np.linalg.svd(flat, full_matrices=False)[2][0]  # the walkway's direction
+    along = flat @ axis
+    assert 2.5 < np.ptp(along) < 5.0
+    # there and back again: the walk turns, and each turn is where the last one was
+    k = max(1, int(round(anim.fps)))
+    smooth = np.convolve(along, np.ones(k) / k, mode="valid")
+    ends = [smooth[0]]
+    for x in smooth:  # the extremes of each leg of the walk longer than 1 m
+        if len(ends) == 1 or (x - ends[-1]) * (ends[-1] - ends[-2]) > 0:
+            if len(ends) > 1:
+                ends[-1] = x  # still going the same way
+            elif abs(x - ends[0]) > 1.0:
+                ends.append(x)
+        elif abs(x - ends[-1]) > 1.0:
+            ends.append(x)
+    turns = ends[1:-1]
+    assert len(turns) >= 3
+    for a, b in zip(turns[:-2], turns[2:], strict=True):
+        assert abs(a - b) < 0.5  # the same end of the walkway, metres: no drift
+    # on the floor all along, never below it
+    P = contact_points(sk, geo, anim.local) \
+        + (pos[:, geo.root] - sk.positions(anim.local)[:, geo.root])[:, None]
+    low = (P @ up).min(axis=1) - geo.floor
+    assert np.mean(np.abs(low) <= 0.015) >= 0.95 and low.min() > -0.01
+    # the eight sensors are on the lower body: the arms hang, hands well below the shoulders
+    h = sk.humanoid
+    for side in ("left", "right"):
+        drop = (pos[:, h[side + "UpperArm"]] - pos[:, h[side + "Hand"]]) @ up
+        assert np.median(drop) > 0.4

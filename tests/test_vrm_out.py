@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import json
 import shutil
-import struct
 import subprocess
 from pathlib import Path
 
@@ -31,65 +30,17 @@ from imurig.samples import FILES
 
 from .conftest import REPO, SHARED
 from .programs.subjects import HEADING_DEG, recording
+from .vrm_files import read_glb as _glb
+from .vrm_files import vrm1_sphere
 
-SPHERE = FILES / "sphere.vrm"  # VRM 0.x, CC0, shipped
+SPHERE = FILES / "sphere.vrm"  # VRM 0.x, CC0, shipped; tests/vrm_files makes a 1.0 one of it
 SOLDIER = SHARED / "assets" / "characters" / "mixamo_Soldier.glb"
 VALIDATOR = REPO / "tests" / "programs" / "validate.mjs"
 VRM_KEYS = ("VRM", "VRMC_vrm", "VRMC_springBone", "VRMC_node_constraint")
 
 
-def _glb(path) -> tuple[dict, bytes]:
-    """JSON and binary chunk of a GLB, parsed with struct."""
-    data = Path(path).read_bytes()
-    magic, version, length = struct.unpack_from("<4sII", data)
-    assert magic == b"glTF" and version == 2 and length == len(data)
-    n, kind = struct.unpack_from("<II", data, 12)
-    assert kind == 0x4E4F534A
-    js = json.loads(data[20:20 + n])
-    rest = data[20 + n:]
-    if not rest:
-        return js, b""
-    m, kind = struct.unpack_from("<II", rest)
-    assert kind == 0x004E4942
-    return js, rest[8:8 + m]
-
-
-def _pack_glb(js: dict, blob: bytes) -> bytes:
-    j = json.dumps(js).encode()
-    j += b" " * (-len(j) % 4)
-    b = blob + b"\0" * (-len(blob) % 4)
-    body = struct.pack("<II", len(j), 0x4E4F534A) + j + struct.pack("<II", len(b), 0x004E4942) + b
-    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
-
-
 def _vrm1(tmp_path) -> Path:
-    """The sphere as a VRM 1.0 character: ``VRMC_vrm`` (meta, humanoid, expressions, look-at)
-    and ``VRMC_springBone`` (a collider and a spring) in place of the 0.x extension."""
-    js, blob = _glb(SPHERE)
-    old = js["extensions"].pop("VRM")
-    bones = {b["bone"]: {"node": b["node"]} for b in old["humanoid"]["humanBones"]}
-    js["extensions"]["VRMC_vrm"] = {
-        "specVersion": "1.0",
-        "meta": {"name": "sphere", "version": "1", "authors": ["FMS_Cat"],
-                 "licenseUrl": "https://vrm.dev/licenses/1.0/", "avatarPermission": "everyone",
-                 "commercialUsage": "corporation", "allowRedistribution": True},
-        "humanoid": {"humanBones": bones},
-        "expressions": {"preset": {"happy": {"isBinary": False, "morphTargetBinds": []}}},
-        "lookAt": {"type": "bone", "offsetFromHeadBone": [0.0, 0.06, 0.0]},
-        "firstPerson": {"meshAnnotations": [{"node": 29, "type": "both"}]}}
-    js["extensions"]["VRMC_springBone"] = {
-        "specVersion": "1.0",
-        "colliders": [{"node": bones["head"]["node"],
-                       "shape": {"sphere": {"offset": [0.0, 0.0, 0.0], "radius": 0.1}}}],
-        "colliderGroups": [{"name": "head", "colliders": [0]}],
-        "springs": [{"name": "arm", "colliderGroups": [0],
-                     "joints": [{"node": bones["leftLowerArm"]["node"], "stiffness": 1.0},
-                                {"node": bones["leftHand"]["node"]}]}]}
-    js["extensionsUsed"] = [e for e in js["extensionsUsed"] if e != "VRM"] + \
-        ["VRMC_vrm", "VRMC_springBone"]
-    out = tmp_path / "sphere-1.0.vrm"
-    out.write_bytes(_pack_glb(js, blob))
-    return out
+    return vrm1_sphere(tmp_path / "sphere-1.0.vrm")
 
 
 def _animation(rig):

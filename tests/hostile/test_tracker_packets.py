@@ -75,17 +75,22 @@ def slimevr_parser(data: bytes, now: float) -> list[tuple]:
 
 @st.composite
 def ngimu_packet(draw) -> bytes:
-    b = OscBundleBuilder(draw(st.one_of(st.just(1), st.floats(-1e12, 1e12))))
+    tag = draw(st.one_of(st.just(1), st.floats(-1e12, 1e12)))
+    contents = []
     for _ in range(draw(st.integers(0, 4))):
-        address = draw(st.sampled_from(["/quaternion", "/sensors", "/battery", "/x", ""]))
-        m = OscMessageBuilder(address or "/")
-        for _ in range(draw(st.integers(0, 11))):
-            v = draw(st.one_of(st.floats(width=32), st.integers(-5, 5), st.text(max_size=3)))
-            m.add_arg(v)
-        b.add_content(m.build())
+        address = draw(st.sampled_from(["/quaternion", "/sensors", "/battery", "/x", "/"]))
+        args = [draw(st.one_of(st.floats(width=32), st.integers(-5, 5), st.text(max_size=3)))
+                for _ in range(draw(st.integers(0, 11)))]
+        contents.append((address, args))
     try:
+        b = OscBundleBuilder(tag)
+        for address, args in contents:
+            m = OscMessageBuilder(address)
+            for v in args:
+                m.add_arg(v)
+            b.add_content(m.build())
         return b.build().dgram
-    except Exception:  # noqa: BLE001 - a time python-osc cannot encode: send junk instead
+    except Exception:  # noqa: BLE001 - what python-osc cannot encode: send junk instead
         return b"#bundle\0" + draw(st.binary(max_size=40))
 
 

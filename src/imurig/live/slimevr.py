@@ -206,6 +206,8 @@ def parse_slimevr(data: bytes) -> list[Packet]:
             raise PacketError("a bundle inside a bundle, or a bundled handshake")
         out.append(Packet(ikind, None, _body(ikind, inner, head)))
         i += size
+    if not out:  # the firmware bundles only when it has a packet to send
+        raise PacketError("a bundle without a packet")
     return out
 
 

@@ -118,10 +118,9 @@ def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path):
             c.setValue(state, np.radians(row[k]), False)
         model.realizePosition(state)
         for body in ("pelvis", "torso", "femur_r", "tibia_l", "calcn_r", "calcn_l"):
-            # every body where imurig's own model puts it: the file's angles, units, order
-            # (the knee's coupled turns are splines: OpenSim's SimmSpline and the cubic
-            # spline of scipy that imurig evaluates differ by hundredths of a degree)
-            assert (rot(body).inv() * sp(fk[body][i])).magnitude() < np.radians(0.1), body
+            # every body where imurig's own model puts it: the file's angles, units, order,
+            # the knee's coupled spline turns (extrapolated when the knee hyperextends)
+            assert (rot(body).inv() * sp(fk[body][i])).magnitude() < np.radians(1e-3), body
         for s in "rl":
             got[f"hip_{s}"].append(rot("pelvis").inv() * rot(f"femur_{s}"))
             got[f"knee_{s}"].append(rot(f"femur_{s}").inv() * rot(f"tibia_{s}"))

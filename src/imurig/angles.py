@@ -65,7 +65,7 @@ BONE_TO_BODY: dict[str, str] = {
 @dataclass(frozen=True)
 class Function:
     """An OpenSim function of one coordinate: ``linear`` (slope, intercept), ``constant``
-    (value,), ``spline`` (knots x, values y: a cubic spline), ``polynomial`` (coefficients,
+    (value,), ``spline`` (knots x, values y: the FMM cubic spline), ``polynomial`` (coefficients,
     highest power first)."""
 
     kind: str
@@ -93,11 +93,55 @@ _SPLINES: dict = {}
 def _spline(x, y):
     key = (x, y)
     if key not in _SPLINES:
-        from scipy.interpolate import CubicSpline
-
-        _SPLINES[key] = CubicSpline(np.array(x), np.array(y), extrapolate=True) \
-            if len(x) >= 2 else (lambda v: np.full_like(np.asarray(v, float), y[0]))
+        _SPLINES[key] = _fmm_spline(np.array(x, float), np.array(y, float))
     return _SPLINES[key]
+
+
+def _fmm_spline(x: np.ndarray, y: np.ndarray):
+    """The cubic spline of Forsythe, Malcolm & Moler (Computer Methods for Mathematical
+    Computations, 1977), which OpenSim's SimmSpline is: at each end the third derivative of
+    the cubic through the four end points. Returns ``f(v)``, straight beyond the ends."""
+    n = x.size
+    if n < 2:
+        return lambda v: np.full_like(np.asarray(v, float), y[0] if n else 0.0)
+    if n < 4:  # too few points for the end condition: the straight line through the ends
+        return lambda v: np.interp(v, x, y) if n == 2 else np.polyval(np.polyfit(x, y, 2), v)
+    d = np.diff(x)
+    slope = np.diff(y) / d
+    b = np.empty(n)
+    c = np.empty(n)
+    b[0], b[-1] = -d[0], -d[-1]
+    b[1:-1] = 2.0 * (d[:-1] + d[1:])
+    c[1:-1] = np.diff(slope)
+    c[0] = c[2] / (x[3] - x[1]) - c[1] / (x[2] - x[0])
+    c[-1] = c[-2] / (x[-1] - x[-3]) - c[-3] / (x[-2] - x[-4])
+    c[0] = c[0] * d[0] ** 2 / (x[3] - x[0])
+    c[-1] = -c[-1] * d[-1] ** 2 / (x[-1] - x[-4])
+    for i in range(1, n):  # the tridiagonal system, off-diagonals d
+        t = d[i - 1] / b[i - 1]
+        b[i] -= t * d[i - 1]
+        c[i] -= t * c[i - 1]
+    c[-1] /= b[-1]
+    for i in range(n - 2, -1, -1):
+        c[i] = (c[i] - d[i] * c[i + 1]) / b[i]
+    lin = np.empty(n)
+    cub = np.empty(n)
+    lin[:-1] = slope - d * (c[1:] + 2.0 * c[:-1])
+    lin[-1] = slope[-1] + d[-1] * (c[-2] + 2.0 * c[-1])
+    cub[:-1] = np.diff(c) / d
+    cub[-1] = cub[-2]
+    c *= 3.0
+
+    def f(v):
+        v = np.asarray(v, float)
+        i = np.clip(np.searchsorted(x, v, side="right") - 1, 0, n - 1)
+        h = v - x[i]
+        out = y[i] + h * (lin[i] + h * (c[i] + h * cub[i]))
+        # beyond the knots the straight line of the end slope, as SimmSpline does
+        out = np.where(v < x[0], y[0] + (v - x[0]) * lin[0], out)
+        return np.where(v > x[-1], y[-1] + (v - x[-1]) * lin[-1], out)
+
+    return f
 
 
 @dataclass(frozen=True)

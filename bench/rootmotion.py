@@ -74,16 +74,21 @@ def _root_report(anim):
 
 
 def table(cells) -> str:
-    lines = ["| clip | rig | seed | hips path error (worst, % of distance) | distance (cm) | "
+    """A markdown table, one row per clip and rig; the seeds whose numbers agree to the
+    table's precision share a row (noise-free, the mounting cancels exactly)."""
+    lines = ["| clip | rig | seeds | hips path error (worst, % of distance) | distance (cm) | "
              "stances | skate median (cm) | skate worst (cm) | lower foot within 1.5 cm "
              "of the floor | deepest below (cm) | flight frames |",
              "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    rows: dict = {}
     for c in cells:
-        lines.append(f"| {c.clip.removesuffix('.bvh')} | {c.rig.removesuffix('.glb')} | "
-                     f"{c.seed} | {c.path_error_pct:.2f} | {c.distance_cm:.0f} | {c.stances} "
-                     f"| {c.skate_median_cm:.2f} | {c.skate_max_cm:.2f} | "
-                     f"{c.on_floor_pct:.1f}% | {c.below_cm:.2f} | {c.flight_frames} of "
-                     f"{c.frames} |")
+        text = (f"{c.path_error_pct:.2f} | {c.distance_cm:.0f} | {c.stances} | "
+                f"{c.skate_median_cm:.2f} | {c.skate_max_cm:.2f} | {c.on_floor_pct:.1f}% | "
+                f"{c.below_cm:.2f} | {c.flight_frames} of {c.frames}")
+        rows.setdefault((c.clip, c.rig, text), []).append(str(c.seed))
+    for (clip, rig, text), seeds in rows.items():
+        lines.append(f"| {clip.removesuffix('.bvh')} | {rig.removesuffix('.glb')} | "
+                     f"{', '.join(seeds)} | {text} |")
     return "\n".join(lines)
 
 

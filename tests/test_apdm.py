@@ -21,9 +21,10 @@ def raw(path, skip):
 def test_old_layout():
     path = shared(*FIX, "imuData01.csv")
     rec = read_recording(path)
-    assert rec.sensors == ["Static", "Upper", "Middle", "Lower"] and rec.meta["format"] == "apdm"
+    assert list(rec.sensors) == ["Static", "Upper", "Middle", "Lower"]
+    assert rec.report.format == "apdm"
     assert rec.n_frames == 1024 and rec.rate == pytest.approx(128.0, rel=1e-4)
-    assert "Sample Rate: 128 Hz' agrees" in rec.meta["rate_source"] and rec.valid.all()
+    assert "Sample Rate: 128 Hz' agrees" in rec.report.rate_source and rec.valid.all()
     cols = open(path).read().splitlines()[2].split(",")
     rows = raw(path, 4)
     n = min(len(r) for r in rows)
@@ -38,27 +39,27 @@ def test_old_layout():
         acc = R.apply(d[:, [cols.index(f"{s}/Acceleration/{a}") for a in "XYZ"]]).mean(0)
         mag = R.apply(d[:, [cols.index(f"{s}/Magnetic Field/{a}") for a in "XYZ"]]).mean(0)
         assert acc[2] > 9.5 and mag[0] > 0 and abs(mag[1]) < 0.1 * mag[0] and mag[2] < 0
-    assert rec.frame == "xsens-nwu" and "magnetic north" in rec.meta["magnetic_check"]
-    assert not rec.meta.get("warnings")
+    assert rec.frame == "xsens-nwu" and "magnetic north" in rec.report.magnetic_check
+    assert not rec.report.warnings
 
 
 def test_format7():
     path = shared(*FIX, "apdm_format7.csv")
     rec = read_recording(path)
-    assert rec.sensors == ["Lumbar", "Right Ankle", "Left Ankle", "Left Foot", "Chest",
+    assert list(rec.sensors) == ["Lumbar", "Right Ankle", "Left Ankle", "Left Foot", "Chest",
                            "Right Foot"]
     assert rec.bones == {"Lumbar": "hips", "Right Ankle": "rightLowerLeg",
                          "Left Ankle": "leftLowerLeg", "Left Foot": "leftFoot",
                          "Chest": "chest", "Right Foot": "rightFoot"}
     d = np.array(raw(path, 3))
     np.testing.assert_allclose(rec.times, (d[:, 0] - d[0, 0]) * 1e-6)
-    assert rec.meta["time_origin_us"] == d[0, 0] and rec.rate == pytest.approx(128, rel=1e-3)
+    assert rec.report.time_origin_us == d[0, 0] and rec.rate == pytest.approx(128, rel=1e-3)
     # Lumbar's orientation S,X,Y,Z sits after 3+3+3+1 columns of its group
     q = d[:, 11:15]
     got = Rotation.from_quat(rec.q_GS[:, 0], scalar_first=True)
     assert (got * Rotation.from_quat(q, scalar_first=True).inv()).magnitude().max() < 1e-8
     # these magnetometers disagree among themselves (a disturbed field): no frame warning
-    assert "disturbed" in rec.meta["magnetic_check"] and not rec.meta.get("warnings")
+    assert "disturbed" in rec.report.magnetic_check and not rec.report.warnings
 
 
 def test_apdm_errors_name_the_line(tmp_path):

@@ -206,7 +206,7 @@ def test_the_worked_reader_of_architecture_md_reads(tmp_path, monkeypatch):
     f = tmp_path / "take.q1"
     f.write_text("QUAT1 50\n1 0 0 0\n0 0 0 1\n0 1 0 0\n", encoding="utf-8")
     rec = read_recording(f)
-    assert rec.sensors == ["imu"] and rec.n_frames == 3 and rec.rate == pytest.approx(50.0)
+    assert list(rec.sensors) == ["imu"] and rec.n_frames == 3 and rec.rate == pytest.approx(50.0)
     assert rec.q_GS[1, 0].tolist() == [0.0, 0.0, 0.0, 1.0]
     assert "QUAT1 .q1 files" in REGISTRY.readers_text()
 

@@ -347,7 +347,7 @@ def test_synth_writes_a_dataset_whose_index_lists_every_clip_and_reads_back(tmp_
     anim = synth.clip_slice(synth.load_clip(CLIP), 0.0, 2.0, None)
     for (row, rec), seed in zip(index, seeds, strict=True):
         want = synth.synthesize(anim, "paper", seed=seed, noise_deg=1.0, drift_deg_per_min=2.0)
-        assert rec.sensors == want.recording.sensors == row["sensors"]
+        assert list(rec.sensors) == list(want.recording.sensors) == row["sensors"]
         assert rec.frame == want.recording.frame
         np.testing.assert_array_equal(rec.times, want.recording.times)
         np.testing.assert_array_equal(rec.q_GS, want.recording.q_GS)

@@ -60,7 +60,8 @@ def test_heading_offset_is_recovered():
 def test_reading_a_trial():
     t = trial(TRIALS[0])
     raw = t.raw
-    assert raw.sensors == ["imu"] and raw.units == {"acc": "m/s2", "gyr": "rad/s", "mag": "uT"}
+    assert list(raw.sensors) == ["imu"]
+    assert raw.units == {"acc": "m/s2", "gyr": "rad/s", "mag": "uT"}
     assert raw.rate == pytest.approx(2000 / 7) and raw.n_frames == t.q_ref.shape[0]
     assert 0.3 < t.movement.mean() < 0.8
     # at rest the reference maps the specific force on +up (w-first, sensor -> ENU)
@@ -71,7 +72,7 @@ def test_reading_a_trial():
     assert np.median(up[:, 2]) > 9.7 and np.abs(np.median(up[:, :2], axis=0)).max() < 0.3
     f = shared("data", "broad", TRIALS[0] + ".hdf5")
     assert is_raw(f) and read_raw(f).n_frames == raw.n_frames
-    assert read_broad(f).sensors == ["imu"]
+    assert list(read_broad(f).sensors) == ["imu"]
 
 
 @pytest.fixture(scope="module")
@@ -81,7 +82,7 @@ def results():
         t = trial(name)
         raw = t.raw
         g, a, m = (np.ascontiguousarray(getattr(raw, k)[:, 0]) for k in ("gyr", "acc", "mag"))
-        Ts = 1 / raw.meta["rate_hz"]
+        Ts = 1 / raw.report.rate_hz
         init = np.arange(raw.n_frames) < np.argmax(t.movement)
 
         def six(q, t=t, init=init):

@@ -1,6 +1,7 @@
 """io/bvh.py: real files from ../shared, an independent FK, write/read round trips, errors."""
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -51,7 +52,7 @@ def test_real_files_counts(bvh_file):
     names, frames, n_data, n_channels = text_counts(bvh_file)
     anim = read_bvh(bvh_file)
     sk = anim.skeleton
-    assert sk.names == names
+    assert list(sk.names) == names
     assert anim.n_frames == frames == n_data
     assert anim.local.shape == (frames, len(names), 4)
     assert np.allclose(Q.norm(anim.local), 1.0)
@@ -279,7 +280,9 @@ def test_written_in_chunks_the_file_is_the_same(tmp_path, monkeypatch, chunk):
     n = 400
     spin = Q.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.linspace(0, 4 * np.pi, n))
     anim = smooth_animation(sk, n=n)
-    anim.local[:, 0] = Q.mul(spin, anim.local[:, 0])
+    local = anim.local.copy()
+    local[:, 0] = Q.mul(spin, local[:, 0])
+    anim = replace(anim, local=local)
     whole = write_bvh(anim, tmp_path / "whole.bvh").read_text()
     monkeypatch.setattr(bvh, "WRITE_CHUNK", chunk)
     assert write_bvh(anim, tmp_path / "parts.bvh").read_text() == whole
@@ -437,7 +440,7 @@ Frame Time: 0.05
 1 2 3 40 50
 """
     anim = read_bvh(write(tmp_path, text))
-    assert anim.skeleton.names == ["Hips", "Spine", "Neck"]
+    assert list(anim.skeleton.names) == ["Hips", "Spine", "Neck"]
     assert np.allclose(anim.local[0, 0], Q.identity())
     want = Rotation.from_euler("YX", [40, 50], degrees=True).as_quat(scalar_first=True)
     assert Q.angle_between(anim.local[0, 1], want) < 1e-12

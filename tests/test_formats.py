@@ -28,6 +28,7 @@ import numpy as np
 
 from imurig.formats import REGISTRY
 from imurig.recording import Recording
+from imurig.reports import ReadReport
 
 
 def read_toy(path, *, rate=None):
@@ -35,7 +36,7 @@ def read_toy(path, *, rate=None):
     q = np.array([[float(v) for v in ln.split()] for ln in lines if ln.strip()])
     times = np.arange(q.shape[0]) / rate
     return Recording(times=times, sensors=["toy"], q_GS=q[:, None, :], frame="enu",
-                     source=str(path), meta={"format": "toy"})
+                     source=str(path), report=ReadReport(format="toy"))
 
 
 REGISTRY.add_reader("toy", read_toy, holds="orientations", extensions=(".toy",),
@@ -68,7 +69,7 @@ def test_a_new_reader_is_one_module_with_one_registration_line(registry, tmp_pat
     f = tmp_path / "take.toy"
     f.write_text("TOY1\n" + "\n".join(" ".join(f"{v:.12f}" for v in r) for r in q) + "\n")
     rec = read_recording(f, rate=50.0)  # rate reaches the reader: it declared the option
-    assert rec.meta["format"] == "toy" and rec.sensors == ["toy"]
+    assert rec.report.format == "toy" and list(rec.sensors) == ["toy"]
     assert rec.rate == pytest.approx(50.0)
     got = Rotation.from_quat(rec.q_GS[:, 0], scalar_first=True)
     assert np.all((got.inv() * Rotation.from_quat(q, scalar_first=True)).magnitude() < 1e-9)
@@ -136,7 +137,7 @@ def test_the_model_fills_the_registry_on_first_use_without_importing_io(tmp_path
         from imurig.recording import read_recording
         before = sorted(m for m in sys.modules if m.startswith(("imurig.io", "imurig.live")))
         rec = read_recording({str(f)!r})
-        print(before, rec.sensors, rec.n_frames, "imurig.io.table" in sys.modules)
+        print(before, list(rec.sensors), rec.n_frames, "imurig.io.table" in sys.modules)
     """)
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                        timeout=300)
@@ -175,10 +176,10 @@ def _without_orientation(src, dst):
 def test_an_xsens_export_is_read_or_fused_by_what_its_header_holds(tmp_path):
     both = shared(*XSENS, "MT2022_ACC_GYRO_ROT_MAT_COMMA_00B42D4B.txt")
     own = read_recording(both, rate=100.0)
-    assert "fused_from" not in own.meta and own.meta["orientation"] == {"00B42D4B": "matrix"}
-    assert own.meta["rate_given"] is True  # a flag from the reader, not a text match
+    assert own.report.fused_from is None and own.report.orientation == {"00B42D4B": "matrix"}
+    assert own.report.rate_given is True  # a flag from the reader, not a text match
     fused = read_recording(both, rate=100.0, fuse=True)
-    assert fused.meta["fused_from"] == "xsens" and fused.n_frames == own.n_frames
+    assert fused.report.fused_from == "xsens" and fused.n_frames == own.n_frames
     # gravity fixes the inclination of both: the device's and the fusion's agree on it
     up = np.array([0.0, 0.0, 1.0])
     a = Rotation.from_quat(own.q_GS[:, 0], scalar_first=True).inv().apply(up)
@@ -187,7 +188,7 @@ def test_an_xsens_export_is_read_or_fused_by_what_its_header_holds(tmp_path):
     raw_only = _without_orientation(both, tmp_path / "raw_00B42D4B.txt")
     with captured() as notes:
         fused = read_recording(raw_only, rate=100.0)
-    assert fused.meta["fused_from"] == "xsens" and fused.rate == pytest.approx(100.0)
+    assert fused.report.fused_from == "xsens" and fused.rate == pytest.approx(100.0)
     assert not [n for n in notes if "ignored" in n]  # the raw reader took the rate
     with pytest.raises(FormatError, match="no orientations") as e:
         read_recording(raw_only, rate=100.0, fuse=False)

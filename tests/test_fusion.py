@@ -3,6 +3,7 @@ called directly, and on real exports (Xsens) against the sensor's own filter."""
 
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -78,7 +79,7 @@ def test_9d_and_6d_match_the_orientations_the_signals_came_from():
     t, R = smooth_motion(0, 3, 100.0)
     raw = raw_from(t, R, 3)
     rec9 = fuse(raw)
-    assert rec9.frame == "enu" and rec9.meta["fusion"]["mode"] == {f"s{k}": "9D"
+    assert rec9.frame == "enu" and rec9.report.fusion["mode"] == {f"s{k}": "9D"
                                                                    for k in range(3)}
     tot, inc = angles_deg(rec9.q_GS, R)
     assert tot.max() < 0.5 and inc.max() < 0.5
@@ -92,7 +93,7 @@ def test_9d_and_6d_match_the_orientations_the_signals_came_from():
         yaw = (est * tru.inv()).as_rotvec()
         assert np.abs(yaw[:, :2]).max() < np.deg2rad(0.5)
         assert np.ptp(yaw[:, 2]) < np.deg2rad(0.5)
-    assert set(rec6.meta["heading_zero"].values()) == {"arbitrary (6-axis): use imurig.heading6"}
+    assert set(rec6.report.heading_zero.values()) == {"arbitrary (6-axis): use imurig.heading6"}
 
 
 def test_gyro_bias_is_estimated_at_rest_and_removed():
@@ -101,8 +102,8 @@ def test_gyro_bias_is_estimated_at_rest_and_removed():
     raw = raw_from(t, R, 2, bias_deg=bias)
     rec = fuse(raw, mag=False)
     for s in raw.sensors:
-        np.testing.assert_allclose(rec.meta["fusion"]["gyro_bias_deg_s"][s], bias, atol=0.01)
-        w = rec.meta["fusion"]["rest_window_s"][s]
+        np.testing.assert_allclose(rec.report.fusion["gyro_bias_deg_s"][s], bias, atol=0.01)
+        w = rec.report.fusion["rest_window_s"][s]
         assert w[0] == 0.0 and 1.5 < w[1] <= 2.5
     b, win = estimate_gyro_bias(raw.gyr[:, 0], raw.acc[:, 0], 0.01)
     np.testing.assert_allclose(np.rad2deg(b), bias, atol=0.01)
@@ -125,7 +126,7 @@ def test_units_are_converted():
                          units={"acc": "g", "gyr": "deg/s", "mag": "gauss"})
     a, b = fuse(si), fuse(other)
     np.testing.assert_allclose(np.abs(np.sum(a.q_GS * b.q_GS, -1)), 1.0, atol=1e-9)
-    assert b.meta["fusion"]["units_in"] == {"acc": "g", "gyr": "deg/s", "mag": "gauss"}
+    assert b.report.fusion["units_in"] == {"acc": "g", "gyr": "deg/s", "mag": "gauss"}
     assert parse_unit("gyr", "°/s") == "deg/s" and parse_unit("mag", "µT") == "uT"
     assert parse_unit("acc", "m/s^2") == "m/s2" and parse_unit("mag", "mG") == "mG"
     with pytest.raises(FormatError, match="unknown gyr unit"):
@@ -147,8 +148,8 @@ def test_the_wrapper_is_vqf():
     t, R = smooth_motion(4, 2, 100.0)
     raw = raw_from(t, R, 2, bias_deg=[0.2, 0.1, -0.3])
     rng = np.random.default_rng(0)
-    raw.gyr += rng.normal(scale=0.01, size=raw.gyr.shape)
-    raw.acc += rng.normal(scale=0.05, size=raw.acc.shape)
+    raw = replace(raw, gyr=raw.gyr + rng.normal(scale=0.01, size=raw.gyr.shape),
+                  acc=raw.acc + rng.normal(scale=0.05, size=raw.acc.shape))
     ours = fuse(raw, rest_bias=False)
     ours6 = fuse(raw, mag=False, rest_bias=False)
     live = fuse(raw, rest_bias=False, offline=False)
@@ -197,7 +198,7 @@ def test_gaps_and_jittered_timestamps_are_resampled():
     tb = time_base(t)
     assert not tb.uniform and tb.period == pytest.approx(0.01)
     rec = fuse(raw)
-    assert rec.meta["fusion"]["resampled"] and rec.times.size == t.size
+    assert rec.report.fusion["resampled"] and rec.times.size == t.size
     tot, inc = angles_deg(rec.q_GS, r)
     assert inc.max() < 2.0
     # fusing the same samples as if they were uniform is far worse
@@ -210,8 +211,10 @@ def test_gaps_and_jittered_timestamps_are_resampled():
 def test_missing_samples_come_out_missing():
     t, R = smooth_motion(7, 2, 100.0)
     raw = raw_from(t, R, 2)
-    raw.gyr[500:520, 0] = np.nan
-    raw.acc[800, 1] = np.nan
+    gyr, acc = raw.gyr.copy(), raw.acc.copy()
+    gyr[500:520, 0] = np.nan
+    acc[800, 1] = np.nan
+    raw = replace(raw, gyr=gyr, acc=acc)
     rec = fuse(raw)
     assert np.isnan(rec.q_GS[500:520, 0]).all() and np.isnan(rec.q_GS[800, 1]).all()
     assert rec.valid.sum() == rec.valid.size - 21
@@ -219,7 +222,7 @@ def test_missing_samples_come_out_missing():
     ok = rec.valid.reshape(-1)
     # a 0.2 s hole in the gyroscope is bridged linearly: a couple of degrees, not a tumble
     assert tot[ok].max() < 3.0
-    assert rec.meta["fusion"]["bridged_samples"] == {"s0": 20, "s1": 1}
+    assert rec.report.fusion["bridged_samples"] == {"s0": 20, "s1": 1}
 
 
 def test_constant_rotations_are_recovered():
@@ -240,8 +243,10 @@ def test_constant_rotations_are_recovered():
 def test_raw_csv_round_trip(tmp_path):
     t, R = smooth_motion(9, 2, 100.0, move_s=3.0)
     raw = raw_from(t, R, 2)
-    raw.mag[:, 1] = np.nan            # a 6-axis sensor
-    raw.gyr[10, 0] = np.nan
+    mag, gyr = raw.mag.copy(), raw.gyr.copy()
+    mag[:, 1] = np.nan            # a 6-axis sensor
+    gyr[10, 0] = np.nan
+    raw = replace(raw, mag=mag, gyr=gyr)
     p = write_raw_csv(raw, tmp_path / "raw.csv")
     text = p.read_text()
     assert text.startswith("# acc_unit: m/s2\n# gyr_unit: rad/s\n# mag_unit: uT\ntime,")
@@ -253,7 +258,7 @@ def test_raw_csv_round_trip(tmp_path):
     assert list(back.has_mag) == [True, False]
     assert is_raw(p) and read_raw(p).sensors == raw.sensors
     rec = fuse(back)
-    assert rec.meta["fusion"]["mode"] == {"s0": "9D", "s1": "6D"}
+    assert rec.report.fusion["mode"] == {"s0": "9D", "s1": "6D"}
 
 
 def test_raw_csv_errors_name_the_line(tmp_path):
@@ -296,7 +301,7 @@ def test_xsens_raw_exports_fuse_close_to_the_sensors_own_filter():
 
     files = [shared(*XSENS, f) for f in PAIR]
     raw = read_xsens_raw(files)
-    assert raw.sensors == ["00B421AF", "00B4227B"] and raw.units["gyr"] == "rad/s"
+    assert list(raw.sensors) == ["00B421AF", "00B4227B"] and raw.units["gyr"] == "rad/s"
     assert raw.rate == pytest.approx(100.0) and raw.has_mag.all()
     assert 9.0 < np.median(np.linalg.norm(raw.acc, axis=-1)) < 10.5
     own = read_xsens(files)                       # MT Manager's orientation (NWU)
@@ -323,8 +328,8 @@ def test_xsens_raw_exports_fuse_close_to_the_sensors_own_filter():
     with pytest.raises(FormatError, match="no sample rate"):
         read_xsens_raw(f2022)
     six = read_xsens_raw(f2022, rate=100.0)
-    assert not six.has_mag.any() and six.sensors == ["00B42D4B"]
-    assert fuse(six).meta["fusion"]["mode"] == {"00B42D4B": "6D"}
+    assert not six.has_mag.any() and list(six.sensors) == ["00B42D4B"]
+    assert fuse(six).report.fusion["mode"] == {"00B42D4B": "6D"}
 
 
 def test_xsens_export_without_gyroscope_is_refused():
@@ -347,7 +352,7 @@ def test_fuse_command(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "s0 9D, s1 9D" in r.stdout and "earth frame enu" in r.stdout
     rec = read_recording(out)
-    assert rec.frame == "enu" and rec.sensors == ["s0", "s1"]
+    assert rec.frame == "enu" and list(rec.sensors) == ["s0", "s1"]
     tot, _ = angles_deg(rec.q_GS, R)
     assert tot.max() < 0.5
     r = imurig("fuse", p, "--no-mag", "-o", out)

@@ -16,6 +16,7 @@ from imurig import quat as Q
 from imurig.animation import Animation
 from imurig.errors import FormatError, RigError
 from imurig.io.gltf import read_gltf_animation, read_gltf_rig, write_glb
+from imurig.reports import RigSource
 from imurig.skeleton import Skeleton
 
 from .conftest import ASSETS_REASON, SHARED, missing_assets
@@ -332,7 +333,7 @@ def _chain(frame: str = "gltf") -> Skeleton:
                     root_parent=Q.from_rotvec(np.array([0.0, 0.3, 0.0])),
                     root_parent_position=np.array([0.5, 0.0, -0.2]),
                     end_sites={4: np.array([0.0, 0.1, 0.0])}, name="chain",
-                    source={"kind": "builtin"})
+                    source=RigSource(kind="builtin"))
 
 
 def test_new_file_for_a_builtin_rig(tmp_path):
@@ -480,7 +481,7 @@ def test_nodes_between_joints_become_joints(tmp_path):
     rig = read_gltf_rig(_make_gltf(tmp_path / "gap.gltf", skin_joints=(1, 3, 4)))
     assert list(rig.source.nodes) == [1, 2, 3, 4]
     assert list(rig.source.extra_joints) == [2]
-    assert rig.names == ["j1", "j2", "j3", "j4"]
+    assert list(rig.names) == ["j1", "j2", "j3", "j4"]
     assert list(rig.parents) == [-1, 0, 1, 2]
     assert rig.source.bind_vs_node_deg < 1e-4
     assert rig.source.bind_vs_node_position < 1e-6

@@ -7,6 +7,8 @@ performer facing a random azimuth, and a random heading zero per sensor, all com
 scipy independently of imurig's quaternion code.
 """
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -182,9 +184,11 @@ def test_feet_that_do_not_turn_take_the_shanks_offset():
     D, rec, psi, h = six_axis(8)
     n = rec.n_frames
     # heels stay down: the feet do not move in the squat
+    q = rec.q_GS.copy()
     for b in ("leftFoot", "rightFoot"):
         k = BONES.index(b)
-        rec.q_GS[N_T:N_T + N_SQ, k] = rec.q_GS[0, k]
+        q[N_T:N_T + N_SQ, k] = q[0, k]
+    rec = rec.with_q_GS(q)
     off = heading6.estimate_offsets(rec, T_WIN, SQ_WIN)
     kf, ks = BONES.index("leftFoot"), BONES.index("leftLowerLeg")
     assert not off.observed[0, kf] and off.observed[0, ks]
@@ -316,10 +320,9 @@ def test_raw_6_axis_session_end_to_end():
     mount = Rotation.random(S, random_state=rng)
     R = world * Rotation.concatenate([body * mount[k] for k in range(S)] * n)
     raw = raw_from(t, R, S, mag=False)
-    raw.sensors = list(BONES)
-    raw.bones = {b: b for b in BONES}
+    raw = replace(raw, sensors=list(BONES), bones={b: b for b in BONES})
     rec = fuse(raw)
-    assert set(rec.meta["fusion"]["mode"].values()) == {"6D"}
+    assert set(rec.report.fusion["mode"].values()) == {"6D"}
     off = heading6.estimate_offsets(rec, (0.2, 1.9), (3.1, 3.9))
     assert off.observed.all()
     rig = builtin_rig("a")
@@ -345,7 +348,7 @@ def _raw_session_file(tmp_path):
     world = Rotation.from_matrix(C @ D.as_matrix() @ C.T)
     R = world * Rotation.concatenate([mount[k] for k in range(S)] * n)
     raw = raw_from(t, R, S, mag=False)
-    raw.sensors = [f"tracker{k}" for k in range(S)]
+    raw = replace(raw, sensors=[f"tracker{k}" for k in range(S)])
     p = write_raw_csv(raw, tmp_path / "raw.csv")
     m = tmp_path / "map.toml"
     m.write_text("[sensors]\n" + "".join(f'"tracker{k}" = "{b}"\n' for k, b in enumerate(BONES)))

@@ -96,8 +96,8 @@ def test_auto_is_the_default_and_equals_the_true_heading():
     rig, rec = _rig_and_rec(h=70.0)
     auto = retarget(rec, rig)
     given = retarget(rec, rig, heading=70.0)
-    assert "the motion (knees" in auto.report["heading_from"]
-    assert "confidence 1.00" in auto.report["heading_from"]
+    assert "the motion (knees" in auto.report.heading.heading_from
+    assert "confidence 1.00" in auto.report.heading.heading_from
     ang = Rotation.from_quat(auto.local.reshape(-1, 4), scalar_first=True).inv() \
         * Rotation.from_quat(given.local.reshape(-1, 4), scalar_first=True)
     assert np.degrees(ang.magnitude()).max() < 1e-6
@@ -106,9 +106,9 @@ def test_auto_is_the_default_and_equals_the_true_heading():
 def test_auto_without_motion_falls_back_to_the_pelvis_and_says_so():
     rig, rec = _rig_and_rec(bend=0.2)
     anim = retarget(rec, rig)
-    assert anim.report["heading_from"].startswith(
+    assert anim.report.heading.heading_from.startswith(
         "hips sensor axis [1.0, 0.0, 0.0] (assumed: ")
-    assert "no knee or hip bent more than 15°" in anim.report["heading_from"]
+    assert "no knee or hip bent more than 15°" in anim.report.heading.heading_from
 
 
 def test_auto_without_motion_or_pelvis_is_refused():
@@ -128,7 +128,7 @@ def test_a_pelvis_axis_against_the_knees_is_refused_naming_the_one_that_fits():
     rig, rec = _rig_and_rec(h=30.0)
     ax = synth.forward_axis(rec, "hips")  # the pelvis sensor's axis pointing forward
     ok = retarget(rec, rig, heading="pelvis:" + ",".join(map(repr, ax.tolist())))
-    assert ok.report["facing_azimuth_deg"] == pytest.approx(30.0, abs=1e-6)
+    assert ok.report.heading.facing_azimuth_deg == pytest.approx(30.0, abs=1e-6)
     with pytest.raises(MappingError) as e:
         retarget(rec, rig, heading="pelvis:" + ",".join(map(repr, (-ax).tolist())))
     assert "points 180° away from the facing the knees show" in e.value.message
@@ -171,7 +171,7 @@ def test_walking_trial_facing_from_the_knees():
     assert len(az) == 2 and off(*az) < 5
     rig = builtin_rig("a")
     z = retarget(rec, rig, heading="pelvis:+z")
-    assert off(azimuth(rec, est), z.report["facing_azimuth_deg"]) < 15
+    assert off(azimuth(rec, est), z.report.heading.facing_azimuth_deg) < 15
     with pytest.raises(MappingError) as e:
         retarget(rec, rig, heading="pelvis:+x")
     assert "hips:+z fits" in e.value.expected

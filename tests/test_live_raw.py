@@ -440,8 +440,8 @@ def test_replayed_raw_file_honours_mag_and_units(tmp_path):
     raw = raw_from(t, Rotation.from_rotvec(np.outer(t, [0.2, 0.1, 0.4])), 1)
     path = write_raw_csv(raw, tmp_path / "raw.csv")
     src = open_source(f"replay:{path}?speed=0", mag=False)
-    assert src.recording.meta["fusion"]["mode"] == {"s0": "6D"}
-    assert open_source(f"replay:{path}").recording.meta["fusion"]["mode"] == {"s0": "9D"}
+    assert src.recording.report.fusion["mode"] == {"s0": "6D"}
+    assert open_source(f"replay:{path}").recording.report.fusion["mode"] == {"s0": "9D"}
 
 
 def test_live_help_mentions_raw_input():

@@ -153,13 +153,15 @@ def test_interpolated_spine_lies_between_pelvis_and_chest():
 
 def test_missing_samples_hold_the_last_pose():
     D, rec, _ = scenario("xsens-nwu", 0.0, 9)
-    rec.q_GS[10:15, 1] = np.nan
+    q = rec.q_GS.copy()
+    q[10:15, 1] = np.nan
+    rec = rec.with_q_GS(q)
     anim = retarget(rec, builtin_rig("a"), heading=0.0)
     j = anim.skeleton.humanoid["rightUpperArm"]
     w = anim.world()
     for t in range(10, 15):
         assert np.abs(np.dot(w[t, j], w[9, j])) > 1 - 1e-12
-    assert anim.report["sensors"]["rightUpperArm"]["held_samples"] == 5
+    assert anim.report.sensors["rightUpperArm"]["held_samples"] == 5
 
 
 def test_tpose_window_is_averaged():
@@ -180,7 +182,7 @@ def test_tpose_window_is_averaged():
 
 def test_heading_needs_a_pelvis_sensor():
     D, rec, _ = scenario("enu", 0.0, 3)
-    rec.bones.pop("hips")
+    rec = rec.with_bones({s: b for s, b in rec.bones.items() if s != "hips"})
     with pytest.raises(MappingError, match="heading needs a sensor on 'hips'") as e:
         retarget(rec, builtin_rig("a"), heading="pelvis:+x")
     assert "--heading DEG" in str(e.value)

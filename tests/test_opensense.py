@@ -34,14 +34,14 @@ LABELS = ["torso_imu", "pelvis_imu", "tibia_r_imu", "femur_r_imu", "tibia_l_imu"
     ("imuOrientations.sto", 2), ("myComplexTasksTrial_orientations.sto", 6)])
 def test_every_table_loads(name, rows):
     rec = read_recording(shared(*STO, name))
-    assert rec.n_frames == rows and rec.valid.all() and rec.meta["format"] == "opensense-sto"
+    assert rec.n_frames == rows and rec.valid.all() and rec.report.format == "opensense-sto"
     assert rec.rate == pytest.approx(100.0) and rec.frame == "xsens-nwu"
     assert all(rec.bones[s] == BODY_TO_BONE[s.removesuffix("_imu")] for s in rec.sensors)
 
 
 def test_walking_table_labels_bones_and_is_z_up():
     rec = read_sto(shared(*WALK, "walking_orientations.sto"))
-    assert rec.sensors == LABELS and "DataRate=100.000000 agrees" in rec.meta["rate_source"]
+    assert list(rec.sensors) == LABELS and "DataRate=100.000000 agrees" in rec.report.rate_source
     assert rec.bones == {"torso_imu": "chest", "pelvis_imu": "hips",
                          "tibia_r_imu": "rightLowerLeg", "femur_r_imu": "rightUpperLeg",
                          "tibia_l_imu": "leftLowerLeg", "femur_l_imu": "leftUpperLeg",
@@ -129,7 +129,7 @@ def test_folder_with_xml_map_uses_its_trial_prefix(tmp_path):
         (tmp_path / f.name.replace("009-001", "010-001")).write_bytes(f.read_bytes())
     rec = read_recording(tmp_path, sensor_map=shared(*WALK, "myIMUMappings.xml"))
     assert len(rec.sensors) == 3 and all(s in rec.bones for s in rec.sensors)
-    assert len(rec.meta["map_ids_not_in_recording"]) == 5
+    assert len(rec.report.map_ids_not_in_recording) == 5
 
 
 def joint_rms(a, b, names):
@@ -167,7 +167,7 @@ def test_calibration_heading_does_not_change_joint_rotations(swinger):
     rig = builtin_rig("b")
     a = retarget(trial, rig, tpose=cal_x, heading="pelvis:+z")
     b = retarget(trial, rig, tpose=cal_back, heading="pelvis:+z")
-    assert (b.report["facing_azimuth_deg"] - a.report["facing_azimuth_deg"]) % 360 == \
+    assert (b.report.heading.facing_azimuth_deg - a.report.heading.facing_azimuth_deg) % 360 == \
         pytest.approx(180.0)
     assert max(joint_rms(a, b, SENSORED).values()) < 1e-9
     root = a.skeleton.index("hips")
@@ -229,7 +229,7 @@ def test_calibration_facing_x_and_negx(swinger):
                  heading="pelvis:+z", align=window)
     assert joint_rms(a, c, ["chest"])["chest"] < 3.0
     # the report says what alignment did, per sensor
-    rep = b.report["align"]
+    rep = b.report.align
     assert set(rep["heading_change_deg"]) == set(trial.sensors)
     assert rep["tilt_mismatch_deg"]["tibia_l_imu"] > 3  # the trial starts with knees bent
 
@@ -254,7 +254,7 @@ def test_alignment_recovers_per_sensor_heading_errors_exactly():
     fixed = retarget(rec, rig, tpose=cal, heading=30.0, align=0.0)
     assert np.degrees(Q.angle_between(off.local, ref.local)).max() > 5
     assert np.degrees(Q.angle_between(fixed.local, ref.local)).max() < 1e-9
-    got = np.array(list(fixed.report["align"]["heading_change_deg"].values()))
+    got = np.array(list(fixed.report.align["heading_change_deg"].values()))
     np.testing.assert_allclose(got, -np.degrees(yaw.as_rotvec() @ up), atol=1e-3)
 
 

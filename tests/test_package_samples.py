@@ -105,7 +105,7 @@ def test_the_cuts_are_the_originals_unchanged():
 
     trial = read_broad(shared("data", "broad", "07_undisturbed_fast_rotation_B.hdf5"))
     mine = read_raw(FILES / "broad_rotation.csv")
-    i0 = int(round(20.0 * trial.meta["rate_hz"]))  # the cut starts 20 s in
+    i0 = int(round(20.0 * trial.report.rate_hz))  # the cut starts 20 s in
     part = slice(i0, i0 + mine.times.size)
     assert np.allclose(mine.times, trial.times[part] - trial.times[i0], atol=1e-6)
     for signal in ("acc", "gyr", "mag"):

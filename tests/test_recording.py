@@ -22,7 +22,7 @@ def test_reads_frame_sensors_missing_cells_and_normalises(tmp_path):
                         "0.01,,,,,0,0,0,1\n"
                         "0.02,nan,0,0,0,0.6,0,0,0.8\n")
     rec = read_recording(p)
-    assert rec.frame == "enu" and rec.sensors == ["hips", "00B4"]
+    assert rec.frame == "enu" and list(rec.sensors) == ["hips", "00B4"]
     assert rec.bones == {"hips": "hips"}
     np.testing.assert_array_equal(rec.valid, [[True, True], [False, True], [False, True]])
     np.testing.assert_allclose(rec.q_GS[0, 1], [1, 0, 0, 0])  # w column last in the file

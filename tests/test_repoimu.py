@@ -29,7 +29,7 @@ def pendulum_held():
 
 def test_reading_the_pendulum(pendulum):
     raw = pendulum.raw
-    assert raw.sensors == ["Segment_1", "Segment_2", "Segment_3"]
+    assert list(raw.sensors) == ["Segment_1", "Segment_2", "Segment_3"]
     assert raw.units == {"acc": "m/s2", "gyr": "rad/s", "mag": "a.u."}
     assert 160 < raw.rate < 166 and raw.has_mag.all()
     # segment 3's file starts three rows earlier: the others are missing there
@@ -38,11 +38,11 @@ def test_reading_the_pendulum(pendulum):
     q0 = pendulum.q_ref[3]
     np.testing.assert_allclose(np.abs(q0[:, 0]), 1, atol=1e-6)
     assert np.linalg.norm(raw.acc[5], axis=-1) == pytest.approx([9.83, 9.89, 10.0], abs=0.2)
-    assert raw.meta["held_fraction"]["Segment_1"] > 0.6
+    assert raw.report.held_fraction["Segment_1"] > 0.6
     assert sensor_name("TStick_Test02_Trial1.csv") == "TStick_Test02_Trial1"
     f = shared(*PEND, SEGMENTS[0])
-    assert raw_kind(f) == "repoimu" and read_raw(f).sensors == ["Segment_1"]
-    rates = raw.meta["imu_rate_hz"]["Segment_2"]
+    assert raw_kind(f) == "repoimu" and list(read_raw(f).sensors) == ["Segment_1"]
+    rates = raw.report.imu_rate_hz["Segment_2"]
     assert rates["gyr"] == pytest.approx(50, abs=1) and rates["acc"] == pytest.approx(25, abs=2)
 
 
@@ -61,7 +61,7 @@ def test_the_imu_samples_are_recovered_from_the_held_rows(pendulum, pendulum_hel
     f = (t[mid] - t[a]) / (t[b] - t[a])
     np.testing.assert_allclose(r[mid], (1 - f) * h[a] + f * h[b], atol=1e-12)
     assert not np.allclose(r[mid], h[mid])
-    assert pendulum_held.raw.meta["imu_samples"].startswith("held")
+    assert pendulum_held.raw.report.imu_samples.startswith("held")
     # rows that are all new samples (the T-stick, 100 Hz) are read unchanged
     ts = shared("data", "repoimu_subset", "TStick", "TStick_Test02_Trial1.csv")
     np.testing.assert_array_equal(read_repoimu(ts).gyr, read_repoimu(ts, hold=True).gyr)
@@ -93,7 +93,7 @@ def relative_rms(rec, trial, exclude):
 
 def test_pendulum_joint_angles_within_3_degrees_of_vicon(pendulum):
     rec = fuse(pendulum.raw)
-    assert rec.meta["fusion"]["resampled"]          # jittered stamps, one 64 ms gap
+    assert rec.report.fusion["resampled"]          # jittered stamps, one 64 ms gap
     clean, consts = relative_rms(rec, pendulum, exclude=True)
     assert max(clean) <= 2.75                       # measured 2.70° / 2.70°
     every, _ = relative_rms(rec, pendulum, exclude=False)
@@ -134,7 +134,7 @@ def test_pendulum_time_offset_is_small_and_not_the_error(pendulum, pendulum_held
     for j in range(q.shape[1]):
         ok = np.isfinite(q[:, j]).all(axis=-1)
         q[ok, j] = sample_rotations(t[ok], q[ok, j], t[ok] + off.offset_s)
-    rec.q_GS = q
+    rec = rec.with_q_GS(q)
     after = relative_rms(rec, pendulum, exclude=False)[0]
     assert np.max(np.abs(np.subtract(after, before))) < 0.1
 
@@ -230,7 +230,7 @@ def test_reference_gaps_are_found_from_the_reference_alone():
 def test_tstick_absolute_orientation(tmp_path):
     tr = load_repoimu(shared("data", "repoimu_subset", "TStick", "TStick_Test02_Trial1.csv"))
     rec = fuse(tr.raw)
-    assert not rec.meta["fusion"]["resampled"] and rec.meta["fusion"]["rate_hz"] == \
+    assert not rec.report.fusion["resampled"] and rec.report.fusion["rate_hz"] == \
         pytest.approx(100)
     E, B, _ = estimate_constant_rotations(rec.q_GS[:, 0], tr.q_ref[:, 0])
     est = Rotation.from_quat(E, scalar_first=True) * Rotation.from_quat(
@@ -241,7 +241,7 @@ def test_tstick_absolute_orientation(tmp_path):
 
 def test_static_file_has_no_reference_and_bad_files_are_refused(tmp_path):
     tr = load_repoimu(shared(*PEND, "Pendulum_Test01a_Static_Segment_1.csv"))
-    assert not np.isfinite(tr.q_ref).any() and "none" in tr.raw.meta["reference"]
+    assert not np.isfinite(tr.q_ref).any() and "none" in tr.raw.report.reference
     assert read_repoimu(shared(*PEND, "Pendulum_Test01a_Static_Segment_1.csv")).n_frames > 1000
     p = tmp_path / "x.csv"
     p.write_text("Time;a;b\n1;2;3\n")

@@ -1,6 +1,7 @@
 """Virtual sensors on motion clips, checked against scipy and physical facts."""
 
 import re
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -55,7 +56,8 @@ def test_sensor_sets():
 
 def test_t8_moves_to_chest_when_the_clip_has_no_upper_chest():
     sk = builtin_rig("a")
-    sk.humanoid = {b: j for b, j in sk.humanoid.items() if b not in ("upperChest", "leftToes")}
+    sk = replace(sk, humanoid={b: j for b, j in sk.humanoid.items()
+                               if b not in ("upperChest", "leftToes")})
     bones, notes = synth.sensor_bones("hips,T8,leftToes", sk)
     assert bones == ["hips", "chest"]
     assert any("goes on chest" in n for n in notes) and any("leftToes" in n for n in notes)

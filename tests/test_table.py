@@ -31,7 +31,7 @@ def rows_for(order, with_time=True):
 
 
 def same_rotations(rec, sensors=("hips", "rightHand")):
-    assert rec.sensors == list(sensors)
+    assert list(rec.sensors) == list(sensors)
     got = Rotation.from_quat(rec.q_GS.reshape(-1, 4), scalar_first=True)
     want = Rotation.from_quat(Q.reshape(-1, 4), scalar_first=True)
     assert np.all((got * want.inv()).magnitude() < 1e-9)
@@ -45,14 +45,14 @@ def test_spellings_of_components(tmp_path, pattern):
                        for c in order]
     rec = read_recording(table(tmp_path, cols, rows_for(order)))
     same_rotations(rec)
-    assert rec.frame == "enu" and rec.meta["format"] in ("table", "imurig-csv")
+    assert rec.frame == "enu" and rec.report.format in ("table", "imurig-csv")
 
 
 def test_scalar_spelling_and_bare_columns_name_the_sensor_after_the_file(tmp_path):
     cols = ["t", "qx", "qy", "qz", "qw"]
     rows = [[T[i]] + [float(Q[i, 0, "wxyz".index(c)]) for c in "xyzw"] for i in range(N)]
     rec = read_table(table(tmp_path, cols, rows, name="hips.csv"))
-    assert rec.sensors == ["hips"] and rec.bones == {}
+    assert list(rec.sensors) == ["hips"] and rec.bones == {}
     cols = ["time"] + [f"{s}/Orientation/{c}" for s in ("hips", "rightHand")
                        for c in ("Scalar", "X", "Y", "Z")]
     same_rotations(read_table(table(tmp_path, cols, rows_for("wxyz"))))
@@ -109,7 +109,7 @@ def test_rate_instead_of_time_column(tmp_path):
     assert "--rate" in e.value.fix
     rec = read_table(p, rate=50)
     np.testing.assert_allclose(rec.times, np.arange(N) / 50)
-    assert "50 Hz" in rec.meta["rate_source"]
+    assert "50 Hz" in rec.report.rate_source
     p2 = table(tmp_path, cols, rows_for("wxyz", with_time=False), head="# rate: 25\n")
     assert read_table(p2).rate == pytest.approx(25)
 
@@ -121,7 +121,7 @@ def test_other_columns_are_ignored_and_the_frame_warned_about(tmp_path):
     with pytest.warns(ImuRigWarning, match="does not state its earth frame"):
         rec = read_table(table(tmp_path, cols, rows, head=""))
     same_rotations(rec)
-    assert rec.frame == "xsens-nwu" and not rec.meta["frame_stated"]
+    assert rec.frame == "xsens-nwu" and not rec.report.frame_stated
 
 
 def test_empty_cells_and_a_trailing_delimiter(tmp_path):
@@ -134,7 +134,7 @@ def test_empty_cells_and_a_trailing_delimiter(tmp_path):
     p.write_text("# frame: ned\n" + ",".join(cols) + "\n" + "\n".join(lines) + "\n")
     rec = read_table(p)
     assert rec.valid[:, 0].tolist() == [True, True, False, True, True, True]
-    assert rec.valid[:, 1].all() and rec.meta["masked"]["hips"]["missing"] == 1
+    assert rec.valid[:, 1].all() and rec.report.masked["hips"]["missing"] == 1
 
 
 @pytest.mark.parametrize("header,row,match,line", [
@@ -167,7 +167,7 @@ def test_encodings(tmp_path):
     p.write_bytes(text.encode("latin-1"))
     with pytest.warns(ImuRigWarning, match="not UTF-8"):
         rec = read_table(p)
-    assert rec.meta["header"]["subject"] == "Jürgen" and rec.n_frames == 2
+    assert rec.report.header["subject"] == "Jürgen" and rec.n_frames == 2
     p = tmp_path / "utf16.csv"
     p.write_bytes(text.encode("utf-16"))
     assert read_table(p).n_frames == 2
@@ -179,7 +179,7 @@ def test_encodings(tmp_path):
 def test_native_layout_keeps_its_strict_rules(tmp_path):
     p = tmp_path / "n.csv"
     p.write_text("time,hips_qw,hips_qx,hips_qy,hips_qz\n0,1,0,0,0\n")
-    assert read_table(p).sensors == ["hips"]  # the generic reader knows the spelling
+    assert list(read_table(p).sensors) == ["hips"]  # the generic reader knows the spelling
     with pytest.raises(FormatError, match="column 2 is named 'hips_qw'"):
         read_recording_csv(p)                # the native one does not
 

@@ -356,7 +356,7 @@ def _renamed(tmp_path, rename, twist: bool = False) -> tuple:
     sk = replace(rig, names=[rename.get(n, n) for n in rig.names])
     if twist:
         ua = rig.names.index("leftUpperArm")
-        sk = Skeleton(names=sk.names + ["armTwist"], parents=np.append(sk.parents, ua),
+        sk = Skeleton(names=list(sk.names) + ["armTwist"], parents=np.append(sk.parents, ua),
                       rest_local=np.vstack((sk.rest_local, Q.identity())),
                       offsets=np.vstack((sk.offsets, [0.1, 0.0, 0.0])), frame=sk.frame,
                       end_sites=sk.end_sites, name="odd")

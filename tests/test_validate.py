@@ -7,6 +7,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from imurig.errors import FormatError
+from imurig.reports import ReportBuilder
 from imurig.validate import (
     ImuRigWarning,
     Policy,
@@ -25,13 +26,13 @@ def unit(n, seed=0):
 
 
 def clean(q, **kw):
-    meta = {}
+    notes = ReportBuilder()
     lines = np.arange(10, 10 + q.shape[0])
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         out = clean_quaternions(q, [f"s{i}" for i in range(q.shape[1])], file="f.csv",
-                                lines=lines, meta=meta, **kw)
-    return out, meta, [str(x.message) for x in w if x.category is ImuRigWarning]
+                                lines=lines, notes=notes, **kw)
+    return out, notes.build(), [str(x.message) for x in w if x.category is ImuRigWarning]
 
 
 def test_masks_nan_zero_and_far_norms_renormalises_near_ones():
@@ -49,9 +50,9 @@ def test_masks_nan_zero_and_far_norms_renormalises_near_ones():
     for r in (0, 3, 5):  # the same rotation as before the scaling
         assert Rotation.from_quat(out[r, 0], scalar_first=True).approx_equal(
             Rotation.from_quat(ref[r], scalar_first=True), atol=1e-12)
-    assert meta["masked"]["s0"] == {"missing": 1, "zero": 1, "norm": 1}
-    assert meta["renormalised"]["s0"] == {"quaternion": 1}
-    assert len(msgs) == 3 and meta["warnings"] == msgs
+    assert meta.masked["s0"] == {"missing": 1, "zero": 1, "norm": 1}
+    assert meta.renormalised["s0"] == {"quaternion": 1}
+    assert len(msgs) == 3 and list(meta.warnings) == msgs
     assert any("f.csv:12" in m and "zero" in m for m in msgs)     # row 2 is line 12
     assert any("f.csv:14" in m and "norm 1.3" in m for m in msgs)
     assert any("f.csv:13" in m and "renormalised" in m for m in msgs)
@@ -80,18 +81,19 @@ def test_matrices_match_scipy_and_bad_ones_are_masked_or_repaired():
     Rm[2] = R[2] @ np.diag([1, 1, -1])                                       # a reflection
     Rm[3] = np.ones((3, 3))                                                  # not a rotation
     Rm[4, 0, 0] = np.nan
-    meta = {}
+    notes = ReportBuilder()
     with warnings.catch_warnings(record=True) as w:
         warnings.simplefilter("always")
         q = quat_from_matrices(Rm[:, None], ["m"], file="x.txt", lines=np.arange(1, 6),
-                               meta=meta)[:, 0]
+                               notes=notes)[:, 0]
+    meta = notes.build()
     assert np.all(np.isfinite(q[:2])) and np.all(np.isnan(q[2:]))
     assert Rotation.from_quat(q[0], scalar_first=True).approx_equal(
         Rotation.from_matrix(R[0]), atol=1e-12)
     err = (Rotation.from_quat(q[1], scalar_first=True) * Rotation.from_matrix(R[1]).inv())
     assert err.magnitude() < 0.03  # the polar rotation is close to the unperturbed one
-    assert meta["masked"]["m"] == {"missing": 1, "matrix": 2}
-    assert meta["renormalised"]["m"] == {"matrix": 1}
+    assert meta.masked["m"] == {"missing": 1, "matrix": 2}
+    assert meta.renormalised["m"] == {"matrix": 1}
     assert sum(x.category is ImuRigWarning for x in w) == 2
 
 
@@ -129,13 +131,13 @@ def sensor_samples(q_GS, frame):
 def test_magnetometer_checks_the_frame(true, claimed, warns):
     q = unit(50, seed=4)
     acc, mag = sensor_samples(q, true)
-    meta = {}
+    found = ReportBuilder()
     with captured() as notes:
-        check_earth_frame(q, claimed, "s", file="f", meta=meta, acc_S=acc, mag_S=mag)
-        check_north(meta)
+        check_earth_frame(q, claimed, "s", file="f", notes=found, acc_S=acc, mag_S=mag)
+        check_north(found)
     assert bool(notes) == warns
     # enu's north is +y, nwu's +x: a frame mix-up is a quarter turn
-    assert abs(meta["magnetic_north_deg"]["s"]) == pytest.approx(90.0 if warns else 0.0,
+    assert abs(found.build().magnetic_north_deg["s"]) == pytest.approx(90.0 if warns else 0.0,
                                                                  abs=1e-6)
 
 
@@ -143,23 +145,24 @@ def test_accelerometer_checks_up():
     q = unit(20, seed=5)
     acc, _ = sensor_samples(q, "enu")
     with captured() as notes:
-        check_earth_frame(q, "enu", "s", file="f", meta={}, acc_S=acc)
+        check_earth_frame(q, "enu", "s", file="f", notes=ReportBuilder(), acc_S=acc)
     assert not notes
     with captured() as notes:
-        check_earth_frame(q, "ned", "s", file="f", meta={}, acc_S=acc)  # z down: wrong
+        check_earth_frame(q, "ned", "s", file="f", notes=ReportBuilder(),
+                          acc_S=acc)  # z down: wrong
     assert len(notes) == 1 and "accelerometer" in notes[0]
 
 
 def test_sensors_that_disagree_mean_a_disturbed_field_not_a_wrong_frame():
-    meta = {}
+    found = ReportBuilder()
     for k, yaw in enumerate((0.0, 120.0)):  # the second sensor's field is turned 120°
         q = unit(10, seed=k)
         field = Rotation.from_euler("z", yaw, degrees=True).apply(FIELD["enu"])
         mag = Rotation.from_quat(q, scalar_first=True).inv().apply(field)
-        check_earth_frame(q, "enu", f"s{k}", file="f", meta=meta, mag_S=mag)
+        check_earth_frame(q, "enu", f"s{k}", file="f", notes=found, mag_S=mag)
     with captured() as notes:
-        check_north(meta)
-    assert not notes and "disturbed" in meta["magnetic_check"]
+        check_north(found)
+    assert not notes and "disturbed" in found.build().magnetic_check
 
 
 def test_captured_collects_only_imurig_warnings():

@@ -15,6 +15,8 @@ from imurig.rootmotion import root_motion
 from imurig.viewer.scene import SceneOptions, build_scene
 from imurig.viewer.server import Site, ViewerServer, find_three
 
+from .conftest import have
+from .conftest import imurig_cli as imurig
 from .test_viewer import errors_in_page, need_browser, probe
 
 RATE = 30.0
@@ -84,6 +86,7 @@ def test_page_loads_with_floor_feet_and_contact(walk):
     assert [f["side"] for f in m["feet"]] == ["left", "right"]
     assert m["contact"] is not None and len(m["contact"]["planted"]) == 2
     assert len(m["contact"]["times"]) == walk["anim"].n_frames
+    assert all(r["ground"]["path"] for r in walk["res"])  # the hips' path on the floor
 
 
 def test_hips_walk_in_the_page_as_in_the_file(walk):
@@ -152,3 +155,26 @@ def test_a_marker_shows_under_each_planted_foot_and_only_then(walk):
     assert max(swing) > 2 * body
     # the contact checkbox hides them
     assert not any(mk["visible"] for mk in walk["hidden"])
+
+
+def test_render_sheet_tiles_frames_with_their_times(tmp_path):
+    need_browser()
+    if not have("PIL"):
+        pytest.skip("--sheet needs Pillow")
+    from PIL import Image
+
+    glb = gait().save(tmp_path / "walk.glb")
+    out = tmp_path / "sheet.png"
+    r = imurig("render", glb, "--sheet", 6, "--size", "200x160", "--camera", "side", "-o", out)
+    assert r.returncode == 0, r.stderr
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert img.shape == (2 * 160 + 2, 3 * 200 + 2 * 2, 3)  # 3 x 2 pictures, 2 px apart
+    tiles = [img[y:y + 160, x:x + 200] for y in (0, 162) for x in (0, 202, 404)]
+    # six different moments: every two pictures differ somewhere below their time label
+    for a in range(6):
+        for b in range(a + 1, 6):
+            assert (np.abs(tiles[a][30:] - tiles[b][30:]).sum(axis=-1) > 40).mean() > 0.002
+    r = imurig("render", glb, "--sheet", 6, "-o", tmp_path / "sheet.gif")
+    assert r.returncode == 2 and "contact sheet is a .png" in r.stderr
+    r = imurig("render", glb, "--sheet", 1, "-o", out)
+    assert r.returncode == 2 and "2 to 64" in r.stderr

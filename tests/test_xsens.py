@@ -51,7 +51,7 @@ def test_fixtures_with_update_rate_load(name):
     rec = read_recording(shared(*FIX, name))
     cols, data = raw_table(shared(*FIX, name))
     assert rec.n_frames == data.shape[0] and rec.valid.all()
-    assert "Update Rate" in rec.meta["rate_source"]
+    assert "Update Rate" in rec.report.rate_source
     # the time follows the packet counter: steps of 1/rate, 2/rate where a packet is lost
     text = open(shared(*FIX, name)).read()
     rate = float(re.search(r"Update Rate: ([\d.]+)Hz", text).group(1))
@@ -66,8 +66,8 @@ def test_fixtures_without_a_rate_need_one(name):
     assert "--rate" in e.value.fix and e.value.file.endswith(name)
     with captured():
         rec = read_recording(shared(*FIX, name), rate=100)
-    assert rec.rate == pytest.approx(100) and rec.meta["rate_source"].startswith("100 Hz given")
-    assert rec.frame == "enu" and "Coordinate system: ENU" in rec.meta["frame_source"]
+    assert rec.rate == pytest.approx(100) and rec.report.rate_source.startswith("100 Hz given")
+    assert rec.frame == "enu" and "Coordinate system: ENU" in rec.report.frame_source
 
 
 def test_file_without_orientation_fails_clearly():
@@ -78,9 +78,9 @@ def test_file_without_orientation_fails_clearly():
 
 def test_old_exports_are_nwu_and_agree_with_their_magnetometer():
     rec = read_recording(shared(*FIX, "MT_012005D6_031-000_00B421AF.txt"))
-    assert rec.frame == "xsens-nwu" and rec.meta["frame_source"].startswith("assumed NWU")
-    assert not rec.meta.get("warnings")
-    assert abs(rec.meta["magnetic_north_deg"]["00B421AF"]) < 10
+    assert rec.frame == "xsens-nwu" and rec.report.frame_source.startswith("assumed NWU")
+    assert not rec.report.warnings
+    assert abs(rec.report.magnetic_north_deg["00B421AF"]) < 10
     # independently: Mat (R_GS, column-major) turns Mag into a field pointing north (+x), down
     cols, d = raw_table(shared(*FIX, "MT_012005D6_031-000_00B421AF.txt"))
     R = np.stack([[d[:, cols.index(f"Mat[{r}][{c}]")] for c in (1, 2, 3)] for r in (1, 2, 3)])
@@ -125,7 +125,7 @@ def test_quaternion_matrix_and_euler_columns_agree_with_scipy():
             out.write(ln if ln.startswith("//") else "\t".join(cells[i] for i in idx))
             out.write("\n")
         rec = _read_text(out.getvalue(), rate=100)
-        assert rec.meta["orientation"][rec.sensors[0]] == kind
+        assert rec.report.orientation[rec.sensors[0]] == kind
         got = Rotation.from_quat(rec.q_GS[:, 0], scalar_first=True)
         assert np.degrees((quat * got.inv()).magnitude()).max() < 0.01
 
@@ -170,7 +170,7 @@ def test_packet_counter_wraps_and_lost_packets_keep_their_gap():
         rec = _read_text(export(counters, QS))
     expect = (np.array([0, 1, 2, 3, 4, 6, 7, 8, 9, 10, 11, 12])) / 100
     np.testing.assert_allclose(rec.times, expect, atol=1e-12)
-    assert rec.meta["packets_lost"] == 1
+    assert rec.report.packets_lost == 1
 
 
 def test_counter_going_back_names_the_line():
@@ -182,7 +182,7 @@ def test_counter_going_back_names_the_line():
 def test_rate_from_sample_time_fine():
     stf = [5000 + 100 * k for k in range(12)]  # 10 kHz ticks, 100 per sample: 100 Hz
     rec = _read_text(export(list(range(12)), QS, rate=None, stf=stf))
-    assert rec.rate == pytest.approx(100.0) and "SampleTimeFine" in rec.meta["rate_source"]
+    assert rec.rate == pytest.approx(100.0) and "SampleTimeFine" in rec.report.rate_source
     rec = _read_text(export(list(range(12)), QS, rate=None, stf=[s * 2 for s in stf]))
     assert rec.rate == pytest.approx(50.0)
 
@@ -210,7 +210,7 @@ def test_folder_of_unequal_files_is_trimmed_to_the_common_span():
     common = min(v[2] for v in lengths.values())
     assert rec.n_frames == common == 2432
     for sid, (_, _, n) in lengths.items():
-        cut = rec.meta.get("trimmed", {}).get(sid, {"start": 0, "end": 0})
+        cut = rec.report.trimmed.get(sid, {"start": 0, "end": 0})
         assert cut["start"] == 0 and cut["end"] == n - common
     assert rec.bones["00B42279"] == "hips" and rec.bones["00B4227C"] == "rightUpperLeg"
     assert rec.summary()["sensors"]["00B4227D"]["trimmed"]["end_s"] == pytest.approx(
@@ -228,9 +228,9 @@ def test_files_starting_at_different_packets_are_aligned(tmp_path):
     rec = read_recording(tmp_path)
     assert rec.n_frames == 3000 - 7
     np.testing.assert_array_equal(rec.q_GS[:, 0], rec.q_GS[:, 1])  # the same samples met
-    assert rec.meta["trimmed"]["00B40002"] == {"start": 7, "end": 0, "start_s": 0.07,
+    assert rec.report.trimmed["00B40002"] == {"start": 7, "end": 0, "start_s": 0.07,
                                                "end_s": 0.0}
-    assert rec.meta["trimmed"]["00B40001"]["end"] == 3369 - 7 - (3000 - 7)
+    assert rec.report.trimmed["00B40001"]["end"] == 3369 - 7 - (3000 - 7)
     for pattern in (str(tmp_path / "T_*.txt"), [a, b]):
         assert read_recording(pattern).n_frames == rec.n_frames
 
@@ -244,7 +244,7 @@ def test_duplicate_device_and_mixed_trials_are_refused(tmp_path):
     with pytest.raises(FormatError, match="appears twice"):
         read_xsens([tmp_path / "A_00B42D4D.txt", tmp_path / "B_00B42D4D.txt"])
     rec = read_xsens(tmp_path, trial_prefix="A")
-    assert rec.sensors == ["00B42D4D"]
+    assert list(rec.sensors) == ["00B42D4D"]
 
 
 def test_walking_xsens_files_match_the_opensense_table():
@@ -265,4 +265,4 @@ def test_walking_xsens_files_match_the_opensense_table():
 def test_single_file_read_reports_its_orientation_source():
     f = read_xsens_file(shared(*FIX, "MT_012005D6-000_sit_to_stand-000_00B421ED.txt"))
     assert f.sensor == "00B421ED" and f.rate == 40.0 and f.index_kind == "PacketCounter"
-    assert f.meta["orientation"] == "matrix"
+    assert f.notes.get("orientation") == "matrix"

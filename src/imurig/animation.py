@@ -12,7 +12,7 @@ from . import frames as fr
 from . import quat as Q
 from .errors import ImuRigError
 from .formats import REGISTRY
-from .reports import ClipReport, RetargetReport
+from .reports import ClipReport, RetargetReport, readonly
 from .skeleton import Skeleton
 
 MAX_RESAMPLED_FRAMES = 50_000_000  # a day at 500 Hz: beyond it the time stamps are wrong
@@ -32,31 +32,45 @@ def sample_rotations(times_src, q_src, times_dst) -> np.ndarray:
     return Q.slerp(q[i], q[i + 1], u)
 
 
-@dataclass
+@dataclass(frozen=True)
 class Animation:
-    """Motion of a :class:`Skeleton`.
+    """Motion of a :class:`Skeleton`; immutable (a change is a new one: :meth:`with_report`,
+    :meth:`at`, :meth:`in_frame`, :func:`dataclasses.replace`).
 
     ``times`` (N,) seconds; ``local`` (N, J, 4) ``q_PJ`` w-first in the skeleton's frame;
-    ``root_translation`` (N, 3) position of the root joint in its parent's coordinates;
-    ``report`` what the mapper noticed (held samples, heading used, ...).
+    ``root_translation`` (N, 3) position of the root joint in its parent's coordinates (the
+    three arrays read-only); ``report`` what made it found: the mapper's
+    :class:`imurig.reports.RetargetReport` (held samples, heading used, ...) or a reader's
+    :class:`imurig.reports.ClipReport`.
     """
 
     skeleton: Skeleton
     times: np.ndarray
     local: np.ndarray
     root_translation: np.ndarray | None = None
-    report: RetargetReport | ClipReport | dict = field(default_factory=ClipReport)
+    report: RetargetReport | ClipReport = field(default_factory=ClipReport)
 
     def __post_init__(self):
-        self.times = np.asarray(self.times, dtype=np.float64)
-        self.local = np.asarray(self.local, dtype=np.float64)
-        N, J = self.times.shape[0], self.skeleton.n_joints
-        if self.local.shape != (N, J, 4):
-            raise ValueError(f"local rotations must be ({N}, {J}, 4), got {self.local.shape}")
-        if self.root_translation is None:
+        times = np.asarray(self.times, dtype=np.float64)
+        local = np.asarray(self.local, dtype=np.float64)
+        N, J = times.shape[0], self.skeleton.n_joints
+        if local.shape != (N, J, 4):
+            raise ValueError(f"local rotations must be ({N}, {J}, 4), got {local.shape}")
+        if not isinstance(self.report, (RetargetReport, ClipReport)):
+            raise TypeError("Animation.report must be a RetargetReport or a ClipReport "
+                            "(imurig.reports)")
+        rt = self.root_translation
+        if rt is None:
             roots = np.nonzero(self.skeleton.parents < 0)[0]
-            self.root_translation = np.tile(self.skeleton.offsets[roots[0]], (N, 1))
-        self.root_translation = np.asarray(self.root_translation, dtype=np.float64)
+            rt = np.tile(self.skeleton.offsets[roots[0]], (N, 1))
+        set_ = object.__setattr__
+        set_(self, "times", readonly(times))
+        set_(self, "local", readonly(local))
+        set_(self, "root_translation", readonly(np.asarray(rt, dtype=np.float64)))
+
+    def with_report(self, report: RetargetReport | ClipReport) -> Animation:
+        """The same motion with another report."""
+        return replace(self, report=report)
 
     @property
     def n_frames(self) -> int:
@@ -67,12 +81,10 @@ class Animation:
         """The canonical bones the recording's sensors drove (the mapper's report, or what a
         file written by imurig recorded), None when unknown (e.g. a motion-capture clip).
         :mod:`imurig.evaluate` compares these by default: the others only follow them."""
-        if "driven_bones" in self.report:
-            return list(self.report["driven_bones"])
-        sensors = self.report.get("sensors")
-        if isinstance(sensors, dict):
-            return list(dict.fromkeys(v["bone"] for v in sensors.values()))
-        return None
+        bones = self.report.driven_bones
+        if isinstance(self.report, RetargetReport) and not self.report.sensors:
+            return None
+        return None if bones is None else list(bones)
 
     @property
     def fps(self) -> float:
@@ -90,7 +102,7 @@ class Animation:
         rt = np.stack([np.interp(times, self.times, self.root_translation[:, k])
                        for k in range(3)], axis=-1)
         return Animation(skeleton=self.skeleton, times=times, local=local, root_translation=rt,
-                         report=dict(self.report))
+                         report=self.report)
 
     def resample(self, rate: float) -> Animation:
         """The motion on a uniform grid of ``rate`` Hz from the first time stamp to the last
@@ -142,7 +154,7 @@ class Animation:
         link to it too). The write is atomic (:mod:`imurig.io.atomic`).
         """
         path = Path(path)
-        src = self.skeleton.source.get("path")
+        src = self.skeleton.source.path
         if src and os.path.exists(src) and os.path.exists(path) and os.path.samefile(src, path):
             raise ImuRigError(f"refusing to overwrite the input file {path}",
                               file=path, fix="choose another output name with -o")

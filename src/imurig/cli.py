@@ -18,8 +18,8 @@ import traceback
 from .errors import ImuRigError
 
 # in the order `imurig --help` lists them; a name whose module is absent is skipped
-COMMANDS = ("retarget", "demo", "samples", "info", "synth", "evaluate", "view", "render", "live",
-            "fuse", "bench", "batch", "angles", "blender_addon")
+COMMANDS = ("retarget", "assign", "demo", "samples", "info", "synth", "evaluate", "view",
+            "render", "live", "fuse", "bench", "batch", "angles", "blender_addon")
 
 
 def build_parser() -> argparse.ArgumentParser:

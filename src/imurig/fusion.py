@@ -24,7 +24,7 @@ What the wrapper does around VQF, and nothing else:
    timestamps stray from that uniform grid by more than half a period (gaps, dropped
    samples, irregular sampling) the signals are linearly interpolated onto a uniform grid at
    the median interval, fused there, and the orientations slerped back onto the recording's
-   own times (``meta["fusion"]["resampled"]``);
+   own times (``report.fusion["resampled"]``);
 3. **missing samples** (NaN) are bridged by linear interpolation for the filter and come out
    as NaN orientations (the mapper holds the last pose there);
 4. **gyroscope bias at rest**: the first still stretch of at least ``min_rest_s`` seconds
@@ -315,10 +315,10 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     by default); ``params`` VQF parameters (``VQFParams`` names, e.g. ``{"tauAcc": 3.0}``).
 
     Returns ``q_GS`` (N, S, 4) w-first sensor -> ``frame`` at ``raw.times``, NaN where the
-    accelerometer or gyroscope sample was missing. ``meta["fusion"]`` reports the filter,
+    accelerometer or gyroscope sample was missing. ``report.fusion`` reports the filter,
     the mode of each sensor (``"9D"``/``"6D"``), the period, whether the signals were
     resampled, the bias found at rest (°/s) and where, and the fraction of samples with a
-    magnetic disturbance; ``meta["heading_zero"]`` says per sensor whether its heading is
+    magnetic disturbance; ``report.heading_zero`` says per sensor whether its heading is
     magnetic north (9D) or arbitrary (6D).
     """
     vqf = _vqf()
@@ -374,14 +374,12 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     q = Q.continuous(Q.normalize(np.where(np.isfinite(out), out, 1.0)), axis=0)
     q = np.where(valid[..., None], q, np.nan)
     q = earth_to(q, frame)
-    meta = {k: v for k, v in si.meta.items() if not k.startswith("_")}
-    meta["fusion"] = rep
-    meta["heading_zero"] = {s: ("magnetic north" if rep["mode"][s] == "9D" else
-                                "arbitrary (6-axis): use imurig.heading6")
-                            for s in si.sensors}
-    return Recording(times=si.times.copy(), sensors=list(si.sensors), q_GS=q,
-                     frame=fr.get(frame).name, bones=dict(raw.bones), source=raw.source,
-                     meta=meta)
+    report = si.report.with_(
+        fusion=rep, heading_zero={s: ("magnetic north" if rep["mode"][s] == "9D" else
+                                      "arbitrary (6-axis): use imurig.heading6")
+                                  for s in si.sensors})
+    return Recording(times=si.times, sensors=si.sensors, q_GS=q, frame=fr.get(frame).name,
+                     bones=raw.bones, source=raw.source, report=report)
 
 
 # --------------------------------------------------------------------------------------------

@@ -175,7 +175,7 @@ class HeadingOffsets:
                            fix="use blend='step' (live) or 'linear' (files)")
 
     def summary(self) -> dict:
-        """Plain data (degrees) for reports and ``Recording.meta``."""
+        """Plain data (degrees) for reports and ``Recording.report.heading6``."""
         out = []
         for k in range(len(self.times)):
             out.append({
@@ -371,7 +371,7 @@ def solve_reset(q_GS: np.ndarray, offsets: HeadingOffsets, start: float) -> Head
 def apply_offsets(rec: Recording, offsets: HeadingOffsets, *, blend: str = "step") -> Recording:
     """A copy of ``rec`` with ``q_GS ← Z(ψ_s(t))* ⊗ q_GS``: every sensor in the common frame
     in which the performer faced the earth frame's forward at the calibration.
-    ``meta["heading6"]`` holds the offsets, ``meta["facing_azimuth_deg"] = 0``."""
+    ``report.heading6`` holds the offsets, ``report.facing_azimuth_deg = 0``."""
     if list(rec.sensors) != offsets.sensors:
         missing = [s for s in rec.sensors if s not in offsets.sensors]
         if missing:
@@ -386,11 +386,8 @@ def apply_offsets(rec: Recording, offsets: HeadingOffsets, *, blend: str = "step
                            file=rec.source, fix="estimate the offsets on this recording")
     psi = offsets.yaw_at(rec.times, blend)[:, cols]
     q = Q.mul(Q.conj(Q.yaw_about(F.up, psi)), rec.q_GS)
-    meta = dict(rec.meta)
-    meta["heading6"] = offsets.summary()
-    meta["heading6"]["blend"] = blend
-    meta["facing_azimuth_deg"] = 0.0
-    return replace(rec, q_GS=q, meta=meta, bones=dict(rec.bones))
+    return replace(rec, q_GS=q, report=rec.report.with_(
+        heading6={**offsets.summary(), "blend": blend}, facing_azimuth_deg=0.0))
 
 
 def calibrate(rec: Recording, tpose, second, *, pose="squat", resets=(), blend="step",

@@ -128,8 +128,9 @@ class LoopbackHTTPServer(http.server.HTTPServer):
 
     def __init__(self, port: int, handler, flag: str, *, workers: int = 8,
                  max_connections: int = 64, idle_seconds: float = 5.0,
-                 request_seconds: float = 10.0, origins=()):
+                 request_seconds: float = 10.0, origins=(), host: str = "127.0.0.1"):
         check_port(port, flag)
+        self.host = host  # another interface only for a device's push (live/phone.py)
         self.origins = set(origins)
         self.max_connections = max_connections
         self.idle_seconds = idle_seconds
@@ -143,14 +144,14 @@ class LoopbackHTTPServer(http.server.HTTPServer):
         self._stopped = threading.Event()
         self._stopped.set()
         try:
-            super().__init__(("127.0.0.1", port), handler)
+            super().__init__((host, port), handler)
         except OSError as e:  # the base class has closed everything above
             raise listen_error(port, flag, e) from None
 
     def server_bind(self):  # no getfqdn(): it can stall on a machine without DNS
         self.socket.bind(self.server_address)
         self.server_address = self.socket.getsockname()
-        self.server_name, self.server_port = "127.0.0.1", self.server_address[1]
+        self.server_name, self.server_port = self.host, self.server_address[1]
 
     def serve_forever(self, poll_interval: float = 0.25) -> None:
         """The selector thread: accepts, parks silent connections, hands readable ones to the

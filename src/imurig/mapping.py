@@ -31,7 +31,7 @@ gives each sensor's tilt mismatch so that it can be seen.
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -44,6 +44,7 @@ from .errors import MappingError
 from .freelimbs import MODES as FREE_MODES
 from .freelimbs import reference_world
 from .recording import Recording, resolve_bones
+from .reports import AlignReport, HeadingReport, RetargetReport
 from .rootmotion import ROOT_MODES, RootReport, legs_driven, root_motion
 from .skeleton import Skeleton
 
@@ -127,7 +128,8 @@ def align_headings(q0_GS: np.ndarray, q_GS: np.ndarray, up: np.ndarray, names=No
 
 
 def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
-                G: str, W: str, forward_W: np.ndarray, found: str = "") -> tuple[np.ndarray, dict]:
+                G: str, W: str, forward_W: np.ndarray,
+                found: str = "") -> tuple[np.ndarray, HeadingReport]:
     """Yaw ``H`` (4,) about W's up that turns the subject's facing onto ``forward_W``.
 
     ``q0_GS`` (S, 4) the T-pose orientations; returns H and a report of the facing found
@@ -170,8 +172,20 @@ def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
     az = np.rad2deg(-V.signed_angle(FG.forward, facing_G, FG.up)) % 360
     if found:
         how = found if heading.degrees is not None else f"{how} (assumed: {found})"
-    return H, {"heading_from": how, "facing_azimuth_deg": round(float(az), 3),
-               "character_forward": np.round(forward_W, 4).tolist()}
+    return H, HeadingReport(heading_from=how, facing_azimuth_deg=round(float(az), 3),
+                            character_forward=np.round(forward_W, 4).tolist())
+
+
+def _assignment(recording: Recording, tpose, known: dict[str, str]):
+    """The sensors' segments found from the motion (:func:`imurig.assign.assign`), the
+    named ones kept; the calibration is ``tpose`` when it is a time or window of this
+    recording, else its first sample."""
+    from .assign import assign
+
+    own = tpose is None or isinstance(tpose, (int, float, str)) or (
+        isinstance(tpose, tuple) and not any(isinstance(t, Recording) for t in tpose))
+    return assign(recording.q_GS, recording.times, recording.sensors, recording.frame,
+                  tpose=tpose if own else None, known=known, source=recording.source)
 
 
 def _motion_heading(heading: Heading, q_GS, q0_GS, bones, recording: Recording):
@@ -250,11 +264,10 @@ def assign_sensors(sensors: list[str], bones: dict[str, str], sk: Skeleton, sour
             "no sensor is assigned to a bone", file=source,
             expected="sensor columns named after bones (hips, rightUpperArm, ...) or a map",
             fix="name the columns after bones, or pass --map MAP.toml with a [sensors] table")
-    report: dict = {"unmapped_sensors": [s for s in sensors if s not in bones]}
-    cols, joints, names, bone_list = [], [], [], []
+    cols, joints, names, bone_list, lacking = [], [], [], [], []
     for i, s, b in used:
         if b not in sk.humanoid:
-            report.setdefault("bones_not_in_rig", []).append(b)
+            lacking.append(b)
             continue
         if sk.humanoid[b] in joints:
             raise MappingError(f"two sensors drive the bone {b!r}", file=source,
@@ -267,6 +280,8 @@ def assign_sensors(sensors: list[str], bones: dict[str, str], sk: Skeleton, sour
         raise MappingError("none of the sensors' bones exists in the rig", file=source,
                            expected="bones among " + ", ".join(sorted(sk.humanoid)),
                            fix="check the rig's humanoid map with `imurig info RIG`")
+    report = RetargetReport(unmapped_sensors=[s for s in sensors if s not in bones],
+                            bones_not_in_rig=lacking)
     return cols, joints, names, bone_list, report
 
 
@@ -399,7 +414,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     """Map a recording onto a rig (module docstring) and return the :class:`Animation`.
 
     ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
-    id -> canonical bone overriding ``recording.bones``; ``tpose`` None (first sample), a time
+    id -> canonical bone overriding ``recording.bones``, or ``"auto"``: the sensors without a
+    bone found from the motion (:mod:`imurig.assign`; also when no sensor has a bone and no
+    map is given, the report's ``assignment``); ``tpose`` None (first sample), a time
     in seconds or a window ``(t0, t1)`` / ``"t0:t1"`` averaged with :func:`quat.mean`, or a
     separate calibration :class:`Recording` (its first sample) or ``(Recording, time|window)``;
     ``heading`` a :class:`Heading` spec, default ``"pelvis:+x"`` (the pelvis sensor's +x points
@@ -422,10 +439,15 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
                            expected=", ".join(FREE_MODES), fix="use --free-limbs relaxed")
     sk = rig.in_frame(target_frame) if target_frame else rig
     bones = dict(recording.bones)
-    if sensor_map:
+    assignment = None
+    if sensor_map == "auto" or (not sensor_map and not bones):
+        assignment = _assignment(recording, tpose, bones)
+        bones = dict(assignment.bones)
+    elif sensor_map:
         bones.update(resolve_bones(recording.sensors, sensor_map))
-    cols, joints, names, bone_list, report = assign_sensors(recording.sensors, bones, sk,
-                                                            recording.source)
+    cols, joints, names, bone_list, assigned = assign_sensors(recording.sensors, bones, sk,
+                                                              recording.source)
+    report: dict = {}  # RetargetReport fields, beyond the assignment's
     q_GS, held = window.fill_missing(recording.q_GS[:, cols])
     never = ~np.any(~held, axis=0)
     if np.any(never):
@@ -457,17 +479,16 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         qa_GS = np.where(held[awin][..., None], np.nan, q_GS[awin])
         q0_GS, psi, tilt = align_headings(q0_GS, qa_GS, fr.get(recording.frame).up, names,
                                           recording.source)
-        report["align"] = {
-            "window_s": [float(recording.times[awin[0]]), float(recording.times[awin[-1]])],
-            "heading_change_deg": {s: round(float(np.degrees(p)), 3)
-                                   for s, p in zip(names, psi, strict=True)},
-            "tilt_mismatch_deg": {s: round(float(np.degrees(t)), 3)
-                                  for s, t in zip(names, tilt, strict=True)}}
+        report["align"] = AlignReport(
+            window_s=(float(recording.times[awin[0]]), float(recording.times[awin[-1]])),
+            heading_change_deg={s: round(float(np.degrees(p)), 3)
+                                for s, p in zip(names, psi, strict=True)},
+            tilt_mismatch_deg={s: round(float(np.degrees(t)), 3)
+                               for s, t in zip(names, tilt, strict=True)})
 
     heading, found = _motion_heading(Heading.parse(heading), q_GS, q0_GS, bone_list, recording)
-    H, hrep = heading_yaw(q0_GS, bone_list, heading, recording.frame, sk.frame,
-                          sk.facing(), found)
-    report.update(hrep)
+    H, report["heading"] = heading_yaw(q0_GS, bone_list, heading, recording.frame, sk.frame,
+                                       sk.facing(), found)
 
     reference, free_report = reference_world(sk, joints, free_limbs)
     mapper = Mapper.build(sk, joints, q0_GS, recording.frame, H, interpolate=interpolate,
@@ -484,8 +505,12 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         q_PJ[a:a + CHUNK] = part
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
-    report["tpose_frames"] = [int(win[0]), int(win[-1])]
+    report["tpose_frames"] = (int(win[0]), int(win[-1]))
     report["frame"] = sk.frame
+    if assignment is not None:
+        report["assignment"] = {s: {"bone": b, "confidence": assignment.confidence[s],
+                                    "how": assignment.how.get(s, "")}
+                                for s, b in assignment.bones.items()}
     report["free_limbs"] = free_report
     why = legs_driven(bone_list)
     if root == "legs" and why:
@@ -496,5 +521,6 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         report["root_motion"] = RootReport(mode="fixed", why=None if root == "fixed" else why)
     else:
         root_translation, report["root_motion"], _ = root_motion(sk, q_PJ, recording.times)
-    return Animation(skeleton=sk, times=recording.times.copy(), local=q_PJ,
-                     root_translation=root_translation, report=report)
+    return Animation(skeleton=sk, times=recording.times, local=q_PJ,
+                     root_translation=root_translation,
+                     report=replace(assigned, **report, rig_tpose=sk.source.tpose))

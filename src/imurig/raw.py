@@ -30,6 +30,7 @@ import numpy as np
 
 from .errors import FormatError, ImuRigError
 from .formats import REGISTRY
+from .reports import ReadReport, ReportBuilder, freeze, readonly
 from .timeline import Timeline
 from .validate import regular_file
 
@@ -85,15 +86,16 @@ def unit_factor(kind: str, unit: str) -> float | None:
     return UNITS[kind][parse_unit(kind, unit)][1]
 
 
-@dataclass
+@dataclass(frozen=True)
 class RawRecording(Timeline):
     """Raw samples of S sensors at N instants (module docstring).
 
     ``times`` (N,) seconds, increasing; ``sensors`` S ids; ``acc``, ``gyr``, ``mag``
     (N, S, 3) float64 in sensor coordinates with NaN for missing samples; ``units`` the unit of
     each signal (``{"acc": "m/s2", "gyr": "rad/s", "mag": "uT"}``, names of :data:`UNITS`);
-    ``bones`` sensor id -> canonical bone; ``source`` the file read; ``meta`` anything the
-    reader noticed.
+    ``bones`` sensor id -> canonical bone; ``source`` the file read; ``report`` what the
+    reader noticed (:class:`imurig.reports.ReadReport`). Immutable: a change is a new one
+    (:meth:`with_units`, :meth:`select`, :func:`dataclasses.replace`).
     """
 
     times: np.ndarray
@@ -104,22 +106,27 @@ class RawRecording(Timeline):
     units: dict[str, str] = field(default_factory=lambda: dict(SI))
     bones: dict[str, str] = field(default_factory=dict)
     source: str | None = None
-    meta: dict = field(default_factory=dict)
+    report: ReadReport = field(default_factory=ReadReport)
 
     def __post_init__(self):
-        self.times = np.asarray(self.times, dtype=np.float64)
-        self.sensors = [str(s) for s in self.sensors]
-        N, S = self.times.shape[0], len(self.sensors)
+        set_ = object.__setattr__
+        times = np.asarray(self.times, dtype=np.float64)
+        set_(self, "times", readonly(times))
+        set_(self, "sensors", tuple(str(s) for s in self.sensors))
+        N, S = times.shape[0], len(self.sensors)
         if self.mag is None:
-            self.mag = np.full((N, S, 3), np.nan)
+            set_(self, "mag", np.full((N, S, 3), np.nan))
         for name in SIGNALS:
             v = np.asarray(getattr(self, name), dtype=np.float64)
             if v.shape != (N, S, 3):
                 raise ValueError(f"{name} must be ({N}, {S}, 3), got {v.shape}")
-            setattr(self, name, v)
+            set_(self, name, readonly(v))
+        if not isinstance(self.report, ReadReport):
+            raise TypeError("RawRecording.report must be a ReadReport (imurig.reports)")
         units = dict(SI)
         units.update(self.units or {})
-        self.units = {k: parse_unit(k, units[k]) for k in SIGNALS}
+        set_(self, "units", freeze({k: parse_unit(k, units[k]) for k in SIGNALS}))
+        set_(self, "bones", freeze(dict(self.bones)))
 
 
     @property
@@ -135,17 +142,19 @@ class RawRecording(Timeline):
     def with_units(self, *, acc: str | None = None, gyr: str | None = None,
                    mag: str | None = None) -> RawRecording:
         """The same numbers declared in other units (what ``--acc-unit`` does when a file
-        states no unit or a wrong one); no value changes. Overrides are noted in ``meta``."""
+        states no unit or a wrong one); no value changes. Overrides are noted in
+        ``report.unit_overrides``."""
         units = dict(self.units)
-        meta = dict(self.meta)
+        overrides = dict(self.report.unit_overrides)
         for kind, u in (("acc", acc), ("gyr", gyr), ("mag", mag)):
             if u is None:
                 continue
             u = parse_unit(kind, u)
             if u != units[kind]:
-                meta.setdefault("unit_overrides", {})[kind] = f"{units[kind]} -> {u}"
+                overrides[kind] = f"{units[kind]} -> {u}"
             units[kind] = u
-        return replace(self, units=units, meta=meta)
+        return replace(self, units=units,
+                       report=self.report.with_(unit_overrides=overrides))
 
     def to_si(self) -> RawRecording:
         """A copy in m/s², rad/s and µT (arbitrary magnetometer units stay as they are)."""
@@ -155,8 +164,7 @@ class RawRecording(Timeline):
             f = unit_factor(kind, self.units[kind])
             out[kind] = getattr(self, kind) * (1.0 if f is None else f)
             units[kind] = self.units[kind] if f is None else SI[kind]
-        return replace(self, acc=out["acc"], gyr=out["gyr"], mag=out["mag"], units=units,
-                       meta=dict(self.meta))
+        return replace(self, acc=out["acc"], gyr=out["gyr"], mag=out["mag"], units=units)
 
     def select(self, sensors) -> RawRecording:
         """The recording restricted to ``sensors`` (ids, in that order)."""
@@ -169,8 +177,7 @@ class RawRecording(Timeline):
             idx.append(self.sensors.index(s))
         return replace(self, sensors=[self.sensors[i] for i in idx], acc=self.acc[:, idx],
                        gyr=self.gyr[:, idx], mag=self.mag[:, idx],
-                       bones={s: b for s, b in self.bones.items() if s in sensors},
-                       meta=dict(self.meta))
+                       bones={s: b for s, b in self.bones.items() if s in sensors})
 
     def summary(self) -> dict:
         """Plain-data description (for ``imurig info`` and reports)."""
@@ -201,7 +208,7 @@ MAX_IMPOSSIBLE_FRACTION = 0.1  # more than this many broken samples: the sensor 
 
 def mask_impossible(raw: RawRecording) -> RawRecording:
     """``raw`` with the samples no sensor can read masked as missing, each sensor's finding
-    told in a warning (``meta["warnings"]``) naming the file, sensor, first sample and fix.
+    told in a warning (``report.warnings``) naming the file, sensor, first sample and fix.
 
     * an accelerometer or gyroscope value that is infinite or beyond :data:`IMPOSSIBLE`
       masks that instant's accelerometer and gyroscope samples (the filter bridges it, the
@@ -217,7 +224,7 @@ def mask_impossible(raw: RawRecording) -> RawRecording:
     from .validate import warn
 
     acc, gyr, mag = raw.acc.copy(), raw.gyr.copy(), raw.mag.copy()
-    meta = dict(raw.meta)
+    notes = ReportBuilder()
     changed = False
     N = raw.times.shape[0]
     where = f"{raw.source}: " if raw.source else ""
@@ -248,7 +255,7 @@ def mask_impossible(raw: RawRecording) -> RawRecording:
                                   fix=f"check the sensor's {_NAMES[kind]} columns and their "
                                       f"unit: if the values are {_SMALLER[kind]}, pass "
                                       f"--{kind}-unit {_SMALLER[kind]}")
-            warn(meta, f"{where}sensor {s!r}: {n} sample(s) with {_NAMES[kind]} values "
+            warn(notes, f"{where}sensor {s!r}: {n} sample(s) with {_NAMES[kind]} values "
                        f"no sensor reads (first at sample {i}, t = {raw.times[i]:.6g} s: "
                        f"{value.tolist()} {raw.units[kind]}) masked as missing; fix: check "
                        f"the file's {_NAMES[kind]} columns")
@@ -267,7 +274,7 @@ def mask_impossible(raw: RawRecording) -> RawRecording:
             what = ("reads the same vector at every sample while the gyroscope turns "
                     "(stuck)" if stuck else
                     f"reads exactly zero in {int(zero.sum())} of {int(field_ok.sum())} samples")
-            warn(meta, f"{where}sensor {s!r}: the magnetometer {what}: those samples "
+            warn(notes, f"{where}sensor {s!r}: the magnetometer {what}: those samples "
                        "are masked" + (" and the sensor is fused 6-axis"
                                        if gone.sum() == field_ok.sum() else "")
                        + "; fix: check the magnetometer, or fuse with --no-mag")
@@ -275,7 +282,8 @@ def mask_impossible(raw: RawRecording) -> RawRecording:
             changed = True
     if not changed:
         return raw
-    return replace(raw, acc=acc, gyr=gyr, mag=mag, meta=meta)
+    return replace(raw, acc=acc, gyr=gyr, mag=mag,
+                   report=raw.report.with_warning(*notes.get("warnings", ())))
 
 
 # --------------------------------------------------------------------------------------------

@@ -8,7 +8,8 @@ canonical humanoid bones (see :mod:`imurig.humanoid`).
 from __future__ import annotations
 
 import tomllib
-from dataclasses import dataclass, field
+import warnings
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -17,80 +18,106 @@ from . import frames as fr
 from .errors import FormatError, ImuRigError, MappingError
 from .formats import REGISTRY, is_many
 from .raw import read_raw
-from .reports import ReadReport
+from .reports import ReadReport, freeze, readonly, thaw
 from .timeline import Timeline
 
 
-@dataclass
+@dataclass(frozen=True)
 class Recording(Timeline):
-    """Orientations of S sensors at N instants.
+    """Orientations of S sensors at N instants; immutable (a change is a new one:
+    :meth:`with_frame`, :meth:`with_bones`, :meth:`with_report`, :meth:`with_q_GS` or
+    :func:`dataclasses.replace`).
 
     ``times`` (N,) seconds, increasing; ``sensors`` S ids; ``q_GS`` (N, S, 4) unit quaternions
-    or NaN rows for missing samples; ``frame`` the earth frame G; ``bones`` sensor id ->
-    canonical bone; ``source`` the file read; ``meta`` what the reader noticed: ``format``,
-    ``rate_source``, ``frame_source``, per sensor ``trimmed`` (samples/seconds cut at the start
-    and end), ``masked`` and ``renormalised`` (counts by reason), and ``warnings`` (the
-    messages also emitted as :class:`imurig.validate.ImuRigWarning`).
+    or NaN rows for missing samples (both arrays read-only); ``frame`` the earth frame G, which
+    every maker of a recording names (a reader says why in ``report.frame_source``); ``bones``
+    sensor id -> canonical bone; ``source`` the file read; ``report`` what the reader noticed
+    (:class:`imurig.reports.ReadReport`: rate and frame sources, samples trimmed, masked or
+    renormalised, warnings also emitted as :class:`imurig.validate.ImuRigWarning`, ...).
     """
 
     times: np.ndarray
-    sensors: list[str]
+    sensors: tuple[str, ...]
     q_GS: np.ndarray
-    frame: str = "xsens-nwu"
+    frame: str
     bones: dict[str, str] = field(default_factory=dict)
     source: str | None = None
-    meta: dict = field(default_factory=dict)
-    report: ReadReport | None = None
+    report: ReadReport = field(default_factory=ReadReport)
 
     def __post_init__(self):
-        if self.report is None:
-            self.report = ReadReport.from_dict(self.meta)
-        else:
-            self.meta = self.report.as_dict()
-        self.times = np.asarray(self.times, dtype=np.float64)
-        self.q_GS = np.asarray(self.q_GS, dtype=np.float64)
-        self.sensors = list(self.sensors)
-        N, S = self.times.shape[0], len(self.sensors)
-        if self.q_GS.shape != (N, S, 4):
-            raise ValueError(f"q_GS must be ({N}, {S}, 4), got {self.q_GS.shape}")
-        self.frame = fr.get(self.frame).name
+        times = np.asarray(self.times, dtype=np.float64)
+        q_GS = np.asarray(self.q_GS, dtype=np.float64)
+        sensors = tuple(str(s) for s in self.sensors)
+        N, S = times.shape[0], len(sensors)
+        if q_GS.shape != (N, S, 4):
+            raise ValueError(f"q_GS must be ({N}, {S}, 4), got {q_GS.shape}")
+        if not isinstance(self.report, ReadReport):
+            raise TypeError("Recording.report must be a ReadReport (imurig.reports)")
+        set_ = object.__setattr__
+        set_(self, "times", readonly(times))
+        set_(self, "q_GS", readonly(q_GS))
+        set_(self, "sensors", sensors)
+        set_(self, "bones", freeze(dict(self.bones)))
+        set_(self, "frame", fr.get(self.frame).name)
 
     @property
     def valid(self) -> np.ndarray:
         """(N, S) True where a sample is present."""
         return np.all(np.isfinite(self.q_GS), axis=-1)
 
+    def with_q_GS(self, q_GS: np.ndarray, times: np.ndarray | None = None) -> Recording:
+        """The same recording with other orientations (and times)."""
+        return replace(self, q_GS=q_GS, times=self.times if times is None else times)
+
+    def with_frame(self, frame: str, why: str) -> Recording:
+        """The same samples said to be in the earth frame ``frame`` (no rotation: the file's
+        frame was another than assumed), ``why`` going to ``report.frame_source``."""
+        return replace(self, frame=frame, report=self.report.with_(frame_source=why))
+
+    def with_bones(self, bones: dict[str, str]) -> Recording:
+        """The same recording with the sensor -> bone assignment ``bones``."""
+        return replace(self, bones=bones)
+
+    def with_report(self, report: ReadReport | None = None, **changes) -> Recording:
+        """The same recording with another report, or its report with ``changes``."""
+        return replace(self, report=(report or self.report).with_(**changes))
+
+    def with_warning(self, message: str) -> Recording:
+        """The same recording with ``message`` added to its report's warnings and emitted as
+        an :class:`imurig.validate.ImuRigWarning`."""
+        from .validate import ImuRigWarning
+
+        warnings.warn(message, ImuRigWarning, stacklevel=2)
+        return replace(self, report=self.report.with_warning(message))
 
     def summary(self) -> dict:
         """Plain-data description for ``imurig info``: what was read and what the reader
         noticed (rate and frame sources, samples trimmed, masked or renormalised, warnings)."""
         v = self.valid
-        m = self.meta
+        m = self.report
         sensors = {}
         for i, s in enumerate(self.sensors):
             d = {"bone": self.bones.get(s), "missing": int((~v[:, i]).sum())}
-            for key in ("masked", "renormalised"):
-                if m.get(key, {}).get(s):
-                    d[key] = m[key][s]
-            if m.get("trimmed", {}).get(s):
-                d["trimmed"] = m["trimmed"][s]
+            for key in ("masked", "renormalised", "trimmed"):
+                if getattr(m, key).get(s):
+                    d[key] = thaw(getattr(m, key)[s])
             sensors[s] = d
         out = {"source": self.source}
-        if m.get("format"):
-            out["format"] = m["format"]
+        if m.format:
+            out["format"] = m.format
         out["frame"] = self.frame
-        if m.get("frame_source"):
-            out["frame_source"] = m["frame_source"]
+        if m.frame_source:
+            out["frame_source"] = m.frame_source
         out.update(frames=self.n_frames, rate_hz=round(self.rate, 3))
-        if m.get("rate_source"):
-            out["rate_source"] = m["rate_source"]
+        if m.rate_source:
+            out["rate_source"] = m.rate_source
         out["duration_s"] = round(self.duration, 3)
         for key in ("aligned_on", "packets_lost", "magnetic_check"):
-            if m.get(key):
-                out[key] = m[key]
+            if getattr(m, key):
+                out[key] = getattr(m, key)
         out["sensors"] = sensors
-        if m.get("warnings"):
-            out["warnings"] = list(m["warnings"])
+        if m.warnings:
+            out["warnings"] = list(m.warnings)
         return out
 
 
@@ -197,8 +224,7 @@ def _read_file(path, *, fuse, mag, units, rate, quat_order, trial_prefix,
         rec = REGISTRY.fuse(read_raw(path, acc_unit=units.get("acc"),
                                      gyr_unit=units.get("gyr"), mag_unit=units.get("mag"),
                                      rate=rate), mag=mag)
-        rec.meta.setdefault("fused_from", raw[0].name)
-        return rec
+        return rec if rec.report.fused_from else rec.with_report(fused_from=raw[0].name)
     reader = orient[0] if orient else REGISTRY.folder_reader("orientations") if many else None
     if reader is not None:
         return reader(path, rate=rate, quat_order=quat_order, frame=frame,
@@ -225,8 +251,9 @@ def read_recording(path, *, frame: str | None = None, sensor_map=None,
     ``frame`` overrides the file's earth frame; ``sensor_map`` a TOML or OpenSense XML path
     (its trial prefix selects a folder's files) or a dict id -> bone; ``rate`` (Hz) for files
     that do not say; ``quat_order`` (``"wxyz"``/``"xyzw"``) for tables with numbered
-    quaternion columns. Returns ``q_GS`` (N, S, 4) w-first; ``meta`` holds what the reader
-    noticed (:meth:`Recording.summary`), warnings also go out as
+    quaternion columns. Returns ``q_GS`` (N, S, 4) w-first; ``report`` holds what the reader
+    noticed (:class:`imurig.reports.ReadReport`, :meth:`Recording.summary`), warnings also go
+    out as
     :class:`imurig.validate.ImuRigWarning`.
 
     Raw accelerometer/gyroscope(/magnetometer) files (:func:`imurig.raw.raw_kind`: native raw
@@ -238,22 +265,23 @@ def read_recording(path, *, frame: str | None = None, sensor_map=None,
     are read as they were recorded.
     """
     map_frame = map_file = prefix = None
+    if isinstance(sensor_map, str) and sensor_map.strip().lower() == "auto":
+        sensor_map = None  # the mapper finds the segments from the motion (imurig.assign)
     if isinstance(sensor_map, (str, Path)):
         map_file = sensor_map
         sensor_map, map_frame, prefix = _read_map(sensor_map)
     rec = _read_file(path, fuse=fuse, mag=mag, units=units or {}, rate=rate,
                      quat_order=quat_order, trial_prefix=prefix, frame=frame or map_frame)
-    if rate is not None and not rec.meta.get("rate_given"):
-        from .validate import warn
-        warn(rec.meta, f"--rate {rate:g} ignored: {rec.source} has its own time stamps")
+    if rate is not None and not rec.report.rate_given:
+        rec = rec.with_warning(f"--rate {rate:g} ignored: {rec.source} has its own time stamps")
     if frame or map_frame:
-        rec.frame = fr.get(frame or map_frame).name
-        rec.meta["frame_source"] = "given (--frame)" if frame else f"map file {map_file}"
+        rec = rec.with_frame(frame or map_frame,
+                             "given (--frame)" if frame else f"map file {map_file}")
     mapped = resolve_bones(rec.sensors, sensor_map, map_file)
     taken = set(mapped.values())
-    rec.bones = {**{s: b for s, b in rec.bones.items() if b not in taken}, **mapped}
+    rec = rec.with_bones({**{s: b for s, b in rec.bones.items() if b not in taken}, **mapped})
     if sensor_map:
         missing = [s for s in sensor_map if s not in rec.sensors]
         if missing:
-            rec.meta["map_ids_not_in_recording"] = missing
+            rec = rec.with_report(map_ids_not_in_recording=missing)
     return rec

@@ -61,6 +61,13 @@ def _is_frozen(v) -> bool:
     return True
 
 
+def readonly(a):
+    """A read-only view of the array ``a`` (the caller's array stays writable)."""
+    v = a.view()
+    v.flags.writeable = False
+    return v
+
+
 def thaw(value):
     """Plain data from a frozen value: FrozenDict -> dict, tuple -> list, a report -> its
     :meth:`as_dict` (for JSON and for the comments of a written file)."""
@@ -138,7 +145,8 @@ class ReadReport(_Report):
     Common to readers: ``format`` the reader's name; ``rate_source`` where the rate came from
     and ``rate_given`` True when it was the caller's (``--rate``); ``frame_source`` why the
     earth frame is the one it is, ``frame_stated`` whether the file said; ``aligned_on`` what
-    the sensors' samples were aligned on; ``files`` sensor -> file read; ``header`` the file's
+    the sensors' samples were aligned on; ``delimiter`` a table's (``"comma"``, ...); ``files``
+    sensor -> file read; ``header`` the file's
     ``key: value`` header lines; ``warnings`` the messages also emitted as
     :class:`imurig.validate.ImuRigWarning`; per sensor: ``trimmed`` (samples and seconds cut
     at the start and end), ``missing`` samples, ``masked`` and ``renormalised`` (counts by
@@ -163,6 +171,7 @@ class ReadReport(_Report):
     frame_source: str | None = None
     frame_stated: bool | None = None
     aligned_on: str | None = None
+    delimiter: str | None = None
     files: dict = field(default_factory=dict)
     header: dict = field(default_factory=dict)
     warnings: tuple[str, ...] = ()
@@ -171,7 +180,6 @@ class ReadReport(_Report):
     masked: dict = field(default_factory=dict)
     renormalised: dict = field(default_factory=dict)
     magnetic_north_deg: dict = field(default_factory=dict)
-    magnetic_frame: tuple | None = None
     magnetic_check: str | None = None
     packets_lost: int | None = None
     map_ids_not_in_recording: tuple[str, ...] = ()
@@ -198,10 +206,10 @@ class ReadReport(_Report):
         """A copy with ``changes`` (field -> value)."""
         return replace(self, **changes)
 
-    def with_warning(self, message: str) -> ReadReport:
-        """A copy with ``message`` added to :attr:`warnings` (not emitted: see
+    def with_warning(self, *messages: str) -> ReadReport:
+        """A copy with ``messages`` added to :attr:`warnings` (not emitted: see
         :func:`imurig.validate.warn`)."""
-        return replace(self, warnings=self.warnings + (message,))
+        return replace(self, warnings=self.warnings + tuple(messages)) if messages else self
 
     def lines(self) -> list[str]:
         """What the reader noticed, one line each, for the command line."""
@@ -232,10 +240,12 @@ class ReportBuilder:
     are checked, so a misspelt key fails where it is written."""
 
     _FIELDS = None
+    # what a check leaves for a later one (validate.check_earth_frame -> check_north)
+    _SCRATCH = frozenset({"magnetic_frame"})
 
     def __init__(self, **initial):
         if ReportBuilder._FIELDS is None:
-            ReportBuilder._FIELDS = {f.name for f in fields(ReadReport)}
+            ReportBuilder._FIELDS = {f.name for f in fields(ReadReport)} | self._SCRATCH
         self._values: dict = {}
         self.set(**initial)
 
@@ -251,6 +261,10 @@ class ReportBuilder:
 
     def __contains__(self, name: str) -> bool:
         return name in self._values
+
+    def pop(self, name: str, default=None):
+        """Remove and return ``name`` (``default`` when unset)."""
+        return self._values.pop(name, default)
 
     def warn(self, message: str) -> None:
         """Add a warning (:func:`imurig.validate.warn` also emits it)."""
@@ -281,7 +295,7 @@ class ReportBuilder:
     def build(self, **more) -> ReadReport:
         """The frozen report of everything collected, plus ``more``."""
         self.set(**more)
-        return ReadReport(**self._values)
+        return ReadReport(**{k: v for k, v in self._values.items() if k not in self._SCRATCH})
 
 
 # --------------------------------------------------------------------------------------------
@@ -408,7 +422,12 @@ class RetargetReport(_Report):
     the T-pose reference, ``tpose_recording`` the calibration file when it was another;
     ``align`` (:class:`AlignReport`) or None; ``frame`` the output's frame;
     ``unmapped_sensors`` sensors without a bone, ``bones_not_in_rig`` bones the rig lacks;
-    ``rig_tpose`` the rig's T-pose normalisation (:class:`TposeReport`) or None."""
+    ``rig_tpose`` the rig's T-pose normalisation (:class:`TposeReport`) or None;
+    ``free_limbs`` the pose of the bones no sensor drives (:func:`imurig.freelimbs.
+    reference_world`: ``mode``, ``pose``, ``bones``); ``root_motion`` what root motion did
+    (:class:`imurig.rootmotion.RootReport`) or None; ``assignment`` sensor -> ``{"bone",
+    "confidence", "how"}`` when the sensors' segments were found from the motion
+    (:mod:`imurig.assign`), else None."""
 
     heading: HeadingReport | None = None
     sensors: dict = field(default_factory=dict)
@@ -419,6 +438,9 @@ class RetargetReport(_Report):
     unmapped_sensors: tuple[str, ...] = ()
     bones_not_in_rig: tuple[str, ...] = ()
     rig_tpose: TposeReport | None = None
+    free_limbs: dict | None = None
+    root_motion: Any = None
+    assignment: dict | None = None
 
     @property
     def driven_bones(self) -> tuple[str, ...]:
@@ -436,6 +458,9 @@ class RetargetReport(_Report):
     def lines(self) -> list[str]:
         """What the command line prints after a retarget (besides the output line)."""
         out = []
+        if self.assignment:
+            out.append("segments found from the motion (confidence): " + ", ".join(
+                f"{s} {v['bone']} ({v['confidence']:.2f})" for s, v in self.assignment.items()))
         if self.align is not None:
             out.extend(self.align.lines())
         if self.held:
@@ -444,6 +469,8 @@ class RetargetReport(_Report):
         for key in ("unmapped_sensors", "bones_not_in_rig"):
             if getattr(self, key):
                 out.append(f"{key.replace('_', ' ')}: {_names(getattr(self, key))}")
+        if self.root_motion is not None:
+            out.extend(self.root_motion.lines())
         return out
 
 

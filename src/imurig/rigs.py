@@ -18,6 +18,7 @@ import numpy as np
 
 from . import quat as Q
 from .errors import RigError
+from .reports import RigSource
 from .skeleton import Skeleton
 
 # joint, parent, rest world position (x left, y up, z forward)
@@ -83,7 +84,8 @@ def builtin_rig(variant: str = "a") -> Skeleton:
             for n, t in _TIPS.items()}
     return Skeleton(names=names, parents=parents, rest_local=rest_local, offsets=offsets,
                     frame="gltf", humanoid={n: i for i, n in enumerate(names)},
-                    end_sites=tips, name=BUILTIN[v], source={"kind": "builtin", "variant": v})
+                    end_sites=tips, name=BUILTIN[v],
+                    source=RigSource(kind="builtin", variant=v))
 
 
 RIG_EXTENSIONS = (".glb", ".gltf", ".vrm", ".vrma", ".bvh")
@@ -259,7 +261,7 @@ def humanoid_map_text(sk: Skeleton) -> str:
 def unmappable(sk: Skeleton, missing: list[str]) -> RigError:
     """The error for a rig without the required humanoid bones: lists its joints and carries
     the map file that would fix it (``error.map_file``, TOML text)."""
-    src = sk.source.get("path")
+    src = sk.source.path
     text = humanoid_map_text(sk)
     err = RigError(
         ("no recognisable humanoid" if not sk.humanoid else "humanoid incomplete")

@@ -20,18 +20,21 @@ from . import frames as fr
 from . import quat as Q
 from . import vec as V
 from .errors import RigError
-from .reports import RigSource
+from .reports import RigSource, freeze, readonly
 
 
-@dataclass
+@dataclass(frozen=True)
 class Skeleton:
-    """A rig's joint hierarchy and rest pose (see the module docstring for frames).
+    """A rig's joint hierarchy and rest pose (see the module docstring for frames); immutable
+    (a change is a new one: :meth:`in_frame`, :meth:`with_source`, :func:`dataclasses.replace`;
+    the arrays are read-only).
 
     Attributes: ``names`` (J,), ``parents`` (J,) int with -1 for roots and parents before
     children, ``rest_local`` (J, 4) ``q_PJ``, ``offsets`` (J, 3), ``frame`` the world frame
     name, ``humanoid`` canonical bone -> joint index, ``root_parent`` (4,) ``q_W,root-parent``,
     ``root_parent_position`` (3,), ``end_sites`` joint index -> (3,) tip offset (for BVH),
-    ``source`` what the writers need to reproduce the original file (``kind``, ``path``...),
+    ``source`` where it came from and what the writers need to reproduce the original file
+    (:class:`imurig.reports.RigSource`: ``kind``, ``path``, the glTF ``document``...),
     ``tpose_correction`` (J, 4) or None: world-frame rotations ``c_j`` that bring the rest pose
     to the canonical T-pose, ``q_WJ(T) = c_j ⊗ q_WJ(rest)`` (None: the rest pose is one).
     """
@@ -50,14 +53,24 @@ class Skeleton:
     tpose_correction: np.ndarray | None = None
 
     def __post_init__(self):
-        if isinstance(self.source, dict):
-            self.source = RigSource.from_dict(self.source)
-        self.names = list(self.names)
-        self.parents = np.asarray(self.parents, dtype=np.int64)
-        self.rest_local = Q.normalize(np.asarray(self.rest_local, dtype=np.float64))
-        self.offsets = np.asarray(self.offsets, dtype=np.float64)
-        self.root_parent = Q.normalize(np.asarray(self.root_parent, dtype=np.float64))
-        self.root_parent_position = np.asarray(self.root_parent_position, dtype=np.float64)
+        if not isinstance(self.source, RigSource):
+            raise TypeError("Skeleton.source must be a RigSource (imurig.reports)")
+        set_ = object.__setattr__
+        set_(self, "names", tuple(self.names))
+        set_(self, "parents", readonly(np.asarray(self.parents, dtype=np.int64)))
+        set_(self, "rest_local",
+             readonly(Q.normalize(np.asarray(self.rest_local, dtype=np.float64))))
+        set_(self, "offsets", readonly(np.asarray(self.offsets, dtype=np.float64)))
+        set_(self, "root_parent",
+             readonly(Q.normalize(np.asarray(self.root_parent, dtype=np.float64))))
+        set_(self, "root_parent_position",
+             readonly(np.asarray(self.root_parent_position, dtype=np.float64)))
+        set_(self, "humanoid", freeze(dict(self.humanoid)))
+        set_(self, "end_sites", freeze({int(j): readonly(np.asarray(v, dtype=np.float64))
+                                        for j, v in self.end_sites.items()}))
+        if self.tpose_correction is not None:
+            set_(self, "tpose_correction",
+                 readonly(np.asarray(self.tpose_correction, dtype=np.float64)))
         J = len(self.names)
         if self.parents.shape != (J,) or self.rest_local.shape != (J, 4) \
                 or self.offsets.shape != (J, 3):
@@ -223,6 +236,10 @@ class Skeleton:
         """:meth:`pose_kind` of the rest pose."""
         return self.pose_kind()[0]
 
+    def with_source(self, source: RigSource) -> Skeleton:
+        """The same rig with another :class:`imurig.reports.RigSource`."""
+        return replace(self, source=source)
+
     # -- frames ----------------------------------------------------------------------------
     def in_frame(self, name: str) -> Skeleton:
         """The same rig with every rotation and offset written in another named frame."""
@@ -257,5 +274,5 @@ class Skeleton:
             "rest_pose": self.rest_pose_kind(),
             "arm_elevation_deg": None if self.arm_elevation_deg() is None
             else round(self.arm_elevation_deg(), 1),
-            "source": self.source.get("kind", "built-in"),
+            "source": self.source.kind or "built-in",
         }

@@ -51,6 +51,7 @@ from . import quat as Q
 from . import vec as V
 from .errors import ImuRigError
 from .recording import Recording
+from .reports import ReadReport
 
 #: The frame whose axes are the reference frame R's (x forward, y left, z up).
 REFERENCE_FRAME = "xsens-nwu"
@@ -139,7 +140,8 @@ def virtual_recording(times, truth: dict[str, np.ndarray], *, frame: str = "xsen
     q_GS = Q.mul(D_G, M[None])
     return Recording(times=times, sensors=bones, q_GS=q_GS, frame=F.name,
                      bones={b: b for b in bones},
-                     meta={"synthetic": True, "heading_deg": heading_deg})
+                     report=ReadReport(format="synthetic",
+                                       synthesis={"heading_deg": heading_deg}))
 
 
 def expected_world_delta(truth_R: np.ndarray, frame: str, facing: np.ndarray) -> np.ndarray:
@@ -291,12 +293,10 @@ def clip_slice(anim, start: float = 0.0, duration: float | None = None,
     if rate is None:
         sel = (anim.times >= t0 - 1e-9) & (anim.times <= t1 + 1e-9)
         return replace(anim, times=anim.times[sel] - anim.times[sel][0],
-                       local=anim.local[sel], root_translation=anim.root_translation[sel],
-                       report=dict(anim.report))
+                       local=anim.local[sel], root_translation=anim.root_translation[sel])
     times = t0 + np.arange(0.0, t1 - t0 + 1e-9, 1.0 / rate)
     out = anim.at(times)
-    out.times = out.times - t0
-    return out
+    return replace(out, times=out.times - t0)
 
 
 def with_tpose_lead(anim, still_seconds: float = 1.0, blend_seconds: float = 1.0):
@@ -323,7 +323,7 @@ def with_tpose_lead(anim, still_seconds: float = 1.0, blend_seconds: float = 1.0
                          anim.root_translation), axis=0)
     times = np.concatenate((t, anim.times - anim.times[0] + offset))
     return Animation(skeleton=anim.skeleton, times=times, local=local, root_translation=rt,
-                     report=dict(anim.report)), offset
+                     report=anim.report), offset
 
 
 # --------------------------------------------------------------------------------------------
@@ -415,7 +415,7 @@ class Synthesis:
     @property
     def tpose_window(self) -> tuple[float, float]:
         """The still T-pose (seconds) at the start, for ``retarget(tpose=...)``."""
-        return (0.0, float(self.recording.meta.get("tpose_still_s", 0.0)))
+        return (0.0, float(self.recording.report.synthesis.get("tpose_still_s", 0.0)))
 
 
 def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
@@ -460,25 +460,26 @@ def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
     broken = int(np.sum(~np.all(np.isfinite(truth.local), axis=(1, 2))))
     if broken:
         notes.append(f"{broken} frame(s) of the clip hold NaN: their samples are missing")
-    meta = {"synthetic": True, "clip": anim.skeleton.source.get("path", anim.skeleton.name),
-            "clip_offset_s": offset, "tpose_still_s": still, "heading_deg": heading_deg,
-            "mounting": mounting, "seed": seed, "noise_deg": noise_deg,
-            "drift_deg_per_min": drift_deg_per_min,
-            "heading_drift_deg_per_min": heading_drift_deg_per_min,
-            "dropout_rate": dropout_rate, "dropout_burst": dropout_burst,
-            "missing_samples": int(missing.sum())}
-    rec = Recording(times=truth.times.copy(), sensors=bones, q_GS=q, frame=F.name,
-                    bones={b: b for b in bones}, meta=meta)
+    params = {"clip": anim.skeleton.source.path or anim.skeleton.name,
+              "clip_offset_s": offset, "tpose_still_s": still, "heading_deg": heading_deg,
+              "mounting": mounting, "seed": seed, "noise_deg": noise_deg,
+              "drift_deg_per_min": drift_deg_per_min,
+              "heading_drift_deg_per_min": heading_drift_deg_per_min,
+              "dropout_rate": dropout_rate, "dropout_burst": dropout_burst,
+              "missing_samples": int(missing.sum())}
+    rec = Recording(times=truth.times, sensors=bones, q_GS=q, frame=F.name,
+                    bones={b: b for b in bones},
+                    report=ReadReport(format="synthetic", synthesis=params))
     return Synthesis(recording=rec, truth=truth, truth_R=D, offset=offset, mountings=M,
                      notes=notes)
 
 
 def forward_axis(rec: Recording, sensor: str = "hips") -> np.ndarray:
     """The axis (sensor coordinates, (3,)) of ``sensor`` that points at the subject's facing
-    at the first sample, for ``retarget(heading="hips:x,y,z")``; needs ``meta["heading_deg"]``
-    (as :func:`synthesize` writes it)."""
+    at the first sample, for ``retarget(heading="hips:x,y,z")``; needs
+    ``report.synthesis["heading_deg"]`` (as :func:`synthesize` writes it)."""
     F = fr.get(rec.frame)
-    h = np.deg2rad(float(rec.meta.get("heading_deg", 0.0)))
+    h = np.deg2rad(float((rec.report.synthesis or {}).get("heading_deg", 0.0)))
     facing_G = Q.rotate(Q.from_axis_angle(F.up, -h), F.forward)
     k = rec.sensors.index(sensor)
     return Q.rotate(Q.conj(rec.q_GS[0, k]), facing_G)

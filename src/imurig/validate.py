@@ -13,7 +13,8 @@ Every reader turns its file into times ``(N,)`` and orientations ``q_GS (N, S, 4
 * the earth frame, where a file also holds raw accelerometer or magnetometer samples, is
   checked against gravity and magnetic north (:func:`check_earth_frame`).
 
-What a reader noticed goes into ``Recording.meta``: ``warnings`` (list of str, also emitted as
+What a reader noticed goes into the :class:`imurig.reports.ReportBuilder` it hands these
+checks (``notes``), and so into ``Recording.report``: ``warnings`` (also emitted as
 :class:`ImuRigWarning`), ``masked`` (sensor -> reason -> count) and ``renormalised``.
 """
 
@@ -33,6 +34,7 @@ from . import frames as fr
 from . import quat as Q
 from . import vec as V
 from .errors import FormatError
+from .reports import ReportBuilder
 
 
 class ImuRigWarning(UserWarning):
@@ -52,9 +54,9 @@ class Policy:
 DEFAULT = Policy()
 
 
-def warn(meta: dict, message: str) -> None:
-    """Record ``message`` in ``meta["warnings"]`` and emit it as an :class:`ImuRigWarning`."""
-    meta.setdefault("warnings", []).append(message)
+def warn(notes: ReportBuilder, message: str) -> None:
+    """Add ``message`` to the report's warnings and emit it as an :class:`ImuRigWarning`."""
+    notes.warn(message)
     warnings.warn(message, ImuRigWarning, stacklevel=3)
 
 
@@ -160,13 +162,13 @@ def check_times(times: np.ndarray, *, file, lines: np.ndarray, what: str = "time
                               "(or state its unit)")
 
 
-def _count(meta: dict, key: str, sensor: str, reason: str, n: int) -> None:
+def _count(notes: ReportBuilder, key: str, sensor: str, reason: str, n: int) -> None:
     if n:
-        d = meta.setdefault(key, {}).setdefault(sensor, {})
+        d = notes.per_sensor(key, sensor)
         d[reason] = d.get(reason, 0) + int(n)
 
 
-def clean_quaternions(q: np.ndarray, sensors, *, file, lines: np.ndarray, meta: dict,
+def clean_quaternions(q: np.ndarray, sensors, *, file, lines: np.ndarray, notes: ReportBuilder,
                       policy: Policy = DEFAULT, what: str = "quaternion") -> np.ndarray:
     """Unit quaternions ``(N, S, 4)`` from raw ones: masked samples become NaN rows.
 
@@ -189,22 +191,22 @@ def clean_quaternions(q: np.ndarray, sensors, *, file, lines: np.ndarray, meta: 
     far = finite & ~zero & ~(off <= policy.mask)
     near = finite & ~zero & ~far & (off > policy.renormalise)
     for s, sid in enumerate(sensors):
-        _count(meta, "masked", sid, "missing", int((~finite[:, s]).sum()))
+        _count(notes, "masked", sid, "missing", int((~finite[:, s]).sum()))
         for mask, reason, text in ((zero, "zero", "zero {w} masked"),
                                    (far, "norm", "{w} of norm off 1 by more than {m:g} "
                                                  "masked")):
             k = int(mask[:, s].sum())
             if k:
-                _count(meta, "masked", sid, reason, k)
+                _count(notes, "masked", sid, reason, k)
                 r = int(np.argmax(mask[:, s]))
-                warn(meta, f"{file}:{int(lines[r])}: sensor {sid!r}: {k} "
+                warn(notes, f"{file}:{int(lines[r])}: sensor {sid!r}: {k} "
                            + text.format(w=what + ("s" if k > 1 else ""), m=policy.mask)
                            + (f" (norm {n[r, s]:.3g})" if reason == "norm" else ""))
         k = int(near[:, s].sum())
         if k:
-            _count(meta, "renormalised", sid, what, k)
+            _count(notes, "renormalised", sid, what, k)
             r = int(np.argmax(near[:, s]))
-            warn(meta, f"{file}:{int(lines[r])}: sensor {sid!r}: {k} {what}"
+            warn(notes, f"{file}:{int(lines[r])}: sensor {sid!r}: {k} {what}"
                        f"{'s' if k > 1 else ''} of norm off 1 by up to "
                        f"{float(np.max(off[:, s], where=near[:, s], initial=0)):.3g} "
                        "renormalised")
@@ -213,7 +215,7 @@ def clean_quaternions(q: np.ndarray, sensors, *, file, lines: np.ndarray, meta: 
         return np.where(keep[..., None], q / n[..., None], np.nan)
 
 
-def quat_from_matrices(R: np.ndarray, sensors, *, file, lines: np.ndarray, meta: dict,
+def quat_from_matrices(R: np.ndarray, sensors, *, file, lines: np.ndarray, notes: ReportBuilder,
                        policy: Policy = DEFAULT) -> np.ndarray:
     """Quaternions ``q_GS (N, S, 4)`` from rotation matrices ``R_GS (N, S, 3, 3)``.
 
@@ -240,16 +242,16 @@ def quat_from_matrices(R: np.ndarray, sensors, *, file, lines: np.ndarray, meta:
     bad = finite & ~((err <= policy.mask) & (det > 0))
     near = finite & ~bad & (err > policy.renormalise)
     for s, sid in enumerate(sensors):
-        _count(meta, "masked", sid, "missing", int((~finite[:, s]).sum()))
+        _count(notes, "masked", sid, "missing", int((~finite[:, s]).sum()))
         for mask, key, text in ((bad, "masked", "masked (not a rotation: orthonormality "
                                                 "error above {m:g} or a reflection)"),
                                 (near, "renormalised", "re-orthonormalised (orthonormality "
                                                        "error above {r:g})")):
             k = int(mask[:, s].sum())
             if k:
-                _count(meta, key, sid, "matrix", k)
+                _count(notes, key, sid, "matrix", k)
                 r = int(np.argmax(mask[:, s]))
-                warn(meta, f"{file}:{int(lines[r])}: sensor {sid!r}: {k} rotation matri"
+                warn(notes, f"{file}:{int(lines[r])}: sensor {sid!r}: {k} rotation matri"
                            f"{'ces' if k > 1 else 'x'} "
                            + text.format(m=policy.mask, r=policy.renormalise))
     out = np.full(R.shape[:-2] + (4,), np.nan)
@@ -261,7 +263,7 @@ def quat_from_matrices(R: np.ndarray, sensors, *, file, lines: np.ndarray, meta:
     return out
 
 
-def check_earth_frame(q_GS: np.ndarray, frame: str, sensor: str, *, file, meta: dict,
+def check_earth_frame(q_GS: np.ndarray, frame: str, sensor: str, *, file, notes: ReportBuilder,
                       acc_S: np.ndarray | None = None, mag_S: np.ndarray | None = None,
                       stated: str = "stated") -> None:
     """Check one sensor's raw samples against the earth frame ``frame``.
@@ -270,7 +272,7 @@ def check_earth_frame(q_GS: np.ndarray, frame: str, sensor: str, *, file, meta: 
     (specific force: points up at rest) and magnetometer samples in sensor coordinates. The
     accelerometer turned into G must on average point within 30° of the frame's up (else a
     warning now). The azimuth of the horizontal magnetic field (degrees counter-clockwise from
-    the frame's north) goes to ``meta["magnetic_north_deg"][sensor]``, judged for the whole
+    the frame's north) goes to ``magnetic_north_deg[sensor]`` of ``notes``, judged for the whole
     recording by :func:`check_north`. ``stated``: ``"stated"`` or ``"assumed"`` (wording).
     """
     F = fr.get(frame)
@@ -292,7 +294,7 @@ def check_earth_frame(q_GS: np.ndarray, frame: str, sensor: str, *, file, meta: 
         if name == "accelerometer":
             ang = np.degrees(np.arccos(np.clip(np.dot(m, F.up) / size, -1, 1)))
             if ang > 30:
-                warn(meta, f"{file}: sensor {sensor!r}: the accelerometer points {ang:.0f}° "
+                warn(notes, f"{file}: sensor {sensor!r}: the accelerometer points {ang:.0f}° "
                            f"away from the {stated} frame {frame}'s up: the earth frame is "
                            "probably wrong (pass --frame)")
             continue
@@ -300,34 +302,35 @@ def check_earth_frame(q_GS: np.ndarray, frame: str, sensor: str, *, file, meta: 
         if np.linalg.norm(h) <= 1e-6 * size:
             continue
         ang = np.degrees(V.signed_angle(F.forward, h, F.up))
-        meta.setdefault("magnetic_north_deg", {})[sensor] = round(float(ang), 1)
-        meta.setdefault("magnetic_frame", (frame, stated, str(file)))
+        notes.put("magnetic_north_deg", sensor, round(float(ang), 1))
+        if "magnetic_frame" not in notes:
+            notes.set(magnetic_frame=(frame, stated, str(file)))
 
 
-def check_north(meta: dict) -> None:
+def check_north(notes: ReportBuilder) -> None:
     """Judge the magnetic north of all sensors of a recording against its earth frame.
 
     With one sensor, or several that agree within 45° of their mean, a mean more than 45°
     from the frame's north means the frame is probably wrong: a warning. Sensors that
     disagree among themselves sit in a disturbed field (indoors, near steel), which says
-    nothing about the frame: ``meta["magnetic_check"]`` says so, without a warning.
+    nothing about the frame: ``magnetic_check`` says so, without a warning.
     """
-    angles = meta.get("magnetic_north_deg")
+    angles = notes.get("magnetic_north_deg")
     if not angles:
         return
-    frame, stated, file = meta.pop("magnetic_frame")
+    frame, stated, file = notes.pop("magnetic_frame")
     a = np.radians(np.array(list(angles.values())))
     mean = np.arctan2(np.mean(np.sin(a)), np.mean(np.cos(a)))
     spread = np.degrees(np.max(np.abs(np.angle(np.exp(1j * (a - mean))))))
     mean_deg = float(np.degrees(mean))
     if spread > 45:
-        meta["magnetic_check"] = (f"magnetometers disagree by up to {spread:.0f}° (disturbed "
-                                  "field): the earth frame was not checked against them")
+        notes.set(magnetic_check=f"magnetometers disagree by up to {spread:.0f}° (disturbed "
+                                 "field): the earth frame was not checked against them")
         return
     F = fr.get(frame)
     axis = "+" + "xyz"[int(np.argmax(np.abs(F.forward)))]
-    meta["magnetic_check"] = f"magnetic north {mean_deg:+.0f}° from the frame's north ({axis})"
+    notes.set(magnetic_check=f"magnetic north {mean_deg:+.0f}° from the frame's north ({axis})")
     if abs(mean_deg) > 45:
-        warn(meta, f"{file}: the magnetometer puts north {mean_deg:+.0f}° (counter-clockwise) "
+        warn(notes, f"{file}: the magnetometer puts north {mean_deg:+.0f}° (counter-clockwise) "
                    f"from {axis}, the north of the {stated} frame {frame}: the earth frame is "
                    "probably wrong (pass --frame)")

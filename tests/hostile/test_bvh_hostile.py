@@ -77,7 +77,7 @@ def _refused(path: Path, *words, line: int | None = None) -> FormatError:
 
 def test_the_good_file_reads(tmp_path):
     anim = read_bvh(_write(tmp_path, GOOD))
-    assert anim.n_frames == 2 and anim.skeleton.names == ["hips", "spine"]
+    assert anim.n_frames == 2 and list(anim.skeleton.names) == ["hips", "spine"]
     np.testing.assert_allclose(np.diff(anim.times), 0.0333333)
 
 
@@ -154,7 +154,7 @@ def test_non_utf8_bytes_name_their_line(tmp_path):
 def test_bom_and_crlf_are_read(tmp_path):
     p = _write(tmp_path, b"\xef\xbb\xbf" + GOOD.replace("\n", "\r\n").encode())
     anim = read_bvh(p)
-    assert anim.n_frames == 2 and anim.skeleton.names == ["hips", "spine"]
+    assert anim.n_frames == 2 and list(anim.skeleton.names) == ["hips", "spine"]
 
 
 # --------------------------------------------------------------------------------------------

@@ -395,7 +395,7 @@ def test_an_id_with_a_space_inside_is_recorded_with_its_bone(tmp_path):
         session.close()
         sock.close()
     take = read_live_samples(tmp_path / "take.csv")
-    assert take.sensors == ["pelvis imu"] and take.bones == {"pelvis imu": "hips"}
+    assert list(take.sensors) == ["pelvis imu"] and take.bones == {"pelvis imu": "hips"}
     assert take.n_frames == 5
 
 

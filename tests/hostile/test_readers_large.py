@@ -38,7 +38,7 @@ def test_moderate_gap_is_still_fused(tmp_path):
     times[150:] += 30.0  # a pause of half a minute: fused over the grid, as before
     gap = raw.__class__(times, raw.sensors, raw.acc, raw.gyr, raw.mag, units=raw.units)
     rec = read_fused(write_raw_csv(gap, tmp_path / "pause.csv"))
-    assert rec.meta["fusion"]["resampled"] and np.isfinite(rec.q_GS).all()
+    assert rec.report.fusion["resampled"] and np.isfinite(rec.q_GS).all()
 
 
 SENSORS = ["hips", "spine", "head", "leftUpperArm", "leftLowerArm", "rightUpperArm",

@@ -83,7 +83,7 @@ def test_dead_magnetometer_is_not_used_as_nine_axis(tmp_path, dead):
     with pytest.warns(ImuRigWarning, match="6-axis") as seen:
         rec = read_recording(path)
     assert any("'s0'" in str(w.message) and "--no-mag" in str(w.message) for w in seen)
-    assert rec.meta["fusion"]["mode"] == {"s0": "6D", "s1": "9D"}
+    assert rec.report.fusion["mode"] == {"s0": "6D", "s1": "9D"}
     # 9-axis demanded: refused with the fix
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ImuRigWarning)
@@ -98,7 +98,7 @@ def test_zero_field_samples_are_masked_in_a_working_magnetometer():
     bad = raw.__class__(raw.times, raw.sensors, raw.acc, raw.gyr, mag, units=raw.units)
     with pytest.warns(ImuRigWarning, match="exactly zero in 1 of"):
         rec = fuse(bad)
-    assert rec.meta["fusion"]["mode"] == {"s0": "9D"}
+    assert rec.report.fusion["mode"] == {"s0": "9D"}
 
 
 @pytest.mark.parametrize("value", [1e300, np.inf, np.nan])

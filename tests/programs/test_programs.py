@@ -192,7 +192,7 @@ def _other_clips_move_joints(e) -> bool:
     import pygltflib
 
     g = pygltflib.GLTF2.load(str(e.glb))
-    joints = set(e.anim.skeleton.source.get("nodes", []))
+    joints = set(e.anim.skeleton.source.nodes)
     return any(c.target.node in joints and c.target.path in ("translation", "scale")
                for a in g.animations if a.name != "imurig" for c in a.channels)
 
@@ -226,8 +226,8 @@ def three(exports, tmp_path_factory):
 def _node_of_joint(e) -> list[int]:
     """glTF node index of every joint of the exported file."""
     sk = e.anim.skeleton
-    if sk.source.get("kind") == "gltf":
-        return list(sk.source["nodes"])
+    if sk.source.kind == "gltf":
+        return list(sk.source.nodes)
     return [1 + j for j in range(sk.n_joints)]  # new documents: node 0 is the armature
 
 

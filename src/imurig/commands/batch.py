@@ -186,7 +186,8 @@ def run(args) -> int:
 
     for row in rows:
         for note in row.notes:
-            progress.write(f"{row.input}: {note}")
+            progress.write(f"{row.input}" + (f" onto {row.rig}" if row.rig else "")
+                           + f": {note}")
     if rows:
         print(batch.table(rows))
     failed = sum(not r.ok for r in rows)

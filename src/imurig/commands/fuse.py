@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from .formats_help import FormatsHelp
@@ -72,14 +73,14 @@ def run(args) -> int:
         if args.map:
             map_file = args.map
             smap, _ = read_sensor_map(args.map)
-        raw.bones = resolve_bones(raw.sensors, smap, map_file)
+        raw = replace(raw, bones=resolve_bones(raw.sensors, smap, map_file))
         rec = fuse(raw, mag=args.mag, offline=not args.online, rest_bias=args.rest_bias,
                    frame=args.frame)
         rec, off = heading6_of(rec, args)
     for n in notes:
         print(f"warning: {n}", file=sys.stderr)
     write_recording_csv(rec, out)  # atomic: the previous file survives a failed write
-    f = rec.meta["fusion"]
+    f = rec.report.fusion
     modes = ", ".join(f"{s} {m}" for s, m in f["mode"].items())
     print(f"{out}: {rec.n_frames} frames at {f['rate_hz']:.4g} Hz, {len(rec.sensors)} sensors "
           f"({modes}), earth frame {rec.frame}, filter {f['filter']}"

@@ -16,7 +16,9 @@ def register(sub) -> None:
                        formatter_class=argparse.RawTextHelpFormatter)
     i.add_argument("file", help="recording (file, folder or glob of Xsens exports), rig file, "
                                 "or built-in rig a/b")
-    i.add_argument("--map", help="sensor map for a recording (TOML or myIMUMappings.xml)")
+    i.add_argument("--map", help="sensor map for a recording (TOML or myIMUMappings.xml), or "
+                                 "auto: found from the motion (the default when no sensor "
+                                 "is named after a segment)")
     i.add_argument("--rate", type=float, metavar="HZ",
                    help="recording: sample rate when the files do not state one")
     i.add_argument("--frame", help="recording: earth frame when the file does not say")
@@ -45,15 +47,15 @@ def rig_info(spec: str, humanoid_map=None, rest: str = "auto") -> dict:
     info["humanoid"] = {b: sk.names[j] for b, j in sk.humanoid.items()}
     info["missing_required"] = missing_required(sk.humanoid)
     for k in ("bind_vs_node_deg", "bind_vs_node_position"):
-        if k in sk.source:
-            info[k] = sk.source[k]
-    tp = sk.source.get("tpose")
-    if tp:
+        if getattr(sk.source, k) is not None:
+            info[k] = getattr(sk.source, k)
+    tp = sk.source.tpose
+    if tp is not None:
         info["normalisation"] = {
-            "reference_pose": tp["reference"],
-            "reference_kind": tp["reference_kind"],
-            "reference_arm_elevation_deg": tp["reference_arm_elevation_deg"],
-            "corrected_deg": tp["corrected_deg"] or "none (already a canonical T-pose)",
+            "reference_pose": tp.reference,
+            "reference_kind": tp.reference_kind,
+            "reference_arm_elevation_deg": tp.reference_arm_elevation_deg,
+            "corrected_deg": dict(tp.corrected_deg) or "none (already a canonical T-pose)",
         }
     return info
 
@@ -69,6 +71,21 @@ def write_map(spec: str, out: str, humanoid_map=None, rest: str = "auto") -> str
                   normalise=False)
     write_text(out, humanoid_map_text(sk))
     return out
+
+
+def assignment_info(rec) -> dict:
+    """What ``imurig info`` shows of the segments found from the motion (``imurig assign``):
+    sensor -> bone with its confidence, or why the motion cannot decide."""
+    from ..errors import ImuRigError
+    from .assign import find
+
+    try:
+        found = find(rec)
+    except ImuRigError as e:
+        return {"refused": e.message, "movement": e.expected}
+    return {"facing_azimuth_deg": found.facing_azimuth_deg,
+            **{s: f"{b} (confidence {found.confidence[s]:.2f})"
+               for s, b in found.bones.items()}}
 
 
 def run(args) -> int:
@@ -88,8 +105,11 @@ def run(args) -> int:
 
         # the warnings are part of the summary printed below
         with captured():
-            info = read_recording(args.file, sensor_map=args.map, rate=args.rate,
-                                  frame=args.frame, quat_order=args.quat_order).summary()
+            rec = read_recording(args.file, sensor_map=args.map, rate=args.rate,
+                                 frame=args.frame, quat_order=args.quat_order)
+            info = rec.summary()
+        if (args.map or "").strip().lower() == "auto" or (not args.map and not rec.bones):
+            info["assignment"] = assignment_info(rec)
     if args.json:
         print(json.dumps(info, indent=2, default=str))
     else:

@@ -30,8 +30,10 @@ EXAMPLE = """example:
 
 The output format follows the extension of -o (.fbx through Blender when `blender` is on
 PATH). --heading is either the
-pelvis sensor's axis that points forward at the T-pose (pelvis:+x, pelvis:-z, the default
-pelvis:+x) or the subject's compass azimuth in degrees (0 = the earth frame's north).
+pelvis sensor's axis that points forward at the T-pose (pelvis:+x, pelvis:-z), the subject's
+compass azimuth in degrees (0 = the earth frame's north), or auto (the default): the facing
+read from how the knees bend. Sensors with ids that name no segment (serials) are placed
+from the motion (--map auto): imurig assign REC -o map.toml writes that map to check.
 Sensors without a magnetometer: --tpose plus --second-pose (a squat, docs/fusion.md) estimate
 every sensor's heading zero; the facing then comes from them (no --heading)."""
 BVH_ORDERS = ["XYZ", "XZY", "YXZ", "YZX", "ZXY", "ZYX"]
@@ -50,7 +52,8 @@ def register(sub) -> None:
                    help="rig pose normalised into the T-pose (default auto: glTF bind pose, "
                         "BVH zero pose or frame 0 when that lies down)")
     r.add_argument("--map", help="TOML map: frame = \"...\" and [sensors] \"<id>\" = \"<bone>\"; "
-                                 "or OpenSense's myIMUMappings.xml")
+                                 "or OpenSense's myIMUMappings.xml; or auto (default when no "
+                                 "sensor is named after a segment): found from the motion")
     r.add_argument("--rate", type=float, metavar="HZ",
                    help="sample rate for files that do not state one (Xsens exports without "
                         "'Update Rate', tables without a time column)")
@@ -74,8 +77,8 @@ def register(sub) -> None:
                         "as at the calibration (headings from the recording, tilts from the "
                         "calibration)")
     r.add_argument("--heading", default=None,
-                   help="pelvis:+x style sensor axis pointing forward, or degrees (default "
-                        "pelvis:+x)")
+                   help="pelvis:+x style sensor axis pointing forward, degrees, or auto "
+                        "(default: from the knees)")
     r.add_argument("--frame", help="earth frame of the recording if the file does not say")
     r.add_argument("--target-frame", help="frame of the output rotations (default: the rig's)")
     r.add_argument("--root", choices=("legs", "fixed"), default=None,
@@ -98,6 +101,9 @@ def register(sub) -> None:
                    help="GLB: keep the character's own normals of non-unit length and skin "
                         "weights not summing to 1 as they are (default: rescaled, as glTF "
                         "requires, with a warning; everything else is always kept)")
+    r.add_argument("--model", metavar="FILE.osim",
+                   help="-o x.mot: the OpenSim model whose joints' axes define the coordinates "
+                        "(default: the Rajagopal 2015 model's conventions)")
     r.add_argument("--resample", type=float, metavar="HZ",
                    help="write the motion on a uniform grid of HZ (slerp): for BVH, which has "
                         "one frame time, when the recording's time stamps have gaps or jitter")
@@ -134,7 +140,7 @@ def _rig_spec(rig, writer: str, out: Path) -> str:
     every joint frame the world's)."""
     if rig is not None:
         return rig
-    if writer == "vrma":
+    if writer in ("vrma", "mot"):  # .mot: joint angles, from the segments alone
         return "a"
     raise ImuRigError(f"-o {out.name} needs a character to move: --rig is missing",
                       expected="--rig FILE (.glb .gltf .vrm .bvh) or a built-in rig a/b",
@@ -176,10 +182,13 @@ def convert(args, notes: list[str] | None = None):
     out = Path(args.output)
     for given in (args.recording, args.calibration):
         _refuse_motion_clip(given)
-    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map],
-                 REGISTRY.writer_extensions())
+    check_output(out, [args.recording, args.rig, args.map, args.calibration, args.humanoid_map,
+                       getattr(args, "model", None)], REGISTRY.writer_extensions())
     check_options(args)
     writer = REGISTRY.writer(out).name
+    if getattr(args, "model", None) and writer != "mot":
+        raise ImuRigError("--model gives an OpenSim model's joints for -o x.mot only",
+                          file=out, fix="write -o walk.mot, or drop --model")
     rig_spec = _rig_spec(args.rig, writer, out)
     heading = DEFAULT_HEADING if args.heading is None else args.heading
     step = progress.steps("retarget", 4)
@@ -207,7 +216,8 @@ def convert(args, notes: list[str] | None = None):
         warn(found)
         tpose = (calib, args.tpose)
     step("mapping")
-    anim = retarget(rec, rig, tpose=tpose, heading=heading,
+    auto = (args.map or "").strip().lower() == "auto"
+    anim = retarget(rec, rig, sensor_map="auto" if auto else None, tpose=tpose, heading=heading,
                     target_frame=args.target_frame, interpolate=args.interpolate,
                     align=args.align, root=args.root or "auto", free_limbs=args.free_limbs)
     if args.resample is not None:
@@ -216,6 +226,8 @@ def convert(args, notes: list[str] | None = None):
     opts = {"order": args.bvh_order, "names": args.bvh_names} if writer == "bvh" else {}
     if args.keep_mesh and writer in ("gltf", "vrm"):
         opts["keep_mesh"] = True
+    if writer == "mot" and getattr(args, "model", None):
+        opts["model"] = args.model
     with captured() as found:
         anim.save(out, **opts)
     warn(found)
@@ -226,31 +238,11 @@ def convert(args, notes: list[str] | None = None):
 def report(out, anim, rig) -> int:
     """Print what one retarget did (the rig's reference pose, frames, heading, gaps)."""
     r = anim.report
-    tp = rig.source.get("tpose", {})
-    if tp.get("reference_kind", "T-pose") != "T-pose":
-        el = tp.get("reference_arm_elevation_deg")
-        print(f"note: the rig's {tp['reference']} is {tp['reference_kind']}"
-              + (f" (arms at {el:.0f}°)" if el is not None else "")
-              + "; the motion refers to its normalised T-pose (`imurig info RIG` shows the "
-                "correction per bone)", file=sys.stderr)
-    held = {s: v["held_samples"] for s, v in r["sensors"].items() if v["held_samples"]}
-    print(f"{out}: {anim.n_frames} frames, {len(r['sensors'])} sensors on rig "
-          f"{rig.name} ({anim.skeleton.frame}); heading from {r['heading_from']}, subject "
-          f"faced {r['facing_azimuth_deg']:.1f}° azimuth")
-    if "align" in r:
-        ch, tilt = r["align"]["heading_change_deg"], r["align"]["tilt_mismatch_deg"]
-        print("headings re-aligned at {:.2f}-{:.2f} s (change per sensor, degrees): ".format(
-            *r["align"]["window_s"]) + ", ".join(f"{s} {v:+.1f}" for s, v in ch.items()))
-        worst = max(tilt, key=tilt.get)
-        print(f"pose at alignment vs calibration: tilts differ up to {tilt[worst]:.1f}° "
-              f"({worst}); a tilt is posture or mounting, not heading, and stays")
-    if held:
-        print("missing samples held at the last valid pose: "
-              + ", ".join(f"{s} {n}" for s, n in held.items()))
-    for key in ("unmapped_sensors", "bones_not_in_rig"):
-        if r.get(key):
-            print(f"{key.replace('_', ' ')}: {', '.join(r[key])}")
-    if "root_motion" in r:
-        for line in r["root_motion"].lines():
-            print(line)
+    if rig.source.tpose is not None:
+        for line in rig.source.tpose.lines():
+            print(line, file=sys.stderr)
+    print(f"{out}: {anim.n_frames} frames, {len(r.sensors)} sensors on rig "
+          f"{rig.name} ({anim.skeleton.frame}); " + "; ".join(r.heading.lines()))
+    for line in r.lines():
+        print(line)
     return 0

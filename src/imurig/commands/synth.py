@@ -137,20 +137,20 @@ def run(args) -> int:
             check_output(args.truth_out, [clip_path, out], (".bvh",), option="--truth-out")
 
     anim, res = make(args, truth_out_check)
-    rec = res.recording
-    rec.meta["clip"] = str(clip_path)
-    tp = anim.skeleton.source.get("tpose", {})
-    if tp.get("reference_kind", "T-pose") != "T-pose":
-        print(f"note: the clip's {tp.get('reference', 'rest pose')} is "
-              f"{tp['reference_kind']}; the recording starts in its normalised T-pose "
-              "(`imurig info CLIP` shows the correction)", file=sys.stderr)
+    params = {**res.recording.report.synthesis, "clip": str(clip_path)}
+    rec = res.recording.with_report(synthesis=params)
+    tp = anim.skeleton.source.tpose
+    if tp is not None and not tp.is_tpose:
+        print(f"note: the clip's {tp.reference} is {tp.reference_kind}; the recording starts "
+              "in its normalised T-pose (`imurig info CLIP` shows the correction)",
+              file=sys.stderr)
     elif not tp and anim.skeleton.rest_pose_kind() != "T-pose":
         print(f"warning: the clip's rest pose looks like '{anim.skeleton.rest_pose_kind()}' "
               "and was not normalised: the recording starts in that pose, not a T-pose",
               file=sys.stderr)
     for note in res.notes:
         print(f"note: {note}", file=sys.stderr)
-    comments = {f"synth_{k}": v for k, v in rec.meta.items() if k != "synthetic"}
+    comments = {f"synth_{k}": v for k, v in params.items()}
     if args.format == "csv":
         from ..io.csv import write_recording_csv
 
@@ -169,7 +169,7 @@ def run(args) -> int:
           f"mounting {args.mounting} (seed {args.seed}), subject facing {args.heading:g}°")
     print(f"the clip starts at t = {res.offset:.4g} s (still T-pose 0..{args.tpose_seconds:g} s"
           f"{', then a blend' if res.offset > 0 else ''}); missing samples: "
-          f"{rec.meta['missing_samples']}")
+          f"{params['missing_samples']}")
     if "hips" in rec.sensors:
         ax = synth.forward_axis(rec, "hips")
         print("heading for retarget: --heading {:g}  (or --heading hips:{:.6f},{:.6f},{:.6f})"

@@ -11,7 +11,7 @@ Old layout::
 ``Format=7``: three header lines, sensor labels over their column groups (each group opened
 by the device's case id), quantity names (``Accelerometer``, ..., ``Orientation``) and
 components (``X, Y, Z``; ``S, X, Y, Z`` for the orientation), then rows whose ``Time`` is in
-microseconds (since the epoch; the times returned start at 0, ``meta["time_origin_us"]``
+microseconds (since the epoch; the times returned start at 0, ``report.time_origin_us``
 keeps the first).
 
 Orientation ``q_GS`` is ``Orientation/Scalar,X,Y,Z`` (``S,X,Y,Z``), w first. Earth frame:
@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import FormatError
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ReportBuilder
 from ..validate import (
     check_earth_frame,
     check_north,
@@ -90,12 +91,12 @@ def read_apdm(path) -> Recording:
     ``q_GS`` (N, S, 4) w-first in ``xsens-nwu`` (x north, y west, z up); one sensor per label.
     """
     path = Path(path)
-    meta: dict = {"format": "apdm"}
-    cur = Cursor(read_text(path, meta))
+    notes = ReportBuilder(format="apdm")
+    cur = Cursor(read_text(path, notes))
     first = cur.next() or ""
     head: dict[str, tuple[str, int]] = {}
     if first.lstrip().lower().startswith("format="):
-        meta["format"] = "apdm-format" + first.split(",")[0].partition("=")[2].strip()
+        notes.set(format="apdm-format" + first.split(",")[0].partition("=")[2].strip())
         labels = _cells(first)
         quantities, comps = _cells(cur.next() or ""), _cells(cur.next() or "")
         hline = cur.line
@@ -151,32 +152,33 @@ def read_apdm(path) -> Recording:
     check_times(raw_t, file=path, lines=lines)
     times = (raw_t - raw_t[0]) * scale if unit == "us" else raw_t * scale
     if unit == "us":
-        meta["time_origin_us"] = float(raw_t[0])
+        notes.set(time_origin_us=float(raw_t[0]))
     S = len(sensors)
     q = clean_quaternions(data[:, 1:1 + 4 * S].reshape(-1, S, 4), sensors, file=path,
-                          lines=lines, meta=meta)
+                          lines=lines, notes=notes)
     at = 1 + 4 * S
     vec = {key: data[:, at + 3 * i:at + 3 * i + 3] for i, key in enumerate(vec_cols)}
     for k, s in enumerate(sensors):
-        check_earth_frame(q[:, k], FRAME, s, file=path, meta=meta, acc_S=vec.get((s, "acc")),
-                          mag_S=vec.get((s, "mag")), stated="assumed")
-    check_north(meta)
-    meta["rate_source"] = f"Time column ({unit})"
+        check_earth_frame(q[:, k], FRAME, s, file=path, notes=notes,
+                          acc_S=vec.get((s, "acc")), mag_S=vec.get((s, "mag")),
+                          stated="assumed")
+    check_north(notes)
+    notes.set(rate_source=f"Time column ({unit})")
     if "sample rate" in head:
         value, line = head["sample rate"]
         m = re.match(r"\s*(\d+(?:\.\d*)?)", value)
         if m and times.size > 1:
             actual = (times.size - 1) / (times[-1] - times[0])
             if np.isclose(actual, float(m.group(1)), rtol=0.01):
-                meta["rate_source"] += f"; 'Sample Rate: {value}' agrees"
+                notes.set(rate_source=f"Time column ({unit}); 'Sample Rate: {value}' agrees")
             else:
-                warn(meta, f"{path}:{line}: 'Sample Rate: {value}' but the Time column "
+                warn(notes, f"{path}:{line}: 'Sample Rate: {value}' but the Time column "
                            f"steps at {actual:.4g} Hz; the Time column is used")
-    meta["frame_source"] = "APDM earth frame (x north, y west, z up)"
-    meta["header"] = {k: v for k, (v, _) in head.items()}
+    notes.set(frame_source="APDM earth frame (x north, y west, z up)")
+    notes.set(header={k: v for k, (v, _) in head.items()})
     bones = {s: LOCATION_TO_BONE[s.lower()] for s in sensors if s.lower() in LOCATION_TO_BONE}
     return Recording(times=times, sensors=sensors, q_GS=q, frame=FRAME, bones=bones,
-                     source=str(path), meta=meta)
+                     source=str(path), report=notes.build())
 
 
 REGISTRY.add_reader("apdm", read_apdm, holds="orientations",

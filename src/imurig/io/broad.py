@@ -36,6 +36,7 @@ from .. import quat as Q
 from ..errors import FormatError, ImuRigError
 from ..formats import REGISTRY
 from ..raw import RawRecording
+from ..reports import ReadReport
 from ..validate import check_memory, regular_file
 
 REQUIRED = ("imu_gyr", "imu_acc", "imu_mag", "opt_quat", "movement")
@@ -203,9 +204,8 @@ def load_broad(path, sensor: str = "imu") -> BroadTrial:
                        mag=data["imu_mag"][:, None],
                        units={"acc": "m/s2", "gyr": "rad/s", "mag": "uT"},
                        bones={}, source=str(path),
-                       meta={"format": "broad", "rate_hz": rate,
-                             "rate_source": "sampling_rate attribute",
-                             "info": info})
+                       report=ReadReport(format="broad", rate_hz=rate,
+                                         rate_source="sampling_rate attribute", info=info))
     return BroadTrial(raw=raw, q_ref=data["opt_quat"], movement=data["movement"] > 0.5,
                       info=info, name=path.stem)
 

@@ -8,11 +8,11 @@ BVH semantics used here (the common reading, e.g. Blender's and three.js'):
   degrees: ``Zrotation Xrotation Yrotation`` means ``q_PJ = Rz · Rx · Ry``;
 * position channels replace the ``OFFSET`` of their joint. Only the root's become
   ``Animation.root_translation``; a non-root joint whose position channels leave its
-  ``OFFSET`` by more than 1e-3 units is listed in ``report["non_root_translation"]``
+  ``OFFSET`` by more than 1e-3 units is listed in ``report.non_root_translation``
   (joint name -> largest deviation), because an :class:`Animation` cannot hold it.
 
 ``Frames:`` must not exceed the number of data lines (a truncated file raises); surplus data
-lines are kept and noted in ``report["frame_count"]``.
+lines are kept and noted in ``report.frame_count``.
 """
 
 from __future__ import annotations

@@ -25,6 +25,7 @@ import numpy as np
 from ..errors import FormatError
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ClipReport, ReportBuilder
 from .atomic import atomic_open
 
 _COMPONENTS = ("w", "x", "y", "z")
@@ -92,7 +93,7 @@ def read_animation_csv(path, skeleton):
     from .table import Cursor, comment_header, parse_block, read_text
 
     path = Path(path)
-    cur = Cursor(read_text(path, {}))
+    cur = Cursor(read_text(path, ReportBuilder()))
     meta, header = comment_header(cur, prefixes=("#",))
     if header is None:
         raise FormatError("no header line found", file=path,
@@ -129,8 +130,8 @@ def read_animation_csv(path, skeleton):
                           expected="w,x,y,z of norm 1 for every joint",
                           fix="read a file written by imurig (write_animation_csv)")
     driven = meta.get("driven")
-    report = {} if driven is None else {
-        "driven_bones": [b for b in (s.strip() for s in driven.value.split(",")) if b]}
+    report = ClipReport(source=str(path), driven_bones=None if driven is None else [
+        b for b in (s.strip() for s in driven.value.split(",")) if b])
     return Animation(skeleton=skeleton, times=data[:, 0], local=local,
                      root_translation=data[:, 1:4], report=report)
 

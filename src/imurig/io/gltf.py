@@ -28,6 +28,7 @@ from .. import quat as Q
 from ..animation import Animation
 from ..errors import FormatError, ImuRigError, RigError
 from ..formats import REGISTRY
+from ..reports import ClipReport, RigSource
 from ..skeleton import Skeleton
 from .gltf_mesh import (
     EXPORT_FIX,
@@ -181,11 +182,10 @@ def read_gltf_rig(path, *, skin: int = 0, rest: str = "bind") -> Skeleton:
     return _rig_from_doc(doc, skin=skin, rest=rest)
 
 
-def _keep(doc: Doc, source: dict) -> dict:
-    """``source`` of a rig read from ``doc``, keeping the parsed document for writing (the
-    file is parsed once per run)."""
-    source["document"] = doc
-    return source
+def _keep(doc: Doc, source: dict) -> RigSource:
+    """The :class:`RigSource` of a rig read from ``doc`` (``source`` its fields), keeping the
+    parsed document for writing (the file is parsed once per run)."""
+    return RigSource(**source, document=doc)
 
 
 def _rig_from_doc(doc: Doc, *, skin: int, rest: str) -> Skeleton:
@@ -410,12 +410,12 @@ def write_glb(anim: Animation, path, *, name: str = "imurig",
     path = Path(path)
     sk = anim.skeleton
     inputs = []
-    if sk.source.get("kind") == "gltf":
+    if sk.source.kind == "gltf":
         g, blob, nodes, scale, doc = _original_document(sk, path)
-        inputs = [sk.source["path"], *doc.files.values()]  # a .gltf's .bin replaces none
-        _note_vrm_as_glb(sk.source.get("vrm"), path)
+        inputs = [sk.source.path, *doc.files.values()]  # a .gltf's .bin replaces none
+        _note_vrm_as_glb(sk.source.vrm, path)
         if not keep_mesh:
-            _report_repairs(repair_mesh_data(doc, g, blob, REPAIRS), sk.source.get("path"))
+            _report_repairs(repair_mesh_data(doc, g, blob, REPAIRS), sk.source.path)
         if root_motion is None:
             root_motion = bool(np.ptp(anim.root_translation, axis=0).max() > 0)
     else:
@@ -438,13 +438,13 @@ def _note_vrm_as_glb(vrm: str | None, path: Path) -> None:
 
 
 def _original_document(sk: Skeleton, out: Path):
-    src = Path(sk.source["path"])
-    nodes = list(sk.source.get("nodes", []))
+    src = Path(sk.source.path)
+    nodes = list(sk.source.nodes)
     if len(nodes) != sk.n_joints:
         raise RigError(f"rig {sk.name!r} has {sk.n_joints} joints but its glTF source lists "
                        f"{len(nodes)} nodes", file=src,
                        fix="load the rig again with read_gltf_rig")
-    doc = sk.source.get("document")
+    doc = sk.source.document
     if not isinstance(doc, Doc):  # a rig made by hand that names its file
         try:
             doc = load(src)
@@ -465,7 +465,7 @@ def _original_document(sk: Skeleton, out: Path):
         if key in doc.files:
             item["uri"] = quote(Path(os.path.relpath(doc.files[key], out.parent.resolve()))
                                 .as_posix())
-    return g, blob, nodes, float(sk.source.get("root_parent_scale", 1.0)), doc
+    return g, blob, nodes, float(sk.source.root_parent_scale), doc
 
 
 def _add_animation(g: dict, blob: bytearray, anim: Animation, nodes: list[int],
@@ -516,7 +516,7 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     are the same either way, but motion relative to imurig's T-pose reference (what
     :mod:`imurig.evaluate` compares) needs ``rig=load_rig(path)``.
     """
-    kept = rig.source.get("document") if rig is not None else None
+    kept = rig.source.document if rig is not None else None
     same_file = isinstance(kept, Doc) and Path(kept.path).resolve() == Path(path).resolve()
     doc = kept if same_file else load(path)  # a rig read from this file brings it parsed
     path, anims = doc.path, doc.items("animations")
@@ -540,10 +540,10 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     a = anims[k]
     frame = rig.frame
     rig = rig.in_frame("gltf")
-    same = (rig.source.get("kind") == "gltf" and rig.source.get("path")
-            and Path(rig.source["path"]).resolve() == path.resolve())
+    same = (rig.source.kind == "gltf" and rig.source.path
+            and Path(rig.source.path).resolve() == path.resolve())
     if same:
-        joint_of = {n: j for j, n in enumerate(rig.source["nodes"])}
+        joint_of = {n: j for j, n in enumerate(rig.source.nodes)}
     else:
         first: dict[str, int] = {}
         for j, nm in enumerate(rig.names):
@@ -582,7 +582,7 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
     times = np.unique(np.concatenate([c[2] for c in chans]))
     local = np.repeat(rig.rest_local[None], times.size, axis=0)
     root_t = None
-    scale = float(rig.source.get("root_parent_scale", 1.0)) if same else 1.0
+    scale = float(rig.source.root_parent_scale) if same else 1.0
     for j, what, tk, vals, interp in chans:
         try:
             v = sample_channel(tk, vals, times, interp, what == "rotation")
@@ -595,14 +595,14 @@ def read_gltf_animation(path, *, rig: Skeleton | None = None,
             local[:, j] = v
         else:
             root_t = v * scale
-    report = {"source": str(path), "animation": names[k]}
     extras = a.get("extras")
     mine = extras.get("imurig") if isinstance(extras, dict) else None  # untrusted JSON
     driven = mine.get("driven_bones") if isinstance(mine, dict) else None
-    if isinstance(driven, list) and all(isinstance(b, str) for b in driven):
-        report["driven_bones"] = driven
+    if not (isinstance(driven, list) and all(isinstance(b, str) for b in driven)):
+        driven = None
     out = Animation(skeleton=rig, times=times, local=local, root_translation=root_t,
-                    report=report)
+                    report=ClipReport(source=str(path), animation=names[k],
+                                      driven_bones=driven))
     return out.in_frame(frame)
 
 

@@ -51,7 +51,7 @@ ARRAY_BUFFER, ELEMENT_ARRAY_BUFFER, TRIANGLES = 34962, 34963, 4
 class Doc:
     """A parsed, checked file: its JSON (``gltf``), the bytes of each buffer (exactly
     ``byteLength``) and the checked paths of the files its buffers and images name
-    (``{"images[0]": Path}``). Kept with a rig read from it (``source["document"]``), so
+    (``{"images[0]": Path}``). Kept with a rig read from it (``source.document``), so
     writing the rig's GLB does not read the file again."""
 
     gltf: dict

@@ -39,6 +39,7 @@ from .. import frames as fr
 from ..errors import FormatError, ImuRigError, MappingError
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ReportBuilder
 from ..validate import check_times, check_unique, clean_quaternions, warn
 from .atomic import atomic_open
 from .table import Cursor, parse_block, read_text
@@ -64,7 +65,7 @@ def bone_of_label(label: str) -> str | None:
     return BODY_TO_BONE.get(body_of_label(label).lower())
 
 
-def _bones(labels, meta) -> dict[str, str]:
+def _bones(labels, notes: ReportBuilder) -> dict[str, str]:
     """Label -> bone for the known labels; of two labels on one bone the first wins."""
     out: dict[str, str] = {}
     taken: dict[str, str] = {}
@@ -73,7 +74,7 @@ def _bones(labels, meta) -> dict[str, str]:
         if b is None:
             continue
         if b in taken:
-            warn(meta, f"{lab!r} and {taken[b]!r} are both on the {b}; {lab!r} left "
+            warn(notes, f"{lab!r} and {taken[b]!r} are both on the {b}; {lab!r} left "
                        "unassigned (map it explicitly to use it)")
             continue
         taken[b] = lab
@@ -88,8 +89,8 @@ def read_sto(path, *, frame: str | None = None) -> Recording:
     ``imurig_frame``, else ``xsens-nwu``; ``bones`` from the labels.
     """
     path = Path(path)
-    meta: dict = {"format": "opensense-sto"}
-    cur = Cursor(read_text(path, meta))
+    notes = ReportBuilder(format="opensense-sto")
+    cur = Cursor(read_text(path, notes))
     head: dict[str, tuple[str, int]] = {}
     while (line := cur.next()) is not None:
         s = line.strip()
@@ -144,8 +145,8 @@ def read_sto(path, *, frame: str | None = None) -> Recording:
     times = data[:, 0]
     check_times(times, file=path, lines=lines)
     q = clean_quaternions(data[:, 1:].reshape(-1, len(labels), 4), labels, file=path,
-                          lines=lines, meta=meta)
-    meta["rate_source"] = "time column"
+                          lines=lines, notes=notes)
+    notes.set(rate_source="time column")
     if "datarate" in head:
         value, line = head["datarate"]
         try:
@@ -156,10 +157,10 @@ def read_sto(path, *, frame: str | None = None) -> Recording:
         if times.size > 1:
             actual = (times.size - 1) / (times[-1] - times[0])
             if not np.isclose(actual, stated, rtol=0.01):
-                warn(meta, f"{path}:{line}: DataRate={value} but the time column steps at "
+                warn(notes, f"{path}:{line}: DataRate={value} but the time column steps at "
                            f"{actual:.4g} Hz; the time column is used")
             else:
-                meta["rate_source"] = f"time column (DataRate={value} agrees)"
+                notes.set(rate_source=f"time column (DataRate={value} agrees)")
     if frame is None and "imurig_frame" in head:
         value, line = head["imurig_frame"]
         try:
@@ -167,17 +168,17 @@ def read_sto(path, *, frame: str | None = None) -> Recording:
         except ImuRigError as e:
             raise FormatError(e.message, file=path, line=line, expected=e.expected,
                               fix=e.fix) from None
-        meta["frame_source"] = f"'imurig_frame={value}' (line {line})"
+        notes.set(frame_source=f"'imurig_frame={value}' (line {line})")
     elif frame is None:
         frame = DEFAULT_FRAME
-        meta["frame_source"] = ("assumed xsens-nwu: OpenSense stores Xsens orientations "
-                                "unrotated (pass --frame opensim for a y-up table)")
+        notes.set(frame_source="assumed xsens-nwu: OpenSense stores Xsens orientations "
+                               "unrotated (pass --frame opensim for a y-up table)")
     else:
-        meta["frame_source"] = "given"
-    meta["header"] = {k: v for k, (v, _) in head.items()}
-    return Recording(times=times, sensors=labels, q_GS=q, frame=frame, bones=_bones(labels,
-                                                                                     meta),
-                     source=str(path), meta=meta)
+        notes.set(frame_source="given")
+    notes.set(header={k: v for k, (v, _) in head.items()})
+    bones = _bones(labels, notes)
+    return Recording(times=times, sensors=labels, q_GS=q, frame=frame, bones=bones,
+                     source=str(path), report=notes.build())
 
 
 def write_sto(rec: Recording, path, *, labels: str = "bodies") -> Path:
@@ -218,7 +219,7 @@ def read_imu_mappings(path) -> tuple[dict[str, str], str | None]:
     the line for broken XML.
     """
     path = Path(path)
-    text = read_text(path, {})
+    text = read_text(path, ReportBuilder())
     try:
         root = ET.fromstring(text)
     except ET.ParseError as e:
@@ -265,7 +266,7 @@ def sensor_map_from_xml(path) -> tuple[dict[str, str], str | None]:
     Raises :class:`MappingError` naming the line of a body with no humanoid bone.
     """
     ids, prefix = read_imu_mappings(path)
-    text = read_text(path, {})
+    text = read_text(path, ReportBuilder())
     out = {}
     for sid, label in ids.items():
         bone = bone_of_label(label)

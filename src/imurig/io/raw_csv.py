@@ -12,7 +12,7 @@ Layout::
 One row per instant; per sensor the columns ``<sensor>.acc_x..z`` and ``<sensor>.gyr_x..z``
 (required) and ``<sensor>.mag_x..z`` (a 6-axis sensor has none), in any order; values in the
 sensor's own axes. Empty cells or ``nan`` are missing samples. Other comment lines
-``# key: value`` are kept in ``meta["header"]``. Units are never guessed: a file without its
+``# key: value`` are kept in ``report.header``. Units are never guessed: a file without its
 unit lines is refused unless the caller states them (``acc_unit=`` / ``--acc-unit``).
 """
 
@@ -27,6 +27,7 @@ import numpy as np
 from ..errors import FormatError
 from ..formats import REGISTRY
 from ..raw import SIGNALS, RawRecording, parse_unit
+from ..reports import ReportBuilder
 from ..validate import check_times, check_unique
 from .atomic import atomic_open
 from .table import (
@@ -52,13 +53,13 @@ def read_raw_csv(path, *, acc_unit: str | None = None, gyr_unit: str | None = No
     """Read the native raw CSV (module docstring) into a :class:`RawRecording`.
 
     ``acc_unit``, ``gyr_unit``, ``mag_unit`` state (or override, with a note in
-    ``meta["unit_overrides"]``) the units of the file's ``# *_unit:`` lines. Raises
+    ``report.unit_overrides``) the units of the file's ``# *_unit:`` lines. Raises
     :class:`FormatError` naming the line for a missing time column, an incomplete axis group,
     an unknown or missing unit, or a time that does not increase.
     """
     path = Path(path)
-    meta: dict = {"format": "raw-csv"}
-    cur = Cursor(read_text(path, meta))
+    notes = ReportBuilder(format="raw-csv")
+    cur = Cursor(read_text(path, notes))
     head, header = comment_header(cur, prefixes=("#",))
     if header is None:
         raise FormatError("no column header found", file=path, expected=EXAMPLE_HEADER,
@@ -103,7 +104,7 @@ def read_raw_csv(path, *, acc_unit: str | None = None, gyr_unit: str | None = No
         if given[kind] is not None:
             units[kind] = parse_unit(kind, given[kind])
             if stated and stated != units[kind]:
-                meta.setdefault("unit_overrides", {})[kind] = f"{stated} -> {units[kind]}"
+                notes.put("unit_overrides", kind, f"{stated} -> {units[kind]}")
         elif stated:
             units[kind] = stated
         elif kind != "mag" or any_mag:
@@ -140,9 +141,9 @@ def read_raw_csv(path, *, acc_unit: str | None = None, gyr_unit: str | None = No
             if sig in groups[s]:
                 arr[sig][:, j] = data[:, k:k + 3]
                 k += 3
-    meta["header"] = {key: v.value for key, v in head.items()}
+    notes.set(header={key: v.value for key, v in head.items()})
     return RawRecording(times=times, sensors=sensors, acc=arr["acc"], gyr=arr["gyr"],
-                        mag=arr["mag"], units=units, source=str(path), meta=meta)
+                        mag=arr["mag"], units=units, source=str(path), report=notes.build())
 
 
 def write_raw_csv(raw: RawRecording, path) -> Path:

@@ -16,8 +16,8 @@ rest; rates of a few rad/s for a swinging pendulum; field norm about 1).
 
 The pendulum files' rows come at the Vicon rate (about 163 Hz) and repeat the last IMU sample
 until a new one arrives (gyroscope and magnetometer about 50 Hz, accelerometer about 25 Hz):
-``meta["held_fraction"]`` reports the share of repeated gyroscope rows and
-``meta["imu_rate_hz"]`` the rate of new samples per signal. By default (``hold=False``) the
+``report.held_fraction`` reports the share of repeated gyroscope rows and
+``report.imu_rate_hz`` the rate of new samples per signal. By default (``hold=False``) the
 IMU's own samples are recovered: each signal's value at the row where it first appears (a
 row that differs from the one before in any axis), linearly interpolated over the rows that
 repeat it. Integrating the repeated rows as they are (``hold=True``) is a staircase: the
@@ -44,6 +44,7 @@ import numpy as np
 from ..errors import FormatError
 from ..formats import REGISTRY
 from ..raw import RawRecording
+from ..reports import ReadReport, ReportBuilder
 from ..validate import check_times
 from .table import Cursor, parse_rows, read_text, sorted_union
 
@@ -70,8 +71,8 @@ def sensor_name(path) -> str:
 
 
 def _read_one(path: Path):
-    meta: dict = {}
-    cur = Cursor(read_text(path, meta))
+    notes = ReportBuilder()  # a RepoIMU file is ASCII: a decoding note would be its only one
+    cur = Cursor(read_text(path, notes))
     h1, h2 = cur.next(), cur.next()
     if h1 is None or not h1.startswith("Time (s)") or "IMU Gyroscope" not in h1 or h2 is None:
         raise FormatError("not a RepoIMU file: the first line is not the RepoIMU header",
@@ -140,17 +141,16 @@ def load_repoimu(paths, *, hold: bool = False) -> RepoImuTrial:
         if d.shape[0] > 1:
             held[names[j]] = round(float(np.mean(np.all(d[1:, 8:11] == d[:-1, 8:11],
                                                         axis=-1))), 4)
-    meta = {"format": "repoimu", "files": {s: str(p) for s, p in zip(names, items,
-                                                                      strict=True)},
-            "held_fraction": held, "imu_rate_hz": rates,
-            "imu_samples": "held rows (as in the file)" if hold else
-                           "samples interpolated over the rows that repeat them",
-            "units_source": "RepoIMU convention (m/s², rad/s, normalised field)"}
-    if not np.isfinite(q_ref).any():
-        meta["reference"] = "none (no Vicon data in the file)"
+    report = ReadReport(
+        format="repoimu", files={s: str(p) for s, p in zip(names, items, strict=True)},
+        held_fraction=held, imu_rate_hz=rates,
+        imu_samples="held rows (as in the file)" if hold else
+                    "samples interpolated over the rows that repeat them",
+        units_source="RepoIMU convention (m/s², rad/s, normalised field)",
+        reference=None if np.isfinite(q_ref).any() else "none (no Vicon data in the file)")
     src = items[0] if S == 1 else items[0].parent
     raw = RawRecording(times=grid / 1000.0, sensors=names, acc=arr["acc"], gyr=arr["gyr"],
-                       mag=arr["mag"], units=dict(UNITS), source=str(src), meta=meta)
+                       mag=arr["mag"], units=dict(UNITS), source=str(src), report=report)
     return RepoImuTrial(raw=raw, q_ref=q_ref)
 
 

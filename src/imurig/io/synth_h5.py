@@ -36,6 +36,7 @@ import numpy as np
 from ..errors import FormatError, ImuRigError
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ReadReport
 from .atomic import atomic_path
 
 KIND = "imurig-synth/1"
@@ -63,10 +64,12 @@ def write_synth_h5(path, recording: Recording, *, truth_R, mountings, truth=None
                    attrs: dict | None = None) -> Path:
     """Write one synthesised recording (:class:`imurig.synth.Synthesis`'s ``recording``,
     ``truth_R``, ``mountings`` and ``truth`` Animation) to ``path``; ``attrs`` (numbers and
-    strings) go into the root attributes beside the recording's own ``meta``."""
+    strings) go into the root attributes beside the recording's synthesis parameters
+    (``report.synthesis``)."""
     h5py = _h5py()
     path = Path(path)
-    meta = {k: v for k, v in dict(recording.meta).items()
+    params = recording.report.synthesis or {}
+    meta = {k: v for k, v in {"synthetic": True, **params}.items()
             if isinstance(v, (int, float, str, bool, np.number))}
     meta.update(attrs or {})
     text = h5py.string_dtype("utf-8")
@@ -170,7 +173,8 @@ def _attrs(f) -> dict:
 
 def read_synth_h5(path) -> Recording:
     """The recording of one dataset file (module docstring), its root attributes in
-    ``meta``; refuses a file of another kind, links to other files and inconsistent shapes."""
+    ``report.synthesis``; refuses a file of another kind, links to other files and
+    inconsistent shapes."""
     from ..validate import check_times
 
     path = Path(path)
@@ -189,11 +193,14 @@ def read_synth_h5(path) -> Recording:
         raise FormatError(f"q_GS at sample {n} of sensor {sensors[s]} is not a unit "
                           "quaternion", file=path, expected="unit quaternions or NaN", fix=_FIX)
     frame = attrs.get("frame") or "xsens-nwu"
+    why = ("'frame' attribute" if attrs.get("frame")
+           else "assumed xsens-nwu (no 'frame' attribute)")
     try:
         return Recording(times=times, sensors=sensors, q_GS=q, frame=frame,
                          bones={s: s for s in sensors}, source=str(path),
-                         meta={"format": "imurig-h5", **{k: v for k, v in attrs.items()
-                                                         if k not in ("frame",)}})
+                         report=ReadReport(format="imurig-h5", frame_source=why,
+                                           synthesis={k: v for k, v in attrs.items()
+                                                      if k not in ("frame",)}))
     except (KeyError, ValueError) as e:
         raise FormatError(f"the file's recording is inconsistent ({e})", file=path,
                           fix=_FIX) from None

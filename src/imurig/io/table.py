@@ -38,6 +38,7 @@ from .. import frames as fr
 from ..errors import FormatError, ImuRigError
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ReportBuilder
 from ..validate import (
     DEFAULT,
     Policy,
@@ -60,9 +61,9 @@ TEXT_MEMORY_FACTOR = 5
 # decoding and header lines
 
 
-def read_text(path, meta: dict) -> str:
+def read_text(path, notes: ReportBuilder) -> str:
     """The file's text with ``\\n`` line ends. Raises :class:`FormatError` for unreadable or
-    binary files; a file that is not UTF-8 is read as Latin-1 with a warning in ``meta``."""
+    binary files; a file that is not UTF-8 is read as Latin-1 with a warning in ``notes``."""
     path = Path(path)
     st = regular_file(path)
     if st is not None:
@@ -92,7 +93,7 @@ def read_text(path, meta: dict) -> str:
         except UnicodeDecodeError as e:
             line = raw.count(b"\n", 0, e.start) + 1
             text = raw.decode("latin-1")
-            warn(meta, f"{path}:{line}: not UTF-8 text; read as Latin-1")
+            warn(notes, f"{path}:{line}: not UTF-8 text; read as Latin-1")
     if "\r" in text:
         text = text.replace("\r\n", "\n").replace("\r", "\n")
     nul = text.find("\x00")
@@ -505,8 +506,8 @@ def read_table(path, *, rate: float | None = None, quat_order: str | None = None
     (:mod:`imurig.io.csv`). Validation: :mod:`imurig.validate`.
     """
     path = Path(path)
-    meta: dict = {}
-    cur = Cursor(read_text(path, meta))
+    notes = ReportBuilder()
+    cur = Cursor(read_text(path, notes))
     head, header = comment_header(cur)
     if header is None:
         raise FormatError("no header line found", file=path,
@@ -554,11 +555,10 @@ def read_table(path, *, rate: float | None = None, quat_order: str | None = None
                                                               "or ns")
         times = data[:, 0] * scale
         check_times(times, file=path, lines=lines)
-        meta["rate_source"] = f"time column {cols[t_col]!r}"
+        notes.set(rate_source=f"time column {cols[t_col]!r}")
     elif rate is not None:
         times = np.arange(data.shape[0]) / rate
-        meta["rate_source"] = f"{rate:g} Hz stated (no time column)"
-        meta["rate_given"] = True
+        notes.set(rate_source=f"{rate:g} Hz stated (no time column)", rate_given=True)
     else:
         raise FormatError(f"no time column: the first column is {cols[0]!r}, not 'time'",
                           file=path, line=hline,
@@ -566,26 +566,26 @@ def read_table(path, *, rate: float | None = None, quat_order: str | None = None
                           fix="name the time column 'time' (seconds), or give the sample "
                               "rate with --rate HZ")
     q = data[:, -4 * len(sensors):].reshape(-1, len(sensors), 4)
-    q = clean_quaternions(q, sensors, file=path, lines=lines, meta=meta,
+    q = clean_quaternions(q, sensors, file=path, lines=lines, notes=notes,
                           policy=NATIVE if native else DEFAULT)
     stated = _header_frame(head, path)
     if stated is None and frame is not None:
         frame = fr.get(frame).name
-        meta["frame_source"] = "given"
+        notes.set(frame_source="given")
     elif stated is None:
         frame = "xsens-nwu"
-        meta["frame_source"] = "assumed xsens-nwu (no '# frame:' line)"
+        notes.set(frame_source="assumed xsens-nwu (no '# frame:' line)")
         if not native:
-            warn(meta, f"{path}: the table does not state its earth frame; assuming "
-                       "xsens-nwu (add '# frame: enu' or pass --frame)")
+            warn(notes, f"{path}: the table does not state its earth frame; assuming "
+                        "xsens-nwu (add '# frame: enu' or pass --frame)")
     else:
         frame = stated
-        meta["frame_source"] = f"'# frame: {head['frame'].value}' line"
-    meta.update(format="imurig-csv" if native else "table", header={k: v.value for k, v in
-                                                                     head.items()},
-                frame_stated="frame" in head, delimiter=DELIMITER_NAMES[d])
+        notes.set(frame_source=f"'# frame: {head['frame'].value}' line")
+    notes.set(format="imurig-csv" if native else "table",
+              header={k: v.value for k, v in head.items()},
+              frame_stated="frame" in head, delimiter=DELIMITER_NAMES[d])
     return Recording(times=times, sensors=sensors, q_GS=q, frame=frame, source=str(path),
-                     meta=meta)
+                     report=notes.build())
 
 
 _COMPONENT_CELL = re.compile(r"^(?:[wxyzs]|scalar|q[wxyz0-4])$", re.IGNORECASE)

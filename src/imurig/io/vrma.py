@@ -16,6 +16,7 @@ import numpy as np
 from .. import humanoid as H
 from ..animation import Animation
 from ..errors import FormatError
+from ..reports import RigSource
 from ..skeleton import Skeleton
 from .gltf import (
     _local_matrices,
@@ -31,7 +32,7 @@ EXTENSION = "VRMC_vrm_animation"
 
 
 def read_vrma_rig(path) -> Skeleton:
-    """The skeleton of a .vrma file (module docstring); ``source["vrm"] = "animation"``."""
+    """The skeleton of a .vrma file (module docstring); ``source.vrm = "animation"``."""
     doc = load(path)
     path, g = doc.path, doc.items("nodes")
     ext = (doc.gltf.get("extensions") or {}).get(EXTENSION)
@@ -65,9 +66,9 @@ def read_vrma_rig(path) -> Skeleton:
                                             if n in joint_of},
                     root_parent=q_rp, root_parent_position=p_rp, end_sites=end_sites,
                     name=Path(path).stem,
-                    source={"kind": "gltf", "path": str(path), "nodes": nodes, "rest": "node",
-                            "root_parent_node": rp, "root_parent_scale": s_rp, "vrm": "animation",
-                            "document": doc})
+                    source=RigSource(kind="gltf", path=str(path), nodes=nodes, rest="node",
+                                     root_parent_node=rp, root_parent_scale=s_rp,
+                                     vrm="animation", document=doc))
 
 
 def read_vrma(path, *, rig: Skeleton | None = None) -> Animation:

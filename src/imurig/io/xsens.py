@@ -16,7 +16,7 @@ for missing values. Read from it:
   by the caller (``--rate``); never guessed: without any, :class:`FormatError`.
 
 Several files (a folder, a glob, a list) are aligned on the sample index and trimmed to the
-span all sensors cover; ``meta["trimmed"]`` says what was cut from each.
+span all sensors cover; ``report.trimmed`` says what was cut from each.
 """
 
 from __future__ import annotations
@@ -33,6 +33,7 @@ from ..errors import FormatError
 from ..euler import quat_from_xsens_rpy
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ReportBuilder
 from ..validate import (
     check_earth_frame,
     check_north,
@@ -79,7 +80,7 @@ class SensorFile:
     rate_source: str
     index_kind: str  # "PacketCounter", "SampleTimeFine" or "row"
     rate_given: bool = False  # the rate came from the caller (--rate), not the file
-    meta: dict = field(default_factory=dict)
+    notes: ReportBuilder = field(default_factory=ReportBuilder)  # what reading it found
 
 
 def looks_like_xsens(text_head: str) -> bool:
@@ -167,11 +168,11 @@ def _rate_from_header(head, path) -> tuple[float | None, str | None]:
 
 
 def open_export(path, expected: str):
-    """The header of one MT Manager export: ``(meta, cursor at the first data row, '//'
-    header lines, delimiter, column names, header line number)``; ``expected`` names the
-    columns the caller needs, for the error when the column header is missing."""
-    meta: dict = {}
-    cur = Cursor(read_text(path, meta))
+    """The header of one MT Manager export: ``(notes (a ReportBuilder), cursor at the first
+    data row, '//' header lines, delimiter, column names, header line number)``; ``expected``
+    names the columns the caller needs, for the error when the column header is missing."""
+    notes = ReportBuilder()
+    cur = Cursor(read_text(path, notes))
     head, header = comment_header(cur, prefixes=("//",))
     if header is None:
         raise FormatError("no column header after the '//' lines", file=path,
@@ -180,13 +181,13 @@ def open_export(path, expected: str):
     d = sniff_delimiter(header, cur.peek(3))
     cols = split_cells(header, d)
     check_unique(cols, file=path, what="column", line=hline)
-    return meta, cur, head, d, cols, hline
+    return notes, cur, head, d, cols, hline
 
 
 def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
     """Read one MT Manager export (module docstring). ``rate`` (Hz) overrides the file's."""
     path = Path(path)
-    meta, cur, head, d, cols, hline = open_export(path, "PacketCounter<TAB>...<TAB>Quat_q0...")
+    notes, cur, head, d, cols, hline = open_export(path, "PacketCounter<TAB>...<TAB>Quat_q0...")
     kind, ocols = _orientation_columns(cols, path, hline)
     # optional columns left empty in the first row (SampleTimeFine of many exports) are
     # dropped: empty cells cost the parser a slow pass
@@ -211,18 +212,18 @@ def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
     k = len(ocols)
     if kind == "quaternion":
         q = clean_quaternions(data[:, None, :4], [sensor], file=path, lines=lines,
-                              meta=meta)[:, 0]
+                              notes=notes)[:, 0]
     elif kind == "matrix":
         q = quat_from_matrices(data[:, None, :9].reshape(-1, 1, 3, 3), [sensor], file=path,
-                               lines=lines, meta=meta)[:, 0]
+                               lines=lines, notes=notes)[:, 0]
     else:
         with np.errstate(all="ignore"):
             rpy = np.where(np.abs(data[:, :3]) < 1e6, data[:, :3], np.nan)
             q = quat_from_xsens_rpy(np.nan_to_num(rpy), degrees=True)
         q[~np.all(np.isfinite(rpy), axis=-1)] = np.nan
-        q = clean_quaternions(q[:, None], [sensor], file=path, lines=lines, meta=meta)[:, 0]
+        q = clean_quaternions(q[:, None], [sensor], file=path, lines=lines, notes=notes)[:, 0]
     col = {name: data[:, k + i] for i, name in enumerate(extra)}
-    index, index_kind, rate, rate_source = time_base(col, rate, head, path, lines, meta)
+    index, index_kind, rate, rate_source = time_base(col, rate, head, path, lines, notes)
     h = head.get("coordinate system")
     if h is not None:
         frame = FRAMES.get(h.value.strip().lower())
@@ -238,13 +239,13 @@ def read_xsens_file(path, *, rate: float | None = None) -> SensorFile:
         stated = "assumed"
     at = k + len(extra)
     vec = {v: data[:, at + 3 * i: at + 3 * i + 3] for i, v in enumerate(vectors)}
-    check_earth_frame(q, frame, sensor, file=path, meta=meta, acc_S=vec.get("Acc"),
+    check_earth_frame(q, frame, sensor, file=path, notes=notes, acc_S=vec.get("Acc"),
                       mag_S=vec.get("Mag"), stated=stated)
-    meta["header"] = {key: v.value for key, v in head.items()}
-    meta["orientation"] = kind
+    notes.set(header={key: v.value for key, v in head.items()})
+    notes.set(orientation=kind)
     return SensorFile(path=path, sensor=sensor, prefix=sensor_id_of(path)[1], q_GS=q,
                       index=index, lines=lines, frame=frame, frame_source=frame_source,
-                      rate=rate, rate_source=rate_source, index_kind=index_kind, meta=meta,
+                      rate=rate, rate_source=rate_source, index_kind=index_kind, notes=notes,
                       rate_given=rate is not None)
 
 
@@ -266,7 +267,7 @@ def _integers(v, what, path, lines):
     return v.astype(np.int64)
 
 
-def time_base(col, rate, head, path, lines, meta):
+def time_base(col, rate, head, path, lines, notes):
     """Integer sample index (n,), its kind, the rate (Hz) and where the rate came from, for
     one export's numeric columns ``col`` (name -> (n,)) and header ``head``; ``rate`` an
     explicit rate or None. Shared by the orientation and the raw Xsens readers."""
@@ -299,12 +300,12 @@ def time_base(col, rate, head, path, lines, meta):
         src = f"{rate:g} Hz given (--rate)"
         other = header_rate or tick_rate
         if other and abs(other - rate) > 1e-3 * rate:
-            warn(meta, f"{path}: --rate {rate:g} Hz overrides the file's {other:g} Hz")
+            warn(notes, f"{path}: --rate {rate:g} Hz overrides the file's {other:g} Hz")
         return index, kind, float(rate), src
     if header_rate:
         if tick_rate and abs(tick_rate - header_rate) > 0.01 * header_rate:
-            warn(meta, f"{path}: SampleTimeFine steps give {tick_rate:.4g} Hz, the header "
-                       f"says {header_rate:g} Hz; using the header")
+            warn(notes, f"{path}: SampleTimeFine steps give {tick_rate:.4g} Hz, the header "
+                        f"says {header_rate:g} Hz; using the header")
         return index, kind, header_rate, header_src
     if tick_rate:
         return index, kind, tick_rate, "SampleTimeFine steps (10 kHz ticks)"
@@ -357,8 +358,8 @@ def read_xsens(paths, *, rate: float | None = None,
     files whose name starts with it (OpenSense's ``<trial_prefix>`` of ``myIMUMappings.xml``);
     ``rate`` (Hz) overrides or supplies the rate. Returns ``q_GS`` (N, S, 4) w-first in the
     files' earth frame (converted to the first file's when they differ, with a warning),
-    sensors named by device id, on the sample grid all files share; ``meta["trimmed"]`` per
-    sensor the samples and seconds cut at the start and end, ``meta["missing"]`` the samples
+    sensors named by device id, on the sample grid all files share; ``report.trimmed`` per
+    sensor the samples and seconds cut at the start and end, ``report.missing`` the samples
     a sensor lacks inside the common span.
     """
     files = expand(paths)
@@ -383,14 +384,9 @@ def read_xsens(paths, *, rate: float | None = None,
 
 def combine(parts: list[SensorFile]) -> Recording:
     """Align per-sensor files on their sample index and trim to the common span."""
-    meta: dict = {"format": "xsens", "files": {p.sensor: str(p.path) for p in parts}}
+    notes = ReportBuilder(format="xsens", files={p.sensor: str(p.path) for p in parts})
     for p in parts:
-        meta.setdefault("warnings", []).extend(p.meta.get("warnings", []))
-        for key in ("masked", "renormalised", "magnetic_north_deg"):
-            for s, v in p.meta.get(key, {}).items():
-                meta.setdefault(key, {})[s] = v
-        if "magnetic_frame" in p.meta:
-            meta.setdefault("magnetic_frame", p.meta["magnetic_frame"])
+        notes.merge(p.notes)
     sensors = [p.sensor for p in parts]
     dup = [s for s in sensors if sensors.count(s) > 1]
     if dup:
@@ -410,7 +406,7 @@ def combine(parts: list[SensorFile]) -> Recording:
                               fix="export all sensors of a trial at one rate")
         if p.frame != first.frame:
             p.q_GS = fr.convert_quat(p.q_GS, p.frame, first.frame)
-            warn(meta, f"{p.path}: earth frame {p.frame} converted to {first.frame} "
+            warn(notes, f"{p.path}: earth frame {p.frame} converted to {first.frame} "
                        f"(the frame of {first.path.name})")
     if first.index_kind == "PacketCounter" and len(parts) > 1:
         # each file was unwrapped on its own: shift by whole wraps onto the first file
@@ -437,27 +433,25 @@ def combine(parts: list[SensorFile]) -> Recording:
             missing[p.sensor] = int(grid.size - inside.sum())
     lost = int(np.sum(np.diff(grid) - 1)) if grid.size > 1 else 0
     if lost:
-        meta["packets_lost"] = lost
-        warn(meta, f"{lost} sample(s) lost by every sensor (gaps in the "
+        notes.set(packets_lost=lost)
+        warn(notes, f"{lost} sample(s) lost by every sensor (gaps in the "
                    f"{first.index_kind}); the times keep the gaps")
     if trimmed:
-        meta["trimmed"] = trimmed
+        notes.set(trimmed=trimmed)
     if missing:
-        meta["missing"] = missing
+        notes.set(missing=missing)
     times = (grid - start) / first.rate
-    meta.update(rate_source=first.rate_source, rate_given=first.rate_given,
-                frame_source=first.frame_source,
-                aligned_on=first.index_kind, index_start=start,
-                orientation={p.sensor: p.meta["orientation"] for p in parts})
-    check_north(meta)
+    notes.set(rate_source=first.rate_source, rate_given=first.rate_given,
+              frame_source=first.frame_source,
+              aligned_on=first.index_kind, index_start=start,
+              orientation={p.sensor: p.notes.get("orientation") for p in parts})
+    check_north(notes)
     if first.index_kind == "row" and len(parts) > 1:
-        warn(meta, "the files have no PacketCounter or SampleTimeFine: rows aligned by "
+        warn(notes, "the files have no PacketCounter or SampleTimeFine: rows aligned by "
                    "position, which is right only if all sensors started together")
-    if not meta["warnings"]:
-        del meta["warnings"]
     return Recording(times=times, sensors=sensors, q_GS=q, frame=first.frame,
                      source=str(first.path if len(parts) == 1 else first.path.parent),
-                     meta=meta)
+                     report=notes.build())
 
 
 REGISTRY.add_reader("xsens", read_xsens, holds="orientations", sniff=sniff, folders=True,

@@ -22,6 +22,7 @@ import numpy as np
 from ..errors import FormatError
 from ..formats import REGISTRY
 from ..raw import RawRecording
+from ..reports import ReadReport
 from .table import parse_rows, sorted_union
 from .xsens import expand, holds_raw, open_export, sensor_id_of, time_base
 
@@ -41,9 +42,9 @@ def _group(cols, prefix):
 
 def read_xsens_raw_file(path, *, rate: float | None = None) -> dict:
     """One export's raw columns: ``{"sensor", "index" (n,), "rate", "acc", "gyr", "mag"
-    (n, 3, NaN when absent), "lines", "meta"}``."""
+    (n, 3, NaN when absent), "lines", "index_kind", "rate_source", "notes"}``."""
     path = Path(path)
-    meta, cur, head, d, cols, hline = open_export(path,
+    notes, cur, head, d, cols, hline = open_export(path,
                                                   "PacketCounter<TAB>...<TAB>Acc_X...Gyr_X...")
     groups = {k: _group(cols, p) for k, p in _GROUPS.items()}
     for k, g in groups.items():
@@ -66,14 +67,14 @@ def read_xsens_raw_file(path, *, rate: float | None = None) -> dict:
                              header_line=hline, fix="export a recording with samples")
     k = 6 + (3 if groups["mag"] else 0)
     col = {name: data[:, k + i] for i, name in enumerate(extra)}
-    index, kind, rate, rate_source = time_base(col, rate, head, path, lines, meta)
+    index, kind, rate, rate_source = time_base(col, rate, head, path, lines, notes)
     sensor = head["deviceid"].value.upper() if head.get("deviceid") and \
         head["deviceid"].value else sensor_id_of(path)[0]
     mag = data[:, 6:9] if groups["mag"] else np.full((data.shape[0], 3), np.nan)
-    meta.update(index_kind=kind, rate_source=rate_source,
-                header={key: v.value for key, v in head.items()})
+    notes.set(header={key: v.value for key, v in head.items()})
     return {"sensor": sensor, "path": path, "index": index, "rate": rate, "acc": data[:, 0:3],
-            "gyr": data[:, 3:6], "mag": mag, "lines": lines, "meta": meta}
+            "gyr": data[:, 3:6], "mag": mag, "lines": lines, "index_kind": kind,
+            "rate_source": rate_source, "notes": notes}
 
 
 def read_xsens_raw(paths, *, rate: float | None = None) -> RawRecording:
@@ -110,19 +111,16 @@ def read_xsens_raw(paths, *, rate: float | None = None) -> RawRecording:
             arr[k][rows, j] = p[k][inside]
         if N - int(inside.sum()):
             missing[p["sensor"]] = int(N - inside.sum())
-    meta = {"format": "xsens-raw", "files": {p["sensor"]: str(p["path"]) for p in parts},
-            "rate_source": parts[0]["meta"]["rate_source"], "rate_given": rate is not None,
-            "aligned_on": parts[0]["meta"]["index_kind"], "index_start": start,
-            "units_source": "MT Manager export units (m/s², rad/s, normalised field)"}
-    warnings = [w for p in parts for w in p["meta"].get("warnings", [])]
-    if warnings:
-        meta["warnings"] = warnings
-    if missing:
-        meta["missing"] = missing
+    report = ReadReport(
+        format="xsens-raw", files={p["sensor"]: str(p["path"]) for p in parts},
+        rate_source=parts[0]["rate_source"], rate_given=rate is not None,
+        aligned_on=parts[0]["index_kind"], index_start=start,
+        units_source="MT Manager export units (m/s², rad/s, normalised field)",
+        warnings=[w for p in parts for w in p["notes"].get("warnings", [])], missing=missing)
     src = parts[0]["path"] if S == 1 else parts[0]["path"].parent
     return RawRecording(times=(grid - start) / r0, sensors=sensors, acc=arr["acc"],
                         gyr=arr["gyr"], mag=arr["mag"], units=dict(UNITS), source=str(src),
-                        meta=meta)
+                        report=report)
 
 
 REGISTRY.add_reader("xsens", read_xsens_raw, holds="raw", folders=True, options=("rate",),

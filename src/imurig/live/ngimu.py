@@ -33,6 +33,7 @@ from ..errors import ImuRigError
 from .sources import (
     DEVICE_SCHEMES,
     MAX_TIME,
+    FirstTime,
     PacketError,
     RawSample,
     Source,
@@ -113,20 +114,7 @@ class NgimuSource(Source):
             self.socks.append(s)
         self.address = self.socks[0].getsockname()[:2]
         self.ports = [s.getsockname()[1] for s in self.socks]
-        self.origin: float | None = None  # the first time tag (seconds)
-
-    def _rebased(self, samples: list[tuple]) -> list[tuple]:
-        """Time tags as seconds since the first one this source saw (an NTP-synchronised
-        NGIMU counts from 1900: 3.9e9 s, more digits than a take's columns keep); every device
-        shares the origin, so their samples stay on one time line."""
-        out = []
-        for t, sid, payload, now in samples:
-            if t != now:  # a time tag (an untagged message carries its arrival time)
-                if self.origin is None:
-                    self.origin = t
-                t -= self.origin
-            out.append((t, sid, payload, now))
-        return out
+        self._rebased = FirstTime()  # time tags from the first one received
 
     def close_sockets(self) -> None:
         for s in self.socks:

@@ -21,6 +21,7 @@ from .. import quat as Q
 from ..errors import ImuRigError, MappingError
 from ..heading6 import HeadingOffsets, estimate_offsets, reset_yaw
 from ..mapping import DEFAULT_HEADING, Heading, Mapper, assign_sensors, heading_yaw
+from ..reports import HeadingReport
 from ..skeleton import Skeleton
 from .sources import CONTROL_IDS, TPOSE
 
@@ -152,7 +153,7 @@ class OnlineMapper:
                 if now - t > self.stale_after]
 
     # -- calibration --------------------------------------------------------------------
-    def capture_tpose(self, now: float | None = None) -> dict:
+    def capture_tpose(self, now: float | None = None) -> HeadingReport:
         """Take the current orientations as the T-pose; returns the heading report. Heading
         offsets in use are dropped: a new T-pose starts the two-pose procedure over."""
         if not self.complete:
@@ -167,7 +168,7 @@ class OnlineMapper:
         self.captures += 1
         return rep
 
-    def set_heading_offsets(self, yaw, q0_GS=None) -> dict | None:
+    def set_heading_offsets(self, yaw, q0_GS=None) -> HeadingReport | None:
         """From now on map ``Z(ψ_s)* ⊗ q_GS`` instead of ``q_GS`` (``yaw`` (S,) the offsets
         ψ_s in radians, as :func:`imurig.heading6.apply_offsets`). With ``q0_GS`` (S, 4), the
         *corrected* T-pose orientations, the mapping is re-referenced on them with heading 0
@@ -184,12 +185,12 @@ class OnlineMapper:
             return None
         return self._build(Q.normalize(np.array(q0_GS, np.float64)), Heading(degrees=0.0))
 
-    def _build(self, q0: np.ndarray, heading: Heading) -> dict:
+    def _build(self, q0: np.ndarray, heading: Heading) -> HeadingReport:
         H, rep = heading_yaw(q0, self.bones, heading, self.frame, self.rig.frame,
                              self.rig.facing())
         self.mapper = Mapper.build(self.rig, self.joints, q0, self.frame, H,
                                    interpolate=self.interpolate)
-        self.report.update(rep)
+        self.report = self.report.with_heading(rep)
         return rep
 
     def corrected(self) -> np.ndarray:

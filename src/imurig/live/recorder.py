@@ -21,6 +21,7 @@ import numpy as np
 from ..errors import FormatError
 from ..formats import REGISTRY
 from ..recording import Recording
+from ..reports import ReadReport
 
 MAGIC = "# imurig live samples"
 
@@ -103,7 +104,7 @@ def read_live_samples(path) -> Recording:
     size of the result is checked before it is allocated: at most :data:`MAX_SENSORS` ids
     and :data:`MAX_CELLS` times x ids."""
     path = Path(path)
-    frame, bones, rows, lines = "xsens-nwu", {}, [], []
+    frame, bones, rows, lines = None, {}, [], []
     with open(path, encoding="utf-8", errors="replace") as f:
         text = f.read()
     complete = text if text.endswith("\n") else text[:text.rfind("\n") + 1]
@@ -148,9 +149,12 @@ def read_live_samples(path) -> Recording:
     pos = {s: k for k, s in enumerate(ids)}
     col = np.array([pos[r[1]] for r in rows])
     out[inv, col] = q
-    return Recording(times=times, sensors=ids, q_GS=out, frame=frame,
+    why = "'# frame:' line" if frame else "assumed xsens-nwu (no '# frame:' line)"
+    return Recording(times=times, sensors=ids, q_GS=out, frame=frame or "xsens-nwu",
                      bones={s: bones[s] for s in ids if s in bones}, source=str(path),
-                     meta={"live_samples": len(rows)})
+                     report=ReadReport(format="imurig-live", live_samples=len(rows),
+                                       frame_source=why,
+                                       rate_source="time column (as the samples arrived)"))
 
 
 def _numbers(cells) -> bool:

@@ -376,6 +376,25 @@ class Source:
         raise NotImplementedError
 
 
+class FirstTime:
+    """A sender's time stamps counted from the first one received, shared by all its
+    sensors: epoch or NTP seconds (1.7e9, 3.9e9) have more digits than a take's columns keep.
+    A sample whose time is its arrival (no time stamp) passes unchanged."""
+
+    def __init__(self):
+        self.origin: float | None = None
+
+    def __call__(self, samples: list[tuple]) -> list[tuple]:
+        out = []
+        for t, sid, payload, now in samples:
+            if t != now:
+                if self.origin is None:
+                    self.origin = t
+                t -= self.origin
+            out.append((t, sid, payload, now))
+        return out
+
+
 class UdpSource(Source):
     """JSON (``udp://``) or OSC (``osc://``) datagrams on a UDP port."""
 

@@ -238,3 +238,15 @@ def test_osim_reader_refuses_entities(tmp_path):
     p.write_text("<OpenSimDocument><Model")
     with pytest.raises(FormatError, match="not valid XML"):
         read_osim(p)
+
+
+def test_angles_command_refuses_before_reading(run_cli, tmp_path):
+    rec = tmp_path / "rec.csv"
+    rec.write_text("not read")
+    r = run_cli("angles", rec, "-o", tmp_path / "a.csv", "--model", tmp_path / "m.osim")
+    assert r.returncode == 2 and "--convention opensim" in r.stderr
+    r = run_cli("angles", rec, "-o", tmp_path / "a.csv", "--cycles", tmp_path / "a.csv")
+    assert r.returncode == 2 and "another output name with --cycles" in r.stderr
+    r = run_cli("angles", rec, "-o", rec)
+    assert r.returncode == 2 and "overwrite the input" in r.stderr
+    assert "Traceback" not in r.stderr

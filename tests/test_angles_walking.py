@@ -194,3 +194,36 @@ def test_coordinates_agree_with_opensense_ik(walk, tmp_path):
             d = deg[col][idx] - theirs.getDependentColumn(col).to_numpy()
             rms = float(np.sqrt(np.mean(d ** 2)))
             assert rms <= limit, (col, rms)
+
+
+def test_angles_command_writes_angles_cycles_and_plot(run_cli, tmp_path):
+    walk = shared(*WALK)
+    out, cyc, png = tmp_path / "angles.csv", tmp_path / "cycles.csv", tmp_path / "gait.png"
+    r = run_cli("angles", walk / "IMUData", "--map", walk / "myIMUMappings.xml", "--heading",
+                HEADING, "-o", out, "--cycles", cyc, "--plot", png, "-q")
+    assert r.returncode == 0, r.stderr
+    head = out.read_text().splitlines()[0].split(",")
+    assert head[0] == "time" and {"knee_flexion_r", "hip_flexion_l", "ankle_dorsiflexion_r",
+                                  "pelvis_tilt", "trunk_flexion"} <= set(head)
+    data = np.loadtxt(out, delimiter=",", skiprows=1)
+    assert data.shape == (2432, len(head))
+    k = data[:, head.index("knee_flexion_r")]
+    assert 55 < k.max() < 80 and k[0] == 0  # the standing start is the neutral pose
+    chead = cyc.read_text().splitlines()[0].split(",")
+    assert chead[:3] == ["percent", "pelvis_tilt_mean", "pelvis_tilt_sd"]
+    assert np.loadtxt(cyc, delimiter=",", skiprows=1).shape == (101, len(chead))
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "strides used" in r.stdout and "gait curves" in r.stdout
+
+
+def test_angles_command_opensim_convention(run_cli, tmp_path):
+    walk = shared(*WALK)
+    out = tmp_path / "coords.csv"
+    r = run_cli("angles", walk / "IMUData", "--map", walk / "myIMUMappings.xml", "--heading",
+                HEADING, "-o", out, "--convention", "opensim", "--model",
+                walk / "model" / "Rajagopal_2015.osim", "-q")
+    assert r.returncode == 0, r.stderr
+    head = out.read_text().splitlines()[0].split(",")
+    assert "knee_angle_r" in head and "pelvis_tx" not in head
+    assert "not determined by these sensors: pelvis_tx" in r.stdout
+

@@ -153,7 +153,6 @@ def run(args) -> int:
     from .. import progress
 
     inputs = [args.recording, args.map, args.model]
-    outs = [o for o in (args.output, args.plot, args.cycles) if o]
     check_output(args.output, inputs, [".csv"])
     if args.plot:
         check_output(args.plot, inputs + [args.output], [".png", ".svg", ".pdf"],
@@ -161,8 +160,6 @@ def run(args) -> int:
     if args.cycles:
         check_output(args.cycles, inputs + [args.output, args.plot], [".csv"],
                      option="--cycles")
-    if len({str(Path(o).resolve()) for o in outs}) != len(outs):
-        raise ImuRigError("two outputs have the same name", fix="give each output its own")
     if args.model and args.convention != "opensim":
         raise ImuRigError("--model defines OpenSim coordinates: it needs --convention opensim",
                           fix="add --convention opensim, or drop --model")

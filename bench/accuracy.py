@@ -149,7 +149,8 @@ def run_clip(task) -> dict:
     return {"clip": Path(path).stem, "rows": rows, "frames": int(rec.n_frames),
             "rate": float(rec.rate), "clip_frames": int(sl.n_frames),
             "duration": float(rec.duration), "notes": notes,
-            "tpose_ref": sl.skeleton.source.get("tpose", {}),
+            "tpose_ref": {} if sl.skeleton.source.tpose is None
+            else sl.skeleton.source.tpose.as_dict(),
             "seconds": time.perf_counter() - t0, "cpu": time.process_time() - c0}
 
 

@@ -42,6 +42,7 @@ from imurig import quat as Q  # noqa: E402
 from imurig.evaluate import estimate_constant_rotations  # noqa: E402
 from imurig.fusion import fuse  # noqa: E402
 from imurig.io.broad import errors, heading_offset, load_broad  # noqa: E402
+from imurig.reports import thaw  # noqa: E402
 
 
 def _yawed(q, psi):
@@ -54,7 +55,7 @@ def broad_trial(path: Path) -> dict:
     tr = load_broad(path)
     raw = tr.raw
     gyr, acc, mag = (np.ascontiguousarray(getattr(raw, k)[:, 0]) for k in ("gyr", "acc", "mag"))
-    Ts = 1.0 / raw.meta["rate_hz"]
+    Ts = 1.0 / raw.report.rate_hz
     mov = tr.movement
     first = int(np.argmax(mov))
     init = np.arange(raw.n_frames) < first
@@ -116,7 +117,7 @@ def repoimu_pendulum(folder: Path) -> dict:
                             "max_deg": float(np.rad2deg(np.max(e[ok]))),
                             "constants": consts}
         out[mode] = res
-        out[mode + " bias_deg_s"] = rec.meta["fusion"]["gyro_bias_deg_s"]
+        out[mode + " bias_deg_s"] = thaw(rec.report.fusion["gyro_bias_deg_s"])
     return out
 
 

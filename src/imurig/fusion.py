@@ -374,7 +374,10 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     q = Q.continuous(Q.normalize(np.where(np.isfinite(out), out, 1.0)), axis=0)
     q = np.where(valid[..., None], q, np.nan)
     q = earth_to(q, frame)
+    F = fr.get(frame)
     report = si.report.with_(
+        frame_source="the fusion's ENU (gravity up; north from the magnetometers where used)"
+        if F.name == "enu" else f"the fusion's ENU turned into {F.name} (frame={frame!r})",
         fusion=rep, heading_zero={s: ("magnetic north" if rep["mode"][s] == "9D" else
                                       "arbitrary (6-axis): use imurig.heading6")
                                   for s in si.sensors})

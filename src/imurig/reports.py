@@ -107,28 +107,6 @@ class _Report:
     def lines(self) -> list[str]:  # pragma: no cover - each report writes its own
         return []
 
-    # dict-style reads of the fields, while code written against the former dicts is
-    # converted; to be removed
-    def __getitem__(self, key):
-        if not any(f.name == key for f in fields(self)):
-            raise KeyError(key)
-        return getattr(self, key)
-
-    def get(self, key, default=None):
-        return getattr(self, key) if key in self else default
-
-    def __contains__(self, key) -> bool:
-        if not any(f.name == key for f in fields(self)):
-            return False
-        v = getattr(self, key)
-        return not (v is None or (isinstance(v, (tuple, dict)) and not v))
-
-    @classmethod
-    def from_dict(cls, data: dict):
-        """The report of a former dict (its keys that are fields; the others dropped)."""
-        names = {f.name for f in fields(cls)}
-        return cls(**{k: v for k, v in data.items() if k in names})
-
 
 def _names(seq) -> str:
     return ", ".join(map(str, seq))

@@ -141,6 +141,7 @@ def virtual_recording(times, truth: dict[str, np.ndarray], *, frame: str = "xsen
     return Recording(times=times, sensors=bones, q_GS=q_GS, frame=F.name,
                      bones={b: b for b in bones},
                      report=ReadReport(format="synthetic",
+                                       frame_source=f"synthesised in {F.name}",
                                        synthesis={"heading_deg": heading_deg}))
 
 
@@ -469,7 +470,8 @@ def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
               "missing_samples": int(missing.sum())}
     rec = Recording(times=truth.times, sensors=bones, q_GS=q, frame=F.name,
                     bones={b: b for b in bones},
-                    report=ReadReport(format="synthetic", synthesis=params))
+                    report=ReadReport(format="synthetic", frame_source=f"synthesised in {F.name}",
+                                      synthesis=params))
     return Synthesis(recording=rec, truth=truth, truth_R=D, offset=offset, mountings=M,
                      notes=notes)
 

@@ -217,8 +217,8 @@ def three_glb(walks, tmp_path_factory):
 
 def _nodes(w: Walk) -> list[int]:
     sk = w.anim.skeleton
-    if sk.source.get("kind") == "gltf":
-        return list(sk.source["nodes"])
+    if sk.source.kind == "gltf":
+        return list(sk.source.nodes)
     return [1 + j for j in range(sk.n_joints)]  # a new document: node 0 is the armature
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from . import live_root, rig_load
+from . import batch_throughput, live_root, rig_load
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = ROOT.parent / "shared"
@@ -309,7 +309,7 @@ def main(argv=None) -> int:
                             f"cores, Python {platform.python_version()}, numpy {np.__version__}"}
     rig = builtin_rig("a")
     progress.enable(not a.quiet)
-    step = progress.steps("bench", 5)
+    step = progress.steps("bench", 6)
     # 1. batch: the walking trial
     step("walking trial")
     if WALK.exists():
@@ -348,6 +348,8 @@ def main(argv=None) -> int:
     res["footprint"] = footprint(2000 if tiny else 360_000)
     if rig_load.WALK.is_dir() and rig_load.SOLDIER.is_file():
         res["footprint"]["rig_load"] = rig_load.measure(2 if tiny else 7)
+    step("batch throughput")
+    res["batch"] = batch_throughput.measure(2 if tiny else 24, 1 if tiny else 3)
     step.close()
     text = report(res, argv)
     print(text)
@@ -468,6 +470,8 @@ def report(r: dict, argv) -> str:
                       f"{g['retarget_s']:.3f} s, beside {g['imports_s']:.3f} s for "
                       "`python -c \"import numpy, scipy.spatial.transform\"` in the same run: "
                       f"{g['ratio']:.2f}× (`python -m bench.rig_load`).", ""]
+    if "batch" in r:
+        lines += batch_throughput.lines(r["batch"]) + [""]
     lines += targets(r)
     lines += ["Peers: `bash bench/peers/setup.sh` makes their virtual environments "
               "(bench/peers/requirements-*.txt); x-io runs `set_pose_from_imus` per frame on "

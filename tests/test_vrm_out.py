@@ -193,6 +193,16 @@ def test_gltf_output_never_replaces_an_input_with_its_bin(tmp_path, run_cli):
     assert not (tmp_path / "other.gltf").exists()
 
 
+def test_a_gltf_whose_bin_cannot_be_written_leaves_no_json(tmp_path):
+    """The .bin is written first: when it fails (here its name is a folder) there is no
+    .gltf naming a binary that is not there, and the error names the file and the fix."""
+    (tmp_path / "walk.bin").mkdir()
+    with pytest.raises(ImuRigError, match="folder") as e:
+        _animation(load_rig("a")).save(tmp_path / "walk.gltf")
+    assert e.value.fix
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["walk.bin"]
+
+
 # --------------------------------------------------------------------------------------------
 # .vrma
 # --------------------------------------------------------------------------------------------
@@ -245,11 +255,13 @@ def test_vrma_needs_no_rig_and_reads_back_with_the_same_rotations(vrma):
 
 
 def test_vrma_is_the_same_motion_whatever_rig_it_was_mapped_onto(tmp_path):
-    """Built-in a (joint frames the world's) and b (every joint frame turned), and the Soldier
-    when ../shared is there: the same normalised motion (facing +z) in every file."""
+    """Built-in a (joint frames the world's) and b (every joint frame turned), CesiumMan (an
+    A-pose rig without shoulders or upper chest) and the Soldier when ../shared is there: the
+    same normalised motion (facing +z) in every file, each from its rig's T-pose."""
     from imurig.io.vrma import read_vrma
 
-    rigs = {"a": load_rig("a"), "b": load_rig("b")}
+    rigs = {"a": load_rig("a"), "b": load_rig("b"),
+            "cesium-man": load_rig(FILES / "CesiumMan.glb")}  # A-pose, no shoulders, Z-up root
     if SOLDIER.exists():
         rigs["soldier"] = load_rig(SOLDIER)
     files = {n: _animation(r).save(tmp_path / f"{n}.vrma") for n, r in rigs.items()}

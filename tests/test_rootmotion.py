@@ -176,3 +176,69 @@ def test_evaluate_judges_root_motion_from_the_command_line(tmp_path, run_cli):
     d = json.loads(js.read_text())["root_motion"]
     assert d["below_floor_max_cm"] <= 1.0 and d["stances"] > 0
     assert d["path_error_pct"] >= 0 and d["skate_median_cm"] >= 0
+
+
+def test_a_squat_lowers_the_hips_and_keeps_the_feet_on_the_floor():
+    from scipy.spatial.transform import Rotation
+
+    rig = builtin_rig("a")  # glTF frame: y up, the character faces +z, +x is its left
+    h = rig.humanoid
+    n = 121
+    bend = np.deg2rad(60.0) * np.sin(np.linspace(0, np.pi, n))  # down to 60° and back up
+    local = np.repeat(rig.tpose_local()[None], n, axis=0)
+    thigh = Rotation.from_rotvec(np.outer(-bend, [1.0, 0, 0]))  # knees forward (+z)
+    shank = Rotation.from_rotvec(np.outer(2 * bend, [1.0, 0, 0]))  # shins back
+    foot = Rotation.from_rotvec(np.outer(-bend, [1.0, 0, 0]))  # soles flat again
+    for side in ("left", "right"):
+        for b, r in (("UpperLeg", thigh), ("LowerLeg", shank), ("Foot", foot)):
+            j = h[side + b]
+            local[:, j] = (r * Rotation.from_quat(local[:, j], scalar_first=True)).as_quat(
+                scalar_first=True)
+    times = np.arange(n) / 60.0
+    rt, rep, steps = root_motion(rig, local, times)
+    up = np.array([0.0, 1.0, 0.0])
+    hips = rig.positions(local, rt)[:, h["hips"]] @ up
+    # the rig's rest pose is its T-pose with identity rotations: the hip -> ankle vector is
+    # the thigh's offset turned by the thigh's bend plus the shin's turned by the knee's net
+    knee, ankle = np.array(rig.offsets[h["leftLowerLeg"]]), np.array(rig.offsets[h["leftFoot"]])
+    height = -(thigh.apply(knee) + (thigh * shank).apply(ankle)) @ up
+    drop = height[0] - height
+    np.testing.assert_allclose(hips[0] - hips, drop, atol=1e-9)
+    assert rep.flight_frames == 0  # a slow squat is no jump
+    geo = foot_geometry(rig)
+    P = contact_points(rig, geo, local) + (rt - rt[0])[:, None]
+    np.testing.assert_allclose((P @ up).min(axis=1), geo.floor, atol=1e-9)
+    # the planted feet do not move while the hips go down and forward over them
+    H = P - (P @ up)[..., None] * up
+    assert np.abs(H - H[:1]).max() < 1e-9
+
+
+def test_relaxed_free_arms_of_an_a_pose_rig_take_its_rest_pose(walk):
+    from imurig.rigs import load_rig
+
+    rig = load_rig(WALK.parent / "CesiumMan.glb")
+    assert rig.rest_pose_kind() == "A-pose"
+    anim = retarget(walk, rig, heading="pelvis:+z")
+    assert "A-pose" in anim.report.free_limbs["pose"]
+    for b in ("leftUpperArm", "rightLowerArm"):
+        j = rig.humanoid[b]
+        np.testing.assert_allclose(np.abs(np.sum(anim.local[:, j] * rig.rest_local[j], -1)),
+                                   1.0, atol=1e-9)
+    tpose = retarget(walk, rig, heading="pelvis:+z", free_limbs="tpose")
+    j = rig.humanoid["leftUpperArm"]
+    assert np.abs(np.sum(tpose.local[0, j] * rig.rest_local[j])) < 1 - 1e-3  # a T, not rest
+
+
+def test_synth_keeps_the_truths_root_path(tmp_path, run_cli):
+    from imurig.io.bvh import read_bvh
+
+    clip = WALK.parent / "jumping_jacks.bvh"
+    truth = tmp_path / "truth.bvh"
+    r = run_cli("synth", str(clip), "--truth-out", str(truth), "-o", str(tmp_path / "r.csv"))
+    assert r.returncode == 0, r.stderr
+    a, b = read_bvh(clip), read_bvh(truth)
+    lead = b.n_frames - a.n_frames  # the T-pose and blend prepended
+    assert lead > 0
+    np.testing.assert_allclose(b.root_translation[lead:], a.root_translation, atol=1e-4)
+    np.testing.assert_allclose(b.root_translation[:lead], a.root_translation[:1].repeat(lead, 0),
+                               atol=1e-4)

@@ -9,12 +9,15 @@ EXAMPLE = """example:
       --frames 130 --camera orbit -o hero.png
   imurig render arm.glb --frames 0:600 --size 480x360 -o arm.gif
   imurig render truth.glb result.glb --layout overlay --camera side -o compare.mp4
+  imurig render walk.glb --sheet 6 --camera side --elevation 25 -o walk-sheet.png
 
 The scene is the one `imurig view` shows (same FILE and options), drawn without its controls.
 --frames A:B are frame indices, inclusive (a PNG takes frame A; default: frame 0 for a PNG, the
-whole clip otherwise); GIF and MP4 are sampled at --fps. --camera orbit turns the camera once
-around the character over a GIF/MP4 and gives a three-quarter view in a PNG. Needs Chromium
-(apt-get install chromium), and Pillow or ffmpeg for GIF, ffmpeg for MP4."""
+whole clip otherwise); GIF and MP4 are sampled at --fps; --sheet N draws N frames spread over
+them side by side in one PNG. --camera orbit turns the camera once around the character over a
+GIF/MP4 and gives a three-quarter view in a PNG. A character whose root moves is followed by
+the camera, its path drawn on the floor and each planted foot marked. Needs Chromium
+(apt-get install chromium), and Pillow or ffmpeg for GIF, Pillow for --sheet, ffmpeg for MP4."""
 
 
 def register(sub) -> None:
@@ -35,6 +38,9 @@ def register(sub) -> None:
     r.add_argument("--fps", type=float, help="frame rate of a GIF (default 20) or MP4 (30)")
     r.add_argument("--ui", action="store_true",
                    help="keep the viewer's control panels in the picture")
+    r.add_argument("--sheet", type=int, metavar="N",
+                   help="a contact sheet: N frames spread over --frames (default the whole "
+                        "clip) side by side in one .png, each with its time (needs Pillow)")
     r.add_argument("--timeout", type=float, default=120.0,
                    help="seconds to wait for Chromium and the page (default 120)")
     r.set_defaults(func=run)
@@ -55,7 +61,7 @@ def run(args) -> int:
                  (".png", ".gif", ".mp4"))
     spec = RenderSpec(output=out, size=parse_size(args.size), frames=parse_frames(args.frames),
                       camera=args.camera, fps=args.fps, azimuth=args.azimuth,
-                      elevation=args.elevation, ui=args.ui)
+                      elevation=args.elevation, ui=args.ui, sheet=args.sheet)
     if spec.fps is not None and not 0 < spec.fps <= 120:
         raise ImuRigError(f"--fps {spec.fps:g} is out of range", expected="0 < fps <= 120",
                           fix="write e.g. --fps 20")

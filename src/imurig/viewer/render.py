@@ -25,6 +25,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from .. import progress
 from ..errors import ImuRigError
 from ..io.atomic import atomic_path
@@ -210,6 +212,7 @@ class RenderSpec:
     azimuth: float | None = None
     elevation: float | None = None
     ui: bool = False          # keep the page's control panels in the picture
+    sheet: int | None = None  # a PNG of this many frames side by side (a contact sheet)
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -262,9 +265,33 @@ def _pick_frames(times: list[float], spec: RenderSpec, still: bool) -> list[int]
     return out
 
 
-def _check_writer(out: Path) -> str:
+def _sheet_frames(times: list[float], spec: RenderSpec) -> list[int]:
+    """``spec.sheet`` frames spread evenly over ``spec.frames`` (both ends included)."""
+    n = len(times)
+    first = 0 if spec.frames[0] is None else spec.frames[0]
+    last = n - 1 if spec.frames[1] is None else spec.frames[1]
+    if first >= n or last >= n:
+        raise ImuRigError(f"frame {max(first, last)} does not exist",
+                          expected=f"frames 0..{n - 1}", fix="choose frames inside the clip")
+    return sorted({int(round(f)) for f in np.linspace(first, last, spec.sheet)})
+
+
+def _check_writer(out: Path, sheet: int | None = None) -> str:
     """Which tool will assemble the frames: "png", "pillow" or "ffmpeg" (or raise)."""
     ext = out.suffix.lower()
+    if sheet is not None:
+        if ext != ".png":
+            raise ImuRigError(f"a contact sheet is a .png, not {out.suffix!r}",
+                              fix="end -o with .png, or drop --sheet")
+        if not 2 <= sheet <= 64:
+            raise ImuRigError(f"--sheet {sheet}: a sheet has 2 to 64 frames",
+                              fix="write e.g. --sheet 6")
+        try:
+            import PIL  # noqa: F401
+        except ImportError:
+            raise ImuRigError("a contact sheet needs Pillow, which is not installed",
+                              fix="pip install pillow (or 'imurig[render]')") from None
+        return "sheet"
     if ext == ".png":
         return "png"
     if ext == ".gif":
@@ -294,10 +321,10 @@ def render(site_url: str, spec: RenderSpec, *, chromium: str | None = None,
     if spec.camera not in CAMERAS:
         raise ImuRigError(f"unknown camera {spec.camera!r}", expected=" or ".join(CAMERAS),
                           fix="use --camera front, side or orbit")
-    writer = _check_writer(out)
+    writer = _check_writer(out, spec.sheet)
     exe = chromium or find_chromium()
     w, h = spec.size
-    still = ext == ".png"
+    still = ext == ".png" and spec.sheet is None
     with Chromium(exe, w, h, timeout=timeout) as browser:
         browser.call("Page.navigate", url=site_url + ("?ui=1" if spec.ui else "?ui=0"))
         deadline = time.monotonic() + timeout
@@ -314,8 +341,10 @@ def render(site_url: str, spec: RenderSpec, *, chromium: str | None = None,
                                    + "; ".join(browser.console_errors()[:3]))
             time.sleep(0.1)
         times = browser.evaluate("imurigViewer.times")
-        frames = _pick_frames(times, spec, still)
-        cam = {"frames": [min(frames), max(frames)], "still": still}
+        frames = _sheet_frames(times, spec) if spec.sheet else _pick_frames(times, spec, still)
+        cam = {"frames": [min(frames), max(frames)], "still": still or bool(spec.sheet)}
+        if spec.sheet:  # small pictures: more room around the character, for its path
+            cam["margin"] = 1.5
         if spec.azimuth is not None:
             cam["azimuth"] = spec.azimuth
         if spec.elevation is not None:
@@ -333,6 +362,8 @@ def render(site_url: str, spec: RenderSpec, *, chromium: str | None = None,
     with atomic_path(out) as part:  # a temporary name ending in out's own: same format
         if writer == "png":
             part.write_bytes(shots[0])
+        elif writer == "sheet":
+            _sheet(shots, [times[f] - times[0] for f in frames], part)
         elif writer == "pillow":
             _gif_pillow(shots, part, fps)
         else:
@@ -353,6 +384,32 @@ def _gif_pillow(shots: list[bytes], out: Path, fps: float) -> None:
     pal = [f.quantize(palette=palette, dither=Image.Dither.NONE) for f in frames]
     pal[0].save(out, save_all=True, append_images=pal[1:], duration=int(round(1000 / fps)),
                 loop=0, optimize=False, disposal=1)
+
+
+def _sheet(shots: list[bytes], times: list[float], out: Path) -> None:
+    """The pictures in a grid of about 4:3 (left to right, then down), each labelled with its
+    time, on the viewer's background colour."""
+    import math
+
+    from PIL import Image, ImageDraw, ImageFont
+
+    tiles = [Image.open(io.BytesIO(s)).convert("RGB") for s in shots]
+    tw, th = tiles[0].size
+    cols = max(1, min(len(tiles), math.ceil(math.sqrt(len(tiles) * 4 / 3 * th / tw))))
+    rows = math.ceil(len(tiles) / cols)
+    gap = max(2, tw // 160)
+    sheet = Image.new("RGB", (cols * tw + (cols - 1) * gap, rows * th + (rows - 1) * gap),
+                      (255, 255, 255))
+    draw = ImageDraw.Draw(sheet)
+    try:
+        font = ImageFont.load_default(size=max(12, th // 18))
+    except TypeError:  # Pillow < 10.1: one bitmap size
+        font = ImageFont.load_default()
+    for k, (tile, t) in enumerate(zip(tiles, times, strict=True)):
+        x, y = (k % cols) * (tw + gap), (k // cols) * (th + gap)
+        sheet.paste(tile, (x, y))
+        draw.text((x + th // 30, y + th // 40), f"t = {t:.1f} s", fill=(40, 46, 54), font=font)
+    sheet.save(out, format="PNG", optimize=True)
 
 
 def _ffmpeg(shots: list[bytes], out: Path, fps: float, shown: Path) -> None:

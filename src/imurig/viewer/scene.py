@@ -341,7 +341,7 @@ def build_scene(site: Site, files: list[str], opts: SceneOptions) -> dict:
         "errors": errors,
         "layout": opts.layout,
         "show": {"grid": True, "skeleton": False, "axes": False, "sensors": True, "ui": True,
-                 "follow": True, "contact": True, **opts.show},
+                 "follow": True, "contact": True, "path": True, **opts.show},
     }
     site.set_config(config)
     return config

@@ -86,7 +86,8 @@ let height = 1.7;      // the characters' size, for helpers and the camera
 let floorY = 0;
 let cameraPreset = { name: 'front', azimuth: null, elevation: null, phase: 0 };
 const show = { grid: true, skeleton: false, axes: false, sensors: true, ui: true, follow: true,
-  contact: true };
+  contact: true, path: true };
+const PATH_COLOR = 0x56606c; // the hips' walked path, drawn on the floor
 // the camera following the first character: its hips' horizontal path over the clip, smoothed
 // (null when the character stays in place); `offset` is where the camera was moved to follow
 let follow = null;
@@ -412,7 +413,28 @@ function buildFollow() {
     }
     sx.push(x / w); sz.push(z / w);
   }
-  return { live: false, times: ts, x: sx, z: sz, bounds, joint: hips };
+  return { live: false, times: ts, x: sx, z: sz, bounds, joint: hips, raw: [xs, zs] };
+}
+
+let pathMesh = null;
+function buildPath() {
+  // the first character's hips path on the floor (a thin tube, so that it shows in a small
+  // picture too): where the take walked, its turns included
+  if (!follow || follow.live) return;
+  const [xs, zs] = follow.raw;
+  const step = Math.max(1, Math.floor(xs.length / 1500));
+  const pts = [];
+  for (let i = 0; i < xs.length; i += step) {
+    pts.push(new THREE.Vector3(xs[i], floorY + height * 0.003, zs[i]));
+  }
+  if (pts.length < 2) return;
+  const curve = new THREE.CatmullRomCurve3(pts);
+  const geo = new THREE.TubeGeometry(curve, Math.min(pts.length * 2, 3000), height * 0.005,
+    6, false);
+  pathMesh = new THREE.Mesh(geo, new THREE.MeshBasicMaterial({ color: PATH_COLOR }));
+  pathMesh.name = 'path';
+  pathMesh.visible = show.path;
+  scene.add(pathMesh);
 }
 
 function followAt(t, out = new THREE.Vector3()) {
@@ -776,6 +798,7 @@ function setOption(name, value) {
   }
   if (name === 'grid') grid.visible = show.grid;
   if (name === 'follow') followCamera();
+  if (name === 'path' && pathMesh) pathMesh.visible = show.path;
   if (name === 'sensors' || name === 'contact') updateOverlay();
   if (name === 'ui') {
     $('hud').hidden = !show.ui;
@@ -867,6 +890,7 @@ async function start() {
   floorY = typeof rigFloor === 'number' ? rigFloor
     : boxOf(models, sampleFrames(0, times.length - 1, 32)).min.y;
   follow = cfg.live ? null : buildFollow();
+  buildPath();
   applyTime(current);
   wireHud();
   resize();
@@ -984,7 +1008,8 @@ Object.assign(api, {
   // the floor grid's height, the camera's orbit target and whether it follows the character
   ground() {
     return { floor: floorY, grid: grid.children.length ? grid.children[0].position.toArray()
-      : null, target: controls.target.toArray(), following: Boolean(follow && show.follow) };
+      : null, target: controls.target.toArray(), following: Boolean(follow && show.follow),
+      path: Boolean(pathMesh && pathMesh.visible) };
   },
   // the contact markers of a model: [{side, visible, position}]
   contactMarkers(model = 0) {

@@ -216,12 +216,14 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
 
     # ---- 2. pelvis, then left and right --------------------------------------------------
     rest = [k for k in free if k not in legset]
-    if not rest:
+    named_pelvis = next((k for k, b in out.items() if b == "hips"), None)
+    if not rest and named_pelvis is None:
         refuse("there is no sensor left for the pelvis", "a pelvis sensor", free)
     # the pelvis turns with the thighs (its rotation in phase with their swing), the trunk
     # above it counter-rotates: of all sensors the pelvis is the one the thighs move least
     # against
-    hip = {k: float(np.mean([_rms_angle(pairs.rv(k, t)) for t in thighs])) for k in rest}
+    pool = rest if named_pelvis is None else [named_pelvis]
+    hip = {k: float(np.mean([_rms_angle(pairs.rv(k, t)) for t in thighs])) for k in pool}
     ranked = sorted(hip, key=hip.get)
     pelvis = ranked[0]
     if len(ranked) > 1 and hip[ranked[1]] < PELVIS_MARGIN * hip[ranked[0]]:
@@ -252,11 +254,12 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
     for k, b in ((a1, L + "UpperLeg"), (b1, L + "LowerLeg"), (a2, R + "UpperLeg"),
                  (b2, R + "LowerLeg")):
         out[k], conf[k], how[k] = b, leg_conf, leg_how
-    out[pelvis] = "hips"
-    conf[pelvis] = round(min(1.0, (hip[ranked[1]] / hip[pelvis] - 1) * 5)
-                         if len(ranked) > 1 else 1.0, 3)
-    how[pelvis] = f"the thighs move least against it ({np.degrees(hip[pelvis]):.1f}° RMS)"
-    rest.remove(pelvis)
+    if named_pelvis is None:
+        out[pelvis] = "hips"
+        conf[pelvis] = round(min(1.0, (hip[ranked[1]] / hip[pelvis] - 1) * 5)
+                             if len(ranked) > 1 else 1.0, 3)
+        how[pelvis] = f"the thighs move least against it ({np.degrees(hip[pelvis]):.1f}° RMS)"
+        rest.remove(pelvis)
 
     # ---- 3. feet -------------------------------------------------------------------------
     # a foot moves more than its shank and least against it (the ankle moves less than the
@@ -336,16 +339,17 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
             Q.mul(Q.conj(D[:, pelvis]), D[:, k]), dt) ** 2, axis=-1)))) for k in rest}
         ranked = sorted(rest, key=lambda k: rate[k])
         uppers = [k for k, v in out.items() if v.endswith("UpperArm")]
-        torso = ranked[0]
-        if len(ranked) > 1 and rate[ranked[1]] < 1.1 * rate[ranked[0]]:
+        torso = next((k for k, b in out.items() if b in ("chest", "upperChest")), ranked[0])
+        if torso in rest and len(ranked) > 1 and rate[ranked[1]] < 1.1 * rate[ranked[0]]:
             refuse("two sensors move against the pelvis equally like the torso (the same "
                    "rigid body, as a shoulder the arms never lift)", "shrugging and turning "
                    "the head", ranked[:2])
-        out[torso] = "upperChest" if len(rest) > 1 or uppers else "chest"
-        conf[torso] = round(min(1.0, (rate[ranked[1]] / rate[torso] - 1) * 2)
-                            if len(ranked) > 1 else 0.8, 3)
-        how[torso] = f"least motion against the pelvis ({rate[torso]:.2f} rad/s)"
-        rest.remove(torso)
+        if torso in rest:
+            out[torso] = "upperChest" if len(rest) > 1 or uppers else "chest"
+            conf[torso] = round(min(1.0, (rate[ranked[1]] / rate[torso] - 1) * 2)
+                                if len(ranked) > 1 else 0.8, 3)
+            how[torso] = f"least motion against the pelvis ({rate[torso]:.2f} rad/s)"
+            rest.remove(torso)
         for k in list(rest):
             # a shoulder turns with its upper arm's elevation; the head about up
             rv = body(pairs.rv(torso, k))
@@ -370,6 +374,11 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
     if rest:
         refuse("the motion does not say where these sensors are", "walking, swinging the "
                "arms and turning the head", rest)
+    for b in set(out.values()):
+        twice = [k for k, v in out.items() if v == b]
+        if len(twice) > 1:
+            refuse(f"the motion places a sensor on the {b}, which a named sensor drives",
+                   "naming all the sensors of a limb, or none", twice)
     ids = [sensors[k] for k in sorted(out)]
     return Assignment(bones={sensors[k]: out[k] for k in sorted(out)},
                       confidence={sensors[k]: float(conf[k]) for k in sorted(out)},

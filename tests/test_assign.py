@@ -1,0 +1,239 @@
+"""Sensor-to-segment assignment from the motion (``--map auto``, ``imurig assign``).
+
+Synthesised trials: virtual sensors on motion clips with opaque Xsens-style ids in shuffled
+columns, every mounting random (the pelvis's too), a random heading; the found map must be
+the true one or a refusal, never a wrong map. The real 8-sensor walking trial without its
+myIMUMappings.xml: the map found is the XML's and the joint rotations are the XML run's.
+
+The full sweep (4 clips x 3 sensor sets x seeds) is marked slow; its numbers are in
+docs/accuracy.md: ``python -m pytest tests/test_assign.py -m slow -s``.
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from imurig import synth
+from imurig.assign import AssignmentError, assign
+from imurig.mapping import retarget
+from imurig.recording import Recording, read_recording
+from imurig.rigs import builtin_rig
+
+from .conftest import imurig_cli, seed, shared
+
+#: The sensor sets of the proof: a lower-body suit as OpenSense's (8), lower body and arms
+#: without feet (10), a full Xsens suit (17).
+SETS = {8: "hips,chest,leftUpperLeg,leftLowerLeg,leftFoot,rightUpperLeg,rightLowerLeg,"
+           "rightFoot",
+        10: "hips,upperChest,leftUpperArm,leftLowerArm,rightUpperArm,rightLowerArm,"
+            "leftUpperLeg,leftLowerLeg,rightUpperLeg,rightLowerLeg",
+        17: "full"}
+CLIPS = ["cmu_131_01_walk_3dsmax.bvh", "bandai2_walk_normal_001.bvh",
+         "cmu_01_01_playground.bvh", "cmu_13_29_jumpingjacks.bvh"]
+WALK = ("data", "opensense_walking_xsens8")
+
+
+def opaque(rec: Recording, rng) -> tuple[Recording, dict[str, str]]:
+    """``rec`` with Xsens-style serials for ids, columns shuffled; returns it and id -> the
+    bone the sensor is on."""
+    S = len(rec.sensors)
+    perm = rng.permutation(S)
+    ids = []
+    while len(ids) < S:
+        i = f"00B4{int(rng.integers(0, 1 << 16)):04X}"
+        if i not in ids:
+            ids.append(i)
+    truth = {ids[n]: rec.sensors[perm[n]] for n in range(S)}
+    return Recording(times=rec.times, sensors=ids, q_GS=rec.q_GS[:, perm], frame=rec.frame,
+                     bones={}), truth
+
+
+_CLIP_CACHE = {}
+
+
+def trial(clip: str, n: int, k: int):
+    """Synthesised trial ``k`` of ``clip`` with sensor set ``n``: (recording with opaque ids,
+    truth id -> bone, heading in degrees, calibration window, clip skeleton)."""
+    if clip not in _CLIP_CACHE:
+        _CLIP_CACHE[clip] = synth.load_clip(shared("assets", "motions", clip))
+    anim = _CLIP_CACHE[clip]
+    rng = np.random.default_rng(seed("assign", clip, n, k))
+    h = float(rng.uniform(0, 360))
+    syn = synth.synthesize(anim, SETS[n], seed=int(rng.integers(1 << 30)), heading_deg=h)
+    rec, truth = opaque(syn.recording, rng)
+    return rec, truth, h, syn.tpose_window, anim.skeleton
+
+
+def placed(found: dict[str, str], skeleton) -> dict[str, str]:
+    """The bones found, moved as synth moves a sensor whose bone the clip lacks (T8 onto
+    the chest of a clip without an upper chest)."""
+    return {s: synth.sensor_bones([b], skeleton)[0][0] for s, b in found.items()}
+
+
+def angle_deg(a: np.ndarray, b: np.ndarray) -> float:
+    ra = Rotation.from_quat(a.reshape(-1, 4), scalar_first=True)
+    rb = Rotation.from_quat(b.reshape(-1, 4), scalar_first=True)
+    return float(np.degrees((ra.inv() * rb).magnitude()).max())
+
+
+def off(a, b):
+    return abs((a - b + 180) % 360 - 180)
+
+
+def check_trial(clip, n, k):
+    """'ok' (every sensor right, heading within 3° or Bandai's 4.5°, the retarget equal to
+    the true map's, both with --heading auto, to 1e-6°), 'refused' (with its message) or
+    raises on a wrong map."""
+    rec, truth, h, tw, sk = trial(clip, n, k)
+    try:
+        found = assign(rec.q_GS, rec.times, rec.sensors, rec.frame, tpose=tw)
+    except AssignmentError as e:
+        assert e.expected and "about 10 s of ordinary movement" in e.expected
+        return "refused", e.message
+    wrong = {truth[s]: b for s, b in placed(found.bones, sk).items() if b != truth[s]}
+    assert not wrong, f"{clip} set {n} trial {k}: silent wrong assignment {wrong}"
+    assert set(found.bones) == set(truth)
+    assert off(found.facing_azimuth_deg, h) < (4.5 if clip.startswith("bandai") else 3.0)
+    rig = builtin_rig("a")
+    auto = retarget(rec, rig, tpose=tw)  # no map, no heading: both from the motion
+    # the true map in the names synth was asked for (T8 is upperChest even where the clip
+    # carried it on its chest), the heading found the same way from the same knees
+    asked = {s: found.bones[s] if placed({s: found.bones[s]}, sk)[s] == b else b
+             for s, b in truth.items()}
+    named = Recording(times=rec.times, sensors=[asked[s] for s in rec.sensors],
+                      q_GS=rec.q_GS, frame=rec.frame, bones={b: b for b in asked.values()})
+    given = retarget(named, rig, tpose=tw)
+    assert angle_deg(auto.local, given.local) < 1e-6
+    return "ok", ""
+
+
+@pytest.mark.parametrize("clip", CLIPS[:2])
+@pytest.mark.parametrize("n", [8, 10])
+def test_walks_are_assigned_correctly(clip, n):
+    """The fast subset: both walks, the 8 and 10 sensor sets, two trials each."""
+    for k in range(2):
+        got, why = check_trial(clip, n, k)
+        assert got == "ok", why
+
+
+def test_rigid_knees_are_refused_naming_the_movement():
+    """CMU's jumping jacks keep the knees at one angle: thigh and shank move as one body,
+    and the motion cannot tell them apart."""
+    rec, truth, h, tw, _ = trial("cmu_13_29_jumpingjacks.bvh", 8, 0)
+    with pytest.raises(AssignmentError) as e:
+        assign(rec.q_GS, rec.times, rec.sensors, rec.frame, tpose=tw)
+    assert "thighs and shanks move alike" in e.value.message
+    assert "walking a few steps" in e.value.fix
+    assert all(s in rec.sensors for s in e.value.message.split(": ")[-1].split(", "))
+
+
+def test_shoulders_rigid_with_the_trunk_are_refused():
+    """On CMU's walk the clavicles never move against the upper chest."""
+    rec, truth, h, tw, _ = trial("cmu_131_01_walk_3dsmax.bvh", 17, 0)
+    with pytest.raises(AssignmentError) as e:
+        assign(rec.q_GS, rec.times, rec.sensors, rec.frame, tpose=tw)
+    assert "equally like the torso" in e.value.message
+    named = e.value.message.split(": ")[-1].split(", ")
+    assert {truth[s] for s in named} <= {"upperChest", "leftShoulder", "rightShoulder"}
+    assert "shrugging" in e.value.fix
+
+
+def test_a_tpose_only_clip_is_refused():
+    """3 s and 10 s of standing in the T-pose: nothing bends, nothing is guessed."""
+    anim = synth.load_clip(shared("assets", "motions", "cmu_131_01_walk_3dsmax.bvh"))
+    for still, msg in ((3.0, "too short"), (10.0, "no pair of sensors bends like a knee")):
+        syn = synth.synthesize(anim, SETS[8], seed=3, heading_deg=40.0, tpose_seconds=still)
+        r = syn.recording
+        keep = r.times < still - 1e-9
+        rec, _ = opaque(Recording(times=r.times[keep], sensors=r.sensors,
+                                  q_GS=r.q_GS[keep], frame=r.frame), np.random.default_rng(1))
+        with pytest.raises(AssignmentError) as e:
+            assign(rec.q_GS, rec.times, rec.sensors, rec.frame)
+        assert msg in e.value.message
+        assert "walking a few steps" in e.value.fix or "walking" in e.value.expected
+
+
+def test_named_sensors_are_kept_and_the_rest_found():
+    rec, truth, h, tw, sk = trial("bandai2_walk_normal_001.bvh", 8, 0)
+    pelvis = next(s for s, b in truth.items() if b == "hips")
+    found = assign(rec.q_GS, rec.times, rec.sensors, rec.frame, tpose=tw,
+                   known={pelvis: "hips"})
+    assert found.how[pelvis] == "named" and found.bones[pelvis] == "hips"
+    assert placed(found.bones, sk) == truth
+
+
+def test_walking_trial_map_equals_the_xml_and_so_do_the_angles():
+    """The real trial with no myIMUMappings.xml and no --heading."""
+    walk = shared(*WALK)
+    with_xml = read_recording(walk / "IMUData", sensor_map=walk / "myIMUMappings.xml")
+    bare = read_recording(walk / "IMUData")
+    assert bare.bones == {}
+    found = assign(bare.q_GS, bare.times, bare.sensors, bare.frame)
+    assert found.bones == with_xml.bones
+    rig = builtin_rig("a")
+    auto = retarget(bare, rig)
+    xml = retarget(with_xml, rig)
+    assert angle_deg(auto.local, xml.local) < 1e-9
+    assert auto.report.assignment["00B42279"]["bone"] == "hips"
+
+
+def test_assign_command_writes_a_map_that_retarget_reads(tmp_path):
+    walk = shared(*WALK)
+    out = tmp_path / "map.toml"
+    r = imurig_cli("assign", walk / "IMUData", "-o", out)
+    assert r.returncode == 0, r.stderr
+    assert "8 sensors placed from the motion" in r.stdout
+    from imurig.recording import read_sensor_map
+
+    ids, frame = read_sensor_map(out)
+    xml, _ = read_sensor_map(walk / "myIMUMappings.xml")
+    from imurig.recording import resolve_bones
+
+    assert resolve_bones(list(ids), ids) == resolve_bones(list(xml), xml) and frame
+    info = imurig_cli("info", walk / "IMUData", "--json")
+    assert info.returncode == 0, info.stderr
+    import json
+
+    shown = json.loads(info.stdout)["assignment"]
+    assert shown["00B42279"].startswith("hips (confidence")
+    r = imurig_cli("retarget", walk / "IMUData", "--rig", "a", "-o", tmp_path / "w.bvh")
+    assert r.returncode == 0, r.stderr
+    assert "segments found from the motion" in r.stdout
+    assert "heading from the motion (knees" in r.stdout
+
+
+def test_assign_command_refusal_names_the_sensors(tmp_path):
+    """A recording too short to decide: exit 2, the sensors and the movement named."""
+    walk = shared(*WALK)
+    rec = read_recording(walk / "IMUData")
+    from imurig.io.csv import write_recording_csv
+
+    short = Recording(times=rec.times[:200], sensors=rec.sensors, q_GS=rec.q_GS[:200],
+                      frame=rec.frame)
+    path = write_recording_csv(short, tmp_path / "short.csv")
+    r = imurig_cli("assign", path, "-o", tmp_path / "m.toml")
+    assert r.returncode == 2 and "Traceback" not in r.stderr
+    assert "too short to tell the sensors apart" in r.stderr and "00B42279" in r.stderr
+    assert "walking a few steps" in r.stderr
+    assert not (tmp_path / "m.toml").exists()
+
+
+@pytest.mark.slow
+def test_sweep_never_assigns_wrongly():
+    """Every clip and set, ten trials each: correct or refused, never wrong (the table of
+    docs/accuracy.md)."""
+    rows = []
+    for clip in CLIPS:
+        for n in SETS:
+            ok = refused = 0
+            reasons = set()
+            for k in range(10):
+                got, why = check_trial(clip, n, k)
+                ok += got == "ok"
+                refused += got == "refused"
+                if why:
+                    reasons.add(why.split(":")[0])
+            rows.append((clip, n, ok, refused, "; ".join(sorted(reasons))))
+    print("\n| clip | sensors | correct | refused | wrong | refusals |\n|---|---|---|---|---|---|")
+    for clip, n, ok, refused, why in rows:
+        print(f"| {clip} | {n} | {ok} | {refused} | 0 | {why} |")

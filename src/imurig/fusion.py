@@ -327,7 +327,7 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
     use_mag = _mag_choice(si, mag)
     tb = time_base(si.times, source=raw.source)
     N, S = si.n_frames, len(si.sensors)
-    out = np.full((N, S, 4), np.nan)
+    q_ES = np.full((N, S, 4), np.nan)  # sensor -> VQF's ENU earth frame E
     rep: dict = {"filter": OFFLINE if offline else ONLINE, "earth_frame": fr.get(frame).name,
                  "period_s": tb.period, "rate_hz": 1.0 / tb.period, "resampled": not tb.uniform,
                  "units_in": dict(raw.units), "mode": {}, "gyro_bias_deg_s": {},
@@ -341,39 +341,37 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
             raise ImuRigError(f"sensor {s!r} has fewer than two complete accelerometer+"
                               "gyroscope samples", file=raw.source,
                               fix="remove the sensor or fix its columns")
-        gyr = _interp_columns(tb.grid, si.times, si.gyr[:, k], ok)
-        acc = _interp_columns(tb.grid, si.times, si.acc[:, k], ok)
-        m = None
+        gyr_S = _interp_columns(tb.grid, si.times, si.gyr[:, k], ok)
+        acc_S = _interp_columns(tb.grid, si.times, si.acc[:, k], ok)
+        mag_S = None
         if use_mag[k]:
             okm = np.all(np.isfinite(si.mag[:, k]), axis=-1)
-            m = _interp_columns(tb.grid, si.times, si.mag[:, k], okm)
+            mag_S = _interp_columns(tb.grid, si.times, si.mag[:, k], okm)
         bias = np.zeros(3)
         if rest_bias:
-            bias, win = estimate_gyro_bias(gyr, acc, tb.period, min_rest_s=min_rest_s)
+            bias, win = estimate_gyro_bias(gyr_S, acc_S, tb.period, min_rest_s=min_rest_s)
             rep["rest_window_s"][s] = None if win is None else [
                 round(float(tb.grid[win[0]]), 4), round(float(tb.grid[win[1] - 1]), 4)]
         rep["gyro_bias_deg_s"][s] = np.round(np.rad2deg(bias), 5).tolist()
-        gyr = np.ascontiguousarray(gyr - bias)
-        acc = np.ascontiguousarray(acc)
-        m = None if m is None else np.ascontiguousarray(m)
+        gyr_S = np.ascontiguousarray(gyr_S - bias)
+        acc_S = np.ascontiguousarray(acc_S)
+        mag_S = None if mag_S is None else np.ascontiguousarray(mag_S)
         if offline:
-            res = vqf.offlineVQF(gyr, acc, m, tb.period, dict(params or {}))
+            res = vqf.offlineVQF(gyr_S, acc_S, mag_S, tb.period, dict(params or {}))
         else:
-            res = vqf.VQF(tb.period, **(params or {})).updateBatch(gyr, acc, m)
-        q = res["quat9D"] if m is not None else res["quat6D"]
-        rep["mode"][s] = "9D" if m is not None else "6D"
-        if m is not None:
+            res = vqf.VQF(tb.period, **(params or {})).updateBatch(gyr_S, acc_S, mag_S)
+        qk_ES = res["quat9D"] if mag_S is not None else res["quat6D"]  # on the uniform grid
+        rep["mode"][s] = "9D" if mag_S is not None else "6D"
+        if mag_S is not None:
             rep["mag_disturbed_fraction"][s] = round(float(np.mean(res["magDistDetected"])), 4)
-        if tb.uniform:
-            qs = q
-        else:
-            qs = _slerp_onto(tb.grid, tb.period, q, si.times)
-        out[:, k] = np.where(ok[:, None], qs, np.nan)
+        if not tb.uniform:  # back at the samples' own times
+            qk_ES = _slerp_onto(tb.grid, tb.period, qk_ES, si.times)
+        q_ES[:, k] = np.where(ok[:, None], qk_ES, np.nan)
         if (~ok).any():
             rep["bridged_samples"][s] = int((~ok).sum())
-    q = Q.continuous(Q.normalize(np.where(np.isfinite(out), out, 1.0)), axis=0)
-    q = np.where(valid[..., None], q, np.nan)
-    q = earth_to(q, frame)
+    q_ES = Q.continuous(Q.normalize(np.where(np.isfinite(q_ES), q_ES, 1.0)), axis=0)
+    q_ES = np.where(valid[..., None], q_ES, np.nan)
+    q_GS = earth_to(q_ES, frame)
     F = fr.get(frame)
     report = si.report.with_(
         frame_source="the fusion's ENU (gravity up; north from the magnetometers where used)"
@@ -381,7 +379,7 @@ def fuse(raw: RawRecording, *, mag: bool | None = None, offline: bool = True,
         fusion=rep, heading_zero={s: ("magnetic north" if rep["mode"][s] == "9D" else
                                       "arbitrary (6-axis): use imurig.heading6")
                                   for s in si.sensors})
-    return Recording(times=si.times, sensors=si.sensors, q_GS=q, frame=fr.get(frame).name,
+    return Recording(times=si.times, sensors=si.sensors, q_GS=q_GS, frame=fr.get(frame).name,
                      bones=raw.bones, source=raw.source, report=report)
 
 

@@ -495,14 +495,15 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
                           reference=reference)
     q_PJ = np.empty((recording.n_frames, sk.n_joints, 4))
     var = np.nonzero(mapper.varying)[0]
-    prev = None
+    prev_PJ = None
     for a in range(0, recording.n_frames, CHUNK):  # chunks bound the temporaries' memory
-        part = mapper.local(q_GS[a:a + CHUNK])
-        if prev is not None:  # carry the sign across the chunk boundary
-            part[:, var] *= np.where(np.sum(part[:1, var] * prev, -1) < 0, -1.0, 1.0)[..., None]
-        part[:, var] = Q.continuous(part[:, var], axis=0)
-        prev = part[-1:, var]
-        q_PJ[a:a + CHUNK] = part
+        part_PJ = mapper.local(q_GS[a:a + CHUNK])
+        if prev_PJ is not None:  # carry the sign across the chunk boundary
+            flip = np.sum(part_PJ[:1, var] * prev_PJ, -1) < 0
+            part_PJ[:, var] *= np.where(flip, -1.0, 1.0)[..., None]
+        part_PJ[:, var] = Q.continuous(part_PJ[:, var], axis=0)
+        prev_PJ = part_PJ[-1:, var]
+        q_PJ[a:a + CHUNK] = part_PJ
     report["sensors"] = {s: {"bone": b, "held_samples": int(held[:, k].sum())}
                          for k, (s, b) in enumerate(zip(names, bone_list, strict=True))}
     report["tpose_frames"] = (int(win[0]), int(win[-1]))

@@ -111,35 +111,35 @@ class Skeleton:
     # -- kinematics ------------------------------------------------------------------------
     def fk(self, local: np.ndarray) -> np.ndarray:
         """World rotations ``q_WJ`` (..., J, 4) from local rotations ``q_PJ`` (..., J, 4)."""
-        local = np.asarray(local, dtype=np.float64)
-        world = np.empty_like(local)
+        q_PJ = np.asarray(local, dtype=np.float64)
+        q_WJ = np.empty_like(q_PJ)
         for j, p in enumerate(self.parents):
-            parent = self.root_parent if p < 0 else world[..., p, :]
-            world[..., j, :] = Q.mul(parent, local[..., j, :])
-        return world
+            q_WP = self.root_parent if p < 0 else q_WJ[..., p, :]
+            q_WJ[..., j, :] = Q.mul(q_WP, q_PJ[..., j, :])
+        return q_WJ
 
     def local_from_world(self, world: np.ndarray) -> np.ndarray:
         """Inverse of :meth:`fk`: ``q_PJ = q_WP* ⊗ q_WJ`` for ``(..., J, 4)``."""
-        world = np.asarray(world, dtype=np.float64)
-        parent = np.empty_like(world)
+        q_WJ = np.asarray(world, dtype=np.float64)
+        q_WP = np.empty_like(q_WJ)
         roots = self.parents < 0
-        parent[..., roots, :] = self.root_parent
-        parent[..., ~roots, :] = world[..., self.parents[~roots], :]
-        return Q.mul(Q.conj(parent), world)
+        q_WP[..., roots, :] = self.root_parent
+        q_WP[..., ~roots, :] = q_WJ[..., self.parents[~roots], :]
+        return Q.mul(Q.conj(q_WP), q_WJ)
 
     def positions(self, local: np.ndarray, root_translation=None) -> np.ndarray:
         """World joint positions ``(..., J, 3)``; ``root_translation`` (..., 3) replaces the
         root's offset (in the root parent's coordinates) when given."""
-        local = np.asarray(local, dtype=np.float64)
-        world = self.fk(local)
-        pos = np.empty(local.shape[:-1] + (3,))
+        q_PJ = np.asarray(local, dtype=np.float64)
+        q_WJ = self.fk(q_PJ)
+        p_WJ = np.empty(q_PJ.shape[:-1] + (3,))
         for j, p in enumerate(self.parents):
             if p < 0:
-                off = self.offsets[j] if root_translation is None else root_translation
-                pos[..., j, :] = self.root_parent_position + Q.rotate(self.root_parent, off)
+                off_P = self.offsets[j] if root_translation is None else root_translation
+                p_WJ[..., j, :] = self.root_parent_position + Q.rotate(self.root_parent, off_P)
             else:
-                pos[..., j, :] = pos[..., p, :] + Q.rotate(world[..., p, :], self.offsets[j])
-        return pos
+                p_WJ[..., j, :] = p_WJ[..., p, :] + Q.rotate(q_WJ[..., p, :], self.offsets[j])
+        return p_WJ
 
     def rest_world(self) -> np.ndarray:
         """Rest world rotations ``q_WJ(rest)`` (J, 4)."""

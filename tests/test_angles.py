@@ -122,7 +122,7 @@ def _isb_synth(rng, n):
         return out
 
     tilt, obl, rot = angles(("pelvis_tilt", "pelvis_obliquity", "pelvis_rotation"))
-    pelvis = Rotation.from_euler("ZXY", np.column_stack([-tilt, -obl, rot]), degrees=True)
+    pelvis = Rotation.from_euler("YXZ", np.column_stack([rot, -obl, -tilt]), degrees=True)
     seg["hips"] = pelvis
     fl, lat, ax = angles(("trunk_flexion", "trunk_lateral_bending", "trunk_axial_rotation"))
     seg["chest"] = pelvis * Rotation.from_euler("ZXY", np.column_stack([-fl, lat, ax]),
@@ -219,6 +219,17 @@ def test_gait_cycles_of_a_known_curve():
     assert np.abs(cyc.mean["knee_flexion_r"] - want).max() < 0.05
     assert cyc.sd["knee_flexion_r"].max() < 0.05
     assert cyc.count["knee_flexion_r"] == len(strikes) - 1
+
+
+def test_gait_cycles_take_a_heading_about_each_stride():
+    """The pelvis rotation of a walk there and back on a curve: ±5° about each stride's
+    direction."""
+    t = np.arange(0, 8, 0.01)
+    strikes = np.array([0.0, 1, 2, 3, 5, 6, 7])  # the turn, 3-5 s, is no stride
+    y = 5 * np.sin(2 * np.pi * t) + np.where(t >= 4, 180.0, 0.0) + 3.0 * t  # on a curve
+    cyc = A.gait_cycles(t, {"pelvis_rotation": y}, {"r": strikes})
+    assert np.abs(cyc.mean["pelvis_rotation"] - 5 * np.sin(2 * np.pi * cyc.percent / 100)
+                  ).max() < 0.05
 
 
 def test_strides_leave_out_turns():

@@ -28,7 +28,10 @@ limb, pelvis, trunk; the knee's is Grood & Suntay's) and 2005 (upper limb), on s
 that are x anterior, y superior, z right at the calibration pose. Each is a Cardan (ZXY:
 flexion about the parent's z, the floating axis, axial rotation about the child's y) or, for
 the shoulder, Euler (YXY) decomposition of ``q_PC``, signed so that flexion, adduction,
-internal rotation, dorsiflexion, inversion and pronation are positive on both sides.
+internal rotation, dorsiflexion, inversion and pronation are positive on both sides. The
+pelvis in the lab is rotation-obliquity-tilt (YXZ, Baker 2001: its tilt and obliquity do not
+change sign when the subject turns round); positive: anterior tilt, the right side up, the
+right side forward (turning left).
 
 **Gait cycles** (:func:`heel_strikes`, :func:`gait_cycles`): heel strikes are the first
 minimum of the shank's (or the foot's) sagittal angular rate after each mid-swing peak
@@ -550,8 +553,10 @@ def set_coordinates(model: Model, values: dict[str, np.ndarray], n: int) -> dict
 #: ISB joint -> (parent bone or ground, child bone, sequence, angle names with their sign on
 #: the right side; the left side's are mirrored, :func:`isb_joints`)
 _ISB = (
-    ("pelvis", GROUND, "hips", "ZXY", (("pelvis_tilt", -1), ("pelvis_obliquity", -1),
-                                        ("pelvis_rotation", 1))),
+    # the pelvis in the lab: rotation, obliquity, tilt (Baker 2001), so that tilt and
+    # obliquity are the pelvis's own whichever way the subject walks
+    ("pelvis", GROUND, "hips", "YXZ", (("pelvis_rotation", 1), ("pelvis_obliquity", -1),
+                                        ("pelvis_tilt", -1))),
     ("trunk", "hips", "chest", "ZXY", (("trunk_flexion", -1), ("trunk_lateral_bending", 1),
                                        ("trunk_axial_rotation", 1))),
 )
@@ -679,12 +684,18 @@ def strides_of(strikes: np.ndarray, tolerance: float = 0.25) -> list[tuple[float
             if abs(x - med) <= tolerance * med]
 
 
+#: angles that are a heading in the lab: each stride's curve is taken about its own trend
+HEADINGS = ("pelvis_rotation",)
+
+
 def gait_cycles(times: np.ndarray, angles: dict[str, np.ndarray],
                 strikes: dict[str, np.ndarray], skip: float = 0.0) -> GaitCycles:
     """Mean ± SD curves per angle over normalised strides: a ``_r`` angle over the right
     foot's strides (``strikes["r"]``), ``_l`` over the left's, the others over the right's
     (or the left's when the right has none). Strides starting before ``skip`` s are left
-    out."""
+    out. A heading (:data:`HEADINGS`) is taken relative to each stride's walking direction:
+    its mean, less the turn from the stride's start to its end spread evenly over it (a
+    walk turns from one stride to the next, and within one on a curve)."""
     pct = np.linspace(0.0, 100.0, 101)
     sides = {s: [x for x in strides_of(np.asarray(strikes.get(s, ())))
                  if x[0] >= times[0] + skip] for s in ("r", "l")}
@@ -695,6 +706,10 @@ def gait_cycles(times: np.ndarray, angles: dict[str, np.ndarray],
         if not st:
             continue
         curves = np.array([np.interp(a + pct / 100.0 * (b - a), times, y) for a, b in st])
+        if name in HEADINGS:  # about the stride's walking direction: a cycle ends where it
+            # began, so what it turned from start to end is the walk's curve, spread evenly
+            curves -= (curves[:, -1:] - curves[:, :1]) * (pct / 100.0)
+            curves -= curves.mean(axis=1, keepdims=True)
         mean[name] = curves.mean(axis=0)
         sd[name] = curves.std(axis=0, ddof=1) if len(st) > 1 else np.zeros_like(pct)
         used[name] = side

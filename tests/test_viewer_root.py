@@ -50,7 +50,7 @@ def rest_floor(rig) -> float:
     refers to (rig ``a``'s rest, its shins turned 2.6° straight down)."""
     pos = rig.positions(rig.tpose_local())
     world = rig.fk(rig.tpose_local())
-    tips = [pos[j] + Rotation.from_quat(world[j], scalar_first=True).apply(e)
+    tips = [pos[j] + Rotation.from_quat(world[j], scalar_first=True).apply(np.array(e))
             for j, e in rig.end_sites.items()]
     return float(min(np.min(pos[:, 1]), *(p[1] for p in tips)))
 

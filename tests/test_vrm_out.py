@@ -320,6 +320,32 @@ def test_vrma_carries_the_hips_translation_when_the_root_moves(tmp_path):
     assert all(c["target"]["path"] == "rotation" for c in js["animations"][0]["channels"])
 
 
+def test_a_vrma_is_a_motion_clip_for_synth_and_back(tmp_path):
+    """``imurig synth take.vrma``: virtual sensors on a VRM Animation, retargeted onto the
+    built-in a, give back the motion the file was written from (every sensored bone's world
+    rotation since the T-pose, scipy, after the synthesised T-pose lead)."""
+    from imurig.synth import load_clip, synthesize
+
+    source = _animation(load_rig("a"))
+    path = source.save(tmp_path / "take.vrma")
+    clip = load_clip(path)
+    syn = synthesize(clip, "full", heading_deg=30.0, seed=3)
+    anim = retarget(syn.recording, load_rig("a"), heading=30.0, tpose="0:1")
+    sk, ck = anim.skeleton, clip.skeleton
+    k = np.searchsorted(anim.times, syn.offset + clip.times - clip.times[0])
+    k = np.clip(k, 0, anim.n_frames - 1)
+    W, W_T = anim.world()[k], sk.tpose_world()
+    C, C_T = source.world(), source.skeleton.tpose_world()  # what was written
+    assert clip.n_frames == source.n_frames and ck.humanoid
+    for bone in syn.recording.sensors:
+        j = source.skeleton.humanoid[bone]
+        want = Rotation.from_quat(C[:, j], scalar_first=True) * \
+            Rotation.from_quat(C_T[j], scalar_first=True).inv()
+        got = Rotation.from_quat(W[:, sk.humanoid[bone]], scalar_first=True) * \
+            Rotation.from_quat(W_T[sk.humanoid[bone]], scalar_first=True).inv()
+        assert np.rad2deg((want.inv() * got).magnitude()).max() < 0.05, bone
+
+
 def test_vrma_has_no_validator_error(vrma):
     rep = _validate(vrma[1])[0]
     assert rep["numErrors"] == 0 and rep["numWarnings"] == 0, rep

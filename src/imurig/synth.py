@@ -159,7 +159,7 @@ def expected_world_delta(truth_R: np.ndarray, frame: str, facing: np.ndarray) ->
 # clips
 # --------------------------------------------------------------------------------------------
 def load_clip(path, *, animation=-1, rig=None):
-    """A motion clip (.bvh, or a .glb/.gltf/.vrm animation) as an :class:`Animation` whose
+    """A motion clip (.bvh, a .glb/.gltf/.vrm animation or a .vrma) as an :class:`Animation` whose
     skeleton carries the rig loader's T-pose normalisation (:func:`imurig.rigs.load_rig`:
     ``tpose_correction``, e.g. frame 0 as the reference of a Bandai clip lying along +x).
 
@@ -184,8 +184,11 @@ def load_clip(path, *, animation=-1, rig=None):
         from .io.gltf import read_gltf_animation
         sk = load_rig(path if rig is None else rig, require_humanoid=False)
         return read_gltf_animation(path, rig=sk, animation=animation)
+    if ext == ".vrma":  # a VRM Animation: its own skeleton (a T-pose) and its first clip
+        from .io.vrma import read_vrma
+        return read_vrma(path, rig=load_rig(path, require_humanoid=False))
     raise ImuRigError(f"cannot read a motion from {path.name}", file=path,
-                      expected=".bvh, .glb, .gltf or .vrm",
+                      expected=".bvh, .glb, .gltf, .vrm or .vrma",
                       fix="give a BVH or glTF motion file")
 
 

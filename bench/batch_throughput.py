@@ -41,6 +41,10 @@ def _wall(cmd: list[str], env=None) -> float:
 
 
 def measure(tasks: int = 16, repeat: int = 3) -> dict:
+    import importlib.util
+
+    if importlib.util.find_spec("distributed") is None:
+        return {"status": "not measured: Dask is not installed (pip install 'imurig[dask]')"}
     with tempfile.TemporaryDirectory(prefix="imurig-bench-batch-") as tmp:
         tmp = Path(tmp)
         trials = tmp / "trials"
@@ -65,6 +69,8 @@ def measure(tasks: int = 16, repeat: int = 3) -> dict:
 
 def lines(r: dict) -> list[str]:
     """The docs/performance.md section."""
+    if "status" in r:
+        return ["## Batch throughput", "", r["status"]]
     row = "| {} | {:.2f} s | {:.2f} |"
     return ["## Batch throughput", "",
             f"`imurig batch` of {r['tasks']} copies of the walking trial onto rig a as BVH, "
@@ -88,6 +94,9 @@ def main(argv=None) -> int:
     p.add_argument("--markdown", action="store_true", help="also print the docs section")
     args = p.parse_args(argv)
     r = measure(args.tasks, args.repeat)
+    if "status" in r:
+        print(r["status"])
+        return 1
     print(f"{r['tasks']} retargets (walking trial -> rig a, BVH), best of {r['repeat']}, "
           f"{r['cores']} cores:")
     for k in ("in-process", "1 worker", "2 workers"):

@@ -470,6 +470,13 @@ def test_folders_expand_to_their_recordings(trials):
                         str(trials / "walk_cut.csv")], is_unit=_is_recording_folder,
                        wanted=lambda p: True)
     assert [p.name for p, _ in got] == ["walk_xsens", "broken.csv", "walk_cut.csv"]
+    # a folder of recording folders gives each of them (trials/s01/, trials/s02/)
+    nested = trials.parent / "nested"
+    for s in ("s01", "s02"):
+        if not (nested / s).exists():
+            shutil.copytree(WALK, nested / s)
+    got = batch.expand([str(nested)], is_unit=_is_recording_folder, wanted=lambda p: True)
+    assert [p.name for p, _ in got] == ["s01", "s02"]
     with pytest.raises(batch.ImuRigError, match="names no file or folder"):
         batch.expand([str(trials / "nothing*.csv")], is_unit=_is_recording_folder,
                      wanted=lambda p: True)

@@ -4,7 +4,7 @@ import re
 import subprocess
 import sys
 
-from .conftest import REPO, SHARED
+from .conftest import REPO, SHARED, have
 
 
 def test_bench_harness_runs_and_reports_every_section():
@@ -13,8 +13,12 @@ def test_bench_harness_runs_and_reports_every_section():
     assert r.returncode == 0, r.stderr
     out = r.stdout
     for section in ("## Batch retarget: synthetic hour", "## Live", "## Readers",
-                    "## Footprint"):
+                    "## Footprint", "## Batch throughput"):
         assert section in out
+    if have("distributed"):  # 1 and 2 local workers, their ratio from the same run
+        m = re.search(r"local Dask, 1 worker \| ([0-9.]+) s .*?local Dask, 2 workers \| "
+                      r"([0-9.]+) s .*?\*\*([0-9.]+)×\*\*", out, re.S)
+        assert m and abs(float(m[3]) - float(m[1]) / float(m[2])) < 0.01
     assert re.search(r"p50 [0-9.]+ ms, p99 [0-9.]+ ms", out)
     assert re.search(r"- csv: [0-9.]+ MB/s", out) and re.search(r"- xsens: [0-9.]+ MB/s", out)
     fps = [float(x.replace(",", "")) for x in re.findall(r"([0-9,]+) frames/s", out)]

@@ -251,11 +251,22 @@ def _retarget_tasks(args, outdir: Path):
 
 
 def _is_recording_folder(p: Path) -> bool:
+    """A folder a reader reads as one recording. A folder of folders stands for its first
+    sub-folder's files in the registry: it is one recording only when a reader also takes
+    that sub-folder itself as a member (one folder per device), not when each sub-folder is
+    a recording of its own (trials/s01/, trials/s02/ of Xsens exports)."""
     from ..formats import REGISTRY
 
     try:
-        return p.is_dir() and bool(REGISTRY.claimants(p))
-    except ImuRigError:
+        if not p.is_dir():
+            return False
+        claim = REGISTRY.claimants(p)
+        entries = sorted(c for c in p.iterdir() if not c.name.startswith("."))
+        if not claim or any(c.is_file() for c in entries):
+            return bool(claim)
+        sub = next(c for c in entries if c.is_dir())
+        return any(r.sniff is not None and r.claims("", sub) for r in claim)
+    except (ImuRigError, OSError, StopIteration):
         return False
 
 

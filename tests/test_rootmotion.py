@@ -242,3 +242,19 @@ def test_synth_keeps_the_truths_root_path(tmp_path, run_cli):
     np.testing.assert_allclose(b.root_translation[lead:], a.root_translation, atol=1e-4)
     np.testing.assert_allclose(b.root_translation[:lead], a.root_translation[:1].repeat(lead, 0),
                                atol=1e-4)
+
+
+def test_a_frame_of_nan_moves_nothing_and_is_forgotten(walked):
+    sk = walked.skeleton
+    rm, clean = RootMotion(sk), RootMotion(sk)
+    bad = walked.local[50].copy()
+    bad[sk.humanoid["leftLowerLeg"]] = np.nan
+    out = []
+    for i in range(100):
+        out.append(rm.step(walked.local[i], walked.times[i]).root_translation[0])
+        if i == 50:
+            held = rm.step(bad, walked.times[i] + 1e-3).root_translation[0]
+            np.testing.assert_array_equal(held, out[-1])
+            rm.step(walked.local[i], np.nan)
+    ref = clean.step(walked.local[:100], walked.times[:100]).root_translation
+    np.testing.assert_allclose(np.array(out), ref, atol=1e-12)

@@ -281,6 +281,11 @@ class RootMotion:
         e = h - lowest
         on_floor = g.floor - lowest  # the displacement along up that puts the lowest on it
         s = self._state
+        if not (np.isfinite(t) and np.all(np.isfinite(p))):
+            # a frame without usable rotations or time moves nothing and is forgotten
+            if s is None:
+                return np.zeros(3), np.zeros(len(p)), False
+            return s.disp.copy(), s.w.copy(), s.flying
         if s is None:
             down = e < c.enter_height * L
             self._state = _State(t=t, p=p.copy(), disp=on_floor * up, down=down,

@@ -138,7 +138,11 @@ def _options(args, dests) -> dict:
 
 
 def _absolute(v):
-    return os.path.abspath(v) if isinstance(v, str) and os.path.exists(v) else v
+    """A value naming an existing file or folder (a map, a calibration, a model, a rig) as an
+    absolute path, which a worker with another working folder reads too; other values (a
+    built-in rig "a", --heading pelvis:+z) as they are."""
+    looks = isinstance(v, str) and (os.sep in v or "." in os.path.basename(v))
+    return os.path.abspath(v) if looks and os.path.exists(v) else v
 
 
 def run(args) -> int:
@@ -221,11 +225,13 @@ def _retarget_tasks(args, outdir: Path):
         raise ImuRigError(f"--format {args.format} is no output format imurig writes",
                           expected=", ".join(e.lstrip(".") for e in known),
                           fix=f"give --format {DEFAULT_FORMAT}, bvh or csv")
-    retarget.check_options(argparse.Namespace(**_options(args, _OWN["retarget"] + list(SHARED))))
-    given = {os.path.realpath(p) for p in (*rigs, args.map, args.calibration, args.humanoid_map)
-             if p and os.path.exists(p)}
-    check_output(outdir, [*args.inputs, *[p for p in rigs if p], args.map, args.calibration],
-                 None, folder=True)
+    options = {d: _absolute(v)
+               for d, v in _options(args, _OWN["retarget"] + list(SHARED)).items()}
+    retarget.check_options(argparse.Namespace(**options))
+    files = [v for v in (*map(_absolute, rigs), *options.values())
+             if isinstance(v, str) and os.path.isabs(v)]  # rigs, map, calibration, model...
+    given = {os.path.realpath(p) for p in files}
+    check_output(outdir, [*args.inputs, *files], None, folder=True)
     skipped: list[str] = []
 
     def wanted(p: Path) -> bool:
@@ -237,8 +243,6 @@ def _retarget_tasks(args, outdir: Path):
         return True
 
     inputs = batch.expand(args.inputs, is_unit=_is_recording_folder, wanted=wanted)
-    options = {d: _absolute(v) if d in ("map", "calibration", "humanoid_map") else v
-               for d, v in _options(args, _OWN["retarget"] + list(SHARED)).items()}
     tasks = []
     for inp, shown in inputs:
         for rig in rigs:

@@ -1,12 +1,12 @@
 // Builds the viewer's three.js bundle from the versions pinned in package-lock.json:
 // `npm run build` writes src/imurig/viewer/three/three.js (three.js and the addons the page
-// imports, one ES module) and three's LICENSE beside it, so that an installed wheel serves
+// imports, one ES module) and the licences of what it bundles (LICENSE) beside it, so that an installed wheel serves
 // the viewer with no node_modules. The specifiers come from the page's import map (every
 // entry that points at /three/three.js), so the map is the one list of what the page imports.
 // `node web/build.mjs OUTDIR` writes to another folder (tests/test_package_bundle.py rebuilds
 // there and compares bytes with the checked-in files).
 import { build } from "esbuild";
-import { copyFileSync, mkdirSync, readFileSync } from "node:fs";
+import { mkdirSync, readFileSync, writeFileSync } from "node:fs";
 import { dirname, join, resolve } from "node:path";
 import { fileURLToPath } from "node:url";
 
@@ -19,7 +19,7 @@ if (!specifiers.includes("three")) throw new Error("the import map does not map 
 const three = JSON.parse(readFileSync(join(root, "node_modules", "three", "package.json")));
 
 mkdirSync(out, { recursive: true });
-await build({
+const result = await build({
   stdin: {
     contents: specifiers.map((s) => `export * from ${JSON.stringify(s)};`).join("\n"),
     resolveDir: root,
@@ -34,5 +34,17 @@ await build({
                 `${specifiers.filter((s) => s !== "three").join(", ")}; built by web/build.mjs` },
   outfile: join(out, "three.js"),
   logLevel: "error",
+  metafile: true,
 });
-copyFileSync(join(root, "node_modules", "three", "LICENSE"), join(out, "LICENSE"));
+// LICENSE: three's, then that of every other package the bundle takes code from (three-vrm...)
+// (the packages of the files esbuild took, from its metafile)
+const packages = [...new Set(Object.keys(result.metafile.inputs)
+  .map((f) => /node_modules\/((?:@[^/]+\/)?[^/]+)\//.exec(f))
+  .filter((m) => m).map((m) => m[1]))].filter((p) => p !== "three").sort();
+const licence = [readFileSync(join(root, "node_modules", "three", "LICENSE"), "utf8")];
+for (const p of packages) {
+  const meta = JSON.parse(readFileSync(join(root, "node_modules", p, "package.json")));
+  licence.push(`\n---\n\n${p} ${meta.version} (${meta.license}):\n\n` +
+               readFileSync(join(root, "node_modules", p, "LICENSE"), "utf8"));
+}
+writeFileSync(join(out, "LICENSE"), licence.join(""));

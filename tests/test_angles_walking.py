@@ -75,19 +75,25 @@ def test_gait_cycles_of_the_walk(walk):
 
 
 @needs("opensim")
-def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path):
-    """OpenSim 4.6 reads the .mot (its columns, degrees, the undetermined coordinates), and
-    the model set to its coordinates reproduces our segments' hip and knee flexion (≤ 1°,
-    every 25th frame of the trial), each measured about the joint's own flexion axis."""
+def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path, run_cli):
+    """``imurig retarget REC -o walk.mot``, no rig: OpenSim 4.6 reads the file (its columns,
+    degrees, the undetermined coordinates), and the model set to its coordinates reproduces
+    our segments' hip and knee flexion (≤ 1°, every 25th frame of the trial), each measured
+    about the joint's own flexion axis."""
     import opensim as osim
 
     rec, anim, seg = walk
-    mot = write_mot(anim, tmp_path / "walk.mot")
+    mot = tmp_path / "walk.mot"
+    r = run_cli("retarget", shared(*WALK, "IMUData"), "--map",
+                shared(*WALK, "myIMUMappings.xml"), "--heading", HEADING, "-o", mot, "-q")
+    assert r.returncode == 0, r.stderr
     table = osim.TimeSeriesTable(str(mot))
     labels = list(table.getColumnLabels())
     assert labels[:3] == ["pelvis_tilt", "pelvis_list", "pelvis_rotation"]
     assert "pelvis_tx" not in labels and "knee_angle_r" in labels
     assert table.getNumRows() == anim.n_frames
+    lib = write_mot(anim, tmp_path / "lib.mot")  # the library writes the same numbers
+    assert np.allclose(np.loadtxt(lib, skiprows=10), np.loadtxt(mot, skiprows=10), atol=1e-6)
     assert table.getTableMetaDataAsString("inDegrees") == "yes"
     undetermined = table.getTableMetaDataAsString("undetermined_coordinates").split(",")
     assert {"pelvis_tx", "mtp_angle_r", "arm_flex_r"} <= set(undetermined)
@@ -210,7 +216,7 @@ def test_angles_command_writes_angles_cycles_and_plot(run_cli, tmp_path):
     k = data[:, head.index("knee_flexion_r")]
     assert 55 < k.max() < 80 and k[0] == 0  # the standing start is the neutral pose
     chead = cyc.read_text().splitlines()[0].split(",")
-    assert chead[:3] == ["percent", "pelvis_tilt_mean", "pelvis_tilt_sd"]
+    assert chead[0] == "percent" and {"pelvis_tilt_mean", "knee_flexion_l_sd"} <= set(chead)
     assert np.loadtxt(cyc, delimiter=",", skiprows=1).shape == (101, len(chead))
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "strides used" in r.stdout and "gait curves" in r.stdout

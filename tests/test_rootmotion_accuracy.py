@@ -43,9 +43,10 @@ def test_the_character_never_sinks_below_its_floor(playground):
 
 
 def test_the_hips_follow_the_jumps_of_the_playground_clip(playground):
-    # the X Bot and Ready Player Me travel the clip's 13 m of forward jumps and turns within 5 %
+    # the X Bot, CesiumMan and Ready Player Me travel the clip's 8-13 m of forward jumps and
+    # turns within 5 % (the Soldier lands each jump a little short: 7.7 %, docs/accuracy.md)
     for c in playground:
-        if c.rig in ("mixamo_Xbot_blender.glb", "rpm_brunette-t.glb"):
+        if c.rig != "mixamo_Soldier.glb":
             assert c.path_error_pct <= 5.0, c
 
 

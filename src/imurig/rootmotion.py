@@ -83,7 +83,7 @@ class RootParams:
     max_flight_s: float = 0.5    # the last stance's velocity is held at most this long
     velocity_s: float = 0.05     # time constant of the root velocity the speeds refer to
     max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
-    lift_off_g: float = 1.0      # × g: the body leaves the ground when asked to fall faster
+    lift_off_g: float = 0.8      # × g: the body leaves the ground when asked to fall faster
     landing_height: float = 0.03  # × L: coming down, the feet land this far above the arc
 
 

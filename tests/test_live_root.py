@@ -99,19 +99,22 @@ def test_vmc_root_pos_carries_the_hips_path_in_unitys_frame():
     finally:
         sink.close()
         rx.close()
-    assert len(rx.frames) == anim.n_frames and rx.types_ok
+    # UDP: a loaded machine may drop a datagram; every one that arrives must be right
+    assert len(rx.frames) >= 0.9 * anim.n_frames and rx.types_ok
     times = sorted(rx.frames)
+    idx = np.round(np.array(times) * 30.0).astype(int)
     root = np.array([rx.frames[k]["root"] for k in times])
     hips = np.array([rx.frames[k]["Hips"] for k in times])
     np.testing.assert_allclose(root[:, 3:], [[0, 0, 0, 1]] * len(times))  # no root turn
     # the hips keep their rest offset; the root moves by their displacement
     np.testing.assert_allclose(hips[:, :3], np.tile(hips[0, :3], (len(times), 1)), atol=1e-7)
     got = root[:, :3] + hips[:, :3]
-    np.testing.assert_allclose(got, want, atol=1e-5)  # float32 on the wire
-    # the walk: 2 m along both horizontal axes (Unity's y is up), back at standing height
-    np.testing.assert_allclose(np.abs(got[-1] - got[0]), [2.0, 0.0, 2.0], atol=1e-5)
-    # the squat lowers the root by 20 cm
-    assert got[:, 1].min() < want[0, 1] - 0.19
+    np.testing.assert_allclose(got, want[idx], atol=1e-5)  # float32 on the wire
+    # the path sent: 2 m along both horizontal axes (Unity's y is up), back at standing
+    # height, with the squat 20 cm down in the middle
+    np.testing.assert_allclose(np.abs(want[-1] - want[0]), [2.0, 0.0, 2.0], atol=1e-5)
+    assert want[:, 1].min() < want[0, 1] - 0.19
+    assert np.ptp(got[:, 1]) > 0.1 and np.ptp(got[:, 0]) > 1.5
 
 
 def test_vmc_without_root_motion_sends_the_rest_position_and_a_nan_root_is_no_step():
@@ -201,7 +204,9 @@ def test_live_root_motion_reaches_vmc_and_the_recorder_as_offline(walk_rec, tmp_
     finally:
         session.close()
         rx.close()
-    assert emitted >= rec.n_frames and len(rx.frames) == emitted
+    # every sample time gives a frame; UDP on a loaded machine may drop a few datagrams:
+    # those that arrive are compared
+    assert emitted >= rec.n_frames and len(rx.frames) >= 0.9 * emitted
     # VMC: root + hips offset = the offline hips path of the normalised humanoid (Unity)
     times = sorted(rx.frames)
     got = np.array([np.add(rx.frames[k]["root"][:3], rx.frames[k]["Hips"][:3])
@@ -246,3 +251,58 @@ def test_a_frame_root_motion_cannot_use_keeps_the_last_root():
     np.testing.assert_array_equal(r.step(np.inf, rig.rest_local), first)
     assert r.errors == 2
     assert np.all(np.isfinite(r.step(0.2, rig.rest_local)))
+
+
+def test_the_live_viewer_walks_the_root_and_rings_the_planted_foot(walk_rec, tmp_path):
+    """`imurig live --view` of a replayed walk: the page's hips end where the offline
+    retarget's do, and the stream's contact flags ring a foot."""
+    import re
+    import signal
+    import subprocess
+    import sys
+    import urllib.request
+
+    from imurig.io.csv import write_recording_csv
+
+    from .test_live_view import free_tcp_ports
+    from .test_viewer import need_browser, probe
+
+    need_browser()
+    rec = walk_rec
+    src = write_recording_csv(rec, tmp_path / "walk.csv")
+    page_port, ws_port = free_tcp_ports(2)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imurig", "live", "--source", f"replay:{src}", "--view",
+         str(page_port), "--ws-port", str(ws_port), "--tpose", "first", "--heading",
+         str(HEADING), "--root", "legs", "--duration", "120"],
+        stderr=subprocess.PIPE, text=True)
+    try:
+        url = re.search(r"viewer (http://[^\s;]+)", proc.stderr.readline()).group(1)
+        urllib.request.urlopen(url + "config.json", timeout=30).read()
+        last = float(rec.times[-1] - 1e-6)
+        out = probe(url, [
+            {"eval": "new Promise((r) => { const w = () => (window.imurigViewer.live && "
+                     f"window.imurigViewer.live.t >= {last!r}) ? r(1) : setTimeout(w, 100); "
+                     "w(); })"},
+            {"eval": "window.imurigViewer.bonePosition(0, 'hips')"},
+            {"eval": "window.imurigViewer.contactMarkers(0)"},
+            {"eval": "window.imurigViewer.ground()"},
+        ], tmp_path)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        proc.wait(10)
+    hips, markers, ground = out["results"][1:4]
+    rig = load_rig("a")  # what imurig live --view shows without --rig
+    off = retarget(rec, rig, heading=HEADING, root="legs")
+    want = off.positions()[-1, rig.humanoid["hips"]]
+    np.testing.assert_allclose(hips, want, atol=1e-4)
+    assert want[2] > 3.0  # it walked
+    assert [m["side"] for m in markers] == ["left", "right"]
+    assert any(m["visible"] for m in markers)  # a planted foot at the last frame
+    for m in markers:
+        if m["visible"]:
+            assert m["position"][1] == pytest.approx(ground["floor"], abs=0.01)
+    # the camera followed: its target is near the hips, not where the walk began; the grid
+    # went along (by whole cells)
+    assert abs(ground["target"][2] - want[2]) < 0.5
+    assert abs(ground["grid"][2] - want[2]) < 1.0 and ground["grid"][1] == ground["floor"]

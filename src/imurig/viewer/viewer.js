@@ -464,6 +464,16 @@ function followCamera() {
   controls.target.add(d);
   for (const o of [sun, sun.target, fill, fill.target, rim, rim.target]) o.position.add(d);
   sun.target.updateMatrixWorld();
+  if (follow && follow.live && grid.children.length) {
+    // live, the walk's extent is not known: the grid and the shadow floor go along, the grid
+    // by whole cells so that its lines stay put on the floor
+    const cell = grid.userData.cell;
+    const g = grid.children[0];
+    g.position.x = Math.round(controls.target.x / cell) * cell;
+    g.position.z = Math.round(controls.target.z / cell) * cell;
+    shadowFloor.position.x = controls.target.x;
+    shadowFloor.position.z = controls.target.z;
+  }
   controls.update();
 }
 
@@ -719,6 +729,7 @@ function placeGround(box) {
   const gc = ground.getCenter(new THREE.Vector3());
   grid.clear();
   const cell = Math.pow(10, Math.round(Math.log10(height / 4)));
+  grid.userData.cell = cell;
   const n = Math.max(4, Math.round(gspan / cell / 2) * 2);
   const g = new THREE.GridHelper(n * cell, n, 0x8f969f, 0xc3c7cc);
   g.material.transparent = true;

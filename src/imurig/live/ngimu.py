@@ -126,16 +126,25 @@ class NgimuSource(Source):
                 ready, _, _ = select.select(self.socks, [], [], 0.1)
             except (OSError, ValueError):
                 break
+            batch: list = []
+
+            def collect(d, now, sid, batch=batch):
+                batch.extend(self._rebased(parse_ngimu(d, now, sid, use=self.use)))
+                return []  # queued below, with the other sockets' samples
+
             for s in ready:
-                try:
-                    data, sender = s.recvfrom(65536)
-                except BlockingIOError:
-                    continue
-                except OSError:
-                    continue
-                sid = sender[0] if self.by == "sender" else str(s.getsockname()[1])
-                self._packet(lambda d, now, sid=sid: self._rebased(
-                    parse_ngimu(d, now, sid, use=self.use)), data)
+                while len(batch) < 4096:  # every datagram waiting on this port
+                    try:
+                        data, sender = s.recvfrom(65536)
+                    except OSError:  # BlockingIOError: none left
+                        break
+                    sid = sender[0] if self.by == "sender" else str(s.getsockname()[1])
+                    self._packet(lambda d, now, sid=sid: collect(d, now, sid), data)
+            # in time order: a late reader thread must not let one device's next sample
+            # overtake another's current one (the devices' samples share their time tags)
+            batch.sort(key=lambda smp: smp[0])
+            if batch:
+                self._push(batch)
         self.close_sockets()
 
 

@@ -50,6 +50,7 @@ class Reader:
     folders: bool = False
     several: bool = False
     options: tuple[str, ...] = ()
+    own_folders: bool = False  # reads only the folders it claims (a device app's export)
 
     def takes(self, ext: str) -> bool:
         return self.extensions is None or ext in self.extensions
@@ -88,7 +89,7 @@ class Registry:
     # -- filling ----------------------------------------------------------------------------
     def add_reader(self, name: str, read: Callable, *, holds: str, describe: str,
                    extensions=None, sniff=None, fallback: bool = False, folders: bool = False,
-                   several: bool = False, options=()) -> Reader:
+                   several: bool = False, options=(), own_folders: bool = False) -> Reader:
         if holds not in HOLDS:
             raise ValueError(f"holds must be one of {HOLDS}, got {holds!r}")
         unknown = set(options) - set(READ_OPTIONS)
@@ -97,7 +98,8 @@ class Registry:
         ext = None if extensions is None else tuple(e.lower() for e in extensions)
         r = Reader(name=name, holds=holds, read=read, describe=describe, extensions=ext,
                    sniff=sniff, fallback=fallback, folders=folders,
-                   several=several or folders, options=tuple(options))
+                   several=several or folders, options=tuple(options),
+                   own_folders=own_folders)
         for i, old in enumerate(self._readers):
             if old.name == name and old.holds == holds:
                 if _origin(old.read) != _origin(read):
@@ -193,6 +195,8 @@ class Registry:
         first = first_member(src, rs) if many else Path(src)
         if first is None:  # an empty folder or a glob that matches nothing
             return []
+        if first.is_dir():  # a list of folders: only readers of their own folders look
+            return [r for r in rs if r.own_folders and r.claims("", first)]
         ext = first.suffix.lower()
         head = read_head(first) if first.is_file() else ""
         out: list[Reader] = []
@@ -204,7 +208,7 @@ class Registry:
     def folder_reader(self, holds: str) -> Reader | None:
         """The first reader of ``holds`` that reads folders: it reads a folder, glob or list
         that no reader claims, and says what is wrong with it."""
-        return next((r for r in self.readers(holds) if r.folders), None)
+        return next((r for r in self.readers(holds) if r.folders and not r.own_folders), None)
 
 
 def _origin(fn) -> str:

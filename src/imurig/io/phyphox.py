@@ -125,6 +125,7 @@ def sniff(head: str, path) -> bool:
         re.search(r"(Gyroscope|Acceleration|Magnetic field) [xyz] \(", first))
 
 
-REGISTRY.add_reader("phyphox", read_phyphox, holds="raw", folders=True, extensions=(".csv",),
+REGISTRY.add_reader("phyphox", read_phyphox, holds="raw",
+                    folders=True, own_folders=True, extensions=(".csv",),
                     sniff=sniff, describe="phyphox CSV exports (Gyroscope, Acceleration with "
                                           "g, Magnetometer)")

@@ -245,21 +245,25 @@ def read_sensorlogger_raw(src) -> RawRecording:
 def _sniff(sensor: str):
     def sniff(head: str, path) -> bool:
         p = Path(path)
+        if p.is_dir():  # a list of export folders stands for its first
+            return (p / f"{sensor}.csv").is_file() and (p / "Metadata.csv").is_file()
         if p.suffix.lower() == ".json":
             return head.lstrip().startswith("[") and '"sensor"' in head and \
                 '"seconds_elapsed"' in head
         first = head.split("\n", 1)[0].replace('"', "").lower()
-        return first.startswith("time,seconds_elapsed") and \
+        return (first.startswith("time,seconds_elapsed") or p.name == "Metadata.csv") and \
             ((p.parent / f"{sensor}.csv").is_file()
              or any((d / f"{sensor}.csv").is_file() for d in p.parent.parent.iterdir()
                     if d.is_dir()))
     return sniff
 
 
-REGISTRY.add_reader("sensorlogger", read_sensorlogger, holds="orientations", folders=True,
+REGISTRY.add_reader("sensorlogger", read_sensorlogger, holds="orientations",
+                    folders=True, own_folders=True,
                     extensions=(".csv", ".json"), sniff=_sniff("Orientation"),
                     describe="Sensor Logger exports (Orientation.csv, or the .json export)")
-REGISTRY.add_reader("sensorlogger", read_sensorlogger_raw, holds="raw", folders=True,
+REGISTRY.add_reader("sensorlogger", read_sensorlogger_raw, holds="raw",
+                    folders=True, own_folders=True,
                     extensions=(".csv", ".json"), sniff=_sniff("Gyroscope"),
                     describe="Sensor Logger exports (Gyroscope.csv, TotalAcceleration.csv or "
                              "Accelerometer.csv + Gravity.csv, Magnetometer.csv)")

@@ -174,15 +174,19 @@ def read_ximu3_raw(path) -> RawRecording:
 def _sniff(wanted: str):
     def sniff(head: str, path) -> bool:
         p = Path(path)
+        if p.is_dir():  # a list of device folders stands for its first
+            return (p / wanted).is_file()
         return (p.parent / wanted).is_file() and (
             head.lstrip('"').startswith("Timestamp") or p.name == "Command.json"
             or (p.parent / "Command.json").is_file())
     return sniff
 
 
-REGISTRY.add_reader("ximu3", read_ximu3, holds="orientations", folders=True,
+REGISTRY.add_reader("ximu3", read_ximu3, holds="orientations",
+                    folders=True, own_folders=True,
                     extensions=(".csv", ".json"), sniff=_sniff("Quaternion.csv"),
                     describe="x-IMU3 GUI log folders (Quaternion.csv per device)")
-REGISTRY.add_reader("ximu3", read_ximu3_raw, holds="raw", folders=True,
+REGISTRY.add_reader("ximu3", read_ximu3_raw, holds="raw",
+                    folders=True, own_folders=True,
                     extensions=(".csv", ".json"), sniff=_sniff("Inertial.csv"),
                     describe="x-IMU3 GUI log folders (Inertial.csv, Magnetometer.csv)")

@@ -1,10 +1,12 @@
 """Fuzzing the device protocols of imurig live: SlimeVR tracker datagrams (the parser, and the
 server's state fed a long stream of them) and NGIMU OSC bundles. Each parser case runs in a
 forked child under a memory cap and a deadline (tests/hostile/test_live_packets.py's harness);
-a quick budget runs by default, ``pytest -m fuzz`` 10,000 cases per target."""
+a quick budget runs by default, ``pytest -m fuzz`` 10,000 cases per target.
+Sensor Logger's HTTP push bodies are fuzzed the same way."""
 
 from __future__ import annotations
 
+import json
 import random
 import struct
 
@@ -14,6 +16,7 @@ from pythonosc.osc_bundle_builder import OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
 
 from imurig.live.ngimu import parse_ngimu
+from imurig.live.phone import parse_push
 from imurig.live.slimevr import SlimeVRProtocol, SlimeVRSource
 
 from .test_live_packets import LONG, QUICK, fuzz, mutated
@@ -105,7 +108,24 @@ def ngimu_sensors(data, now):
     return parse_ngimu(data, now, "8001", use="sensors")
 
 
+NUM = st.one_of(st.floats(), st.integers(-2, 2), st.just(1.7e18), st.booleans(), st.none(),
+                st.text(max_size=3))
+READING = st.fixed_dictionaries(
+    {"name": st.sampled_from(["orientation", "gyroscope", "", "orientation"])},
+    optional={"time": NUM, "values": st.one_of(
+        st.dictionaries(st.sampled_from(["qw", "qx", "qy", "qz", "yaw"]), NUM, max_size=5),
+        NUM), "qw": NUM})
+PUSH = st.fixed_dictionaries({}, optional={
+    "deviceId": st.one_of(st.text(max_size=70), NUM), "messageId": NUM,
+    "payload": st.one_of(st.lists(READING, max_size=6), NUM)})
+VALID_PUSH = json.dumps({"deviceId": "phone-1", "payload": [
+    {"name": "orientation", "time": 1.7e18 + k * 1e7,
+     "values": {"qw": 0.9, "qx": 0.1, "qy": 0.3, "qz": -0.3}} for k in range(3)]}).encode()
+PUSH_DATA = st.one_of(mutated(PUSH.map(lambda o: json.dumps(o).encode())),
+                      mutated(st.just(VALID_PUSH)), st.binary(max_size=64))
+
 TARGETS = {"slimevr": (slimevr_parser, SLIMEVR_DATA),
+           "sensorlogger-push": (parse_push, PUSH_DATA),
            "ngimu": (ngimu_quaternion, NGIMU_DATA),
            "ngimu-sensors": (ngimu_sensors, NGIMU_DATA)}
 

@@ -188,6 +188,26 @@ def _assignment(recording: Recording, tpose, known: dict[str, str]):
                   tpose=tpose if own else None, known=known, source=recording.source)
 
 
+def _calibration_pose(pose, sk: Skeleton, joints, reference, q_GS, q0_GS, bones, G: str):
+    """The reference ``q_WJ(ref)`` for the pose stood at the calibration
+    (:mod:`imurig.calibpose`) and how it was found; None when no arm carries a sensor (the
+    pose then does not matter)."""
+    from . import calibpose
+
+    kind = calibpose.parse(pose)
+    sides = calibpose.driven_sides(sk, joints)
+    if not sides:
+        return reference, None
+    how = "given"
+    if kind == "auto":
+        found = calibpose.detect(q_GS, q0_GS, bones, fr.get(G).up)
+        kind, how = ("t", "assumed: " + found.why) if found.pose is None else \
+            (found.pose, "from " + found.text().split(" (", 1)[1].rstrip(")"))
+    if kind != "t":
+        reference = calibpose.pose_world(sk, kind, reference, sides)
+    return reference, f"{calibpose.NAMES[kind]} ({how})"
+
+
 def _motion_heading(heading: Heading, q_GS, q0_GS, bones, recording: Recording):
     """``--heading auto`` read from the motion, and an explicit pelvis axis checked against
     it (:func:`imurig.heading_auto.decide`); returns the heading to use and how it was
@@ -410,7 +430,7 @@ def _gemm_blocks(A: np.ndarray, src: np.ndarray, n_src: int) -> np.ndarray:
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
              tpose=None, heading=DEFAULT_HEADING, target_frame: str | None = None,
              interpolate: bool = False, align=None, root: str = "auto",
-             free_limbs: str = "relaxed") -> Animation:
+             free_limbs: str = "relaxed", pose: str = "auto") -> Animation:
     """Map a recording onto a rig (module docstring) and return the :class:`Animation`.
 
     ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
@@ -419,8 +439,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     map is given, the report's ``assignment``); ``tpose`` None (first sample), a time
     in seconds or a window ``(t0, t1)`` / ``"t0:t1"`` averaged with :func:`quat.mean`, or a
     separate calibration :class:`Recording` (its first sample) or ``(Recording, time|window)``;
-    ``heading`` a :class:`Heading` spec, default ``"pelvis:+x"`` (the pelvis sensor's +x points
-    forward at the T-pose); ``target_frame`` the frame of the output (default the rig's own);
+    ``heading`` a :class:`Heading` spec, default ``"auto"`` (from the knees,
+    :mod:`imurig.heading_auto`; ``"pelvis:+x"``: the pelvis sensor's +x points forward at the
+    T-pose); ``target_frame`` the frame of the output (default the rig's own);
     ``interpolate`` spreads the motion over unsensored joints between two sensored ones;
     ``align`` a time or window of ``recording`` where the performer stands as at the T-pose:
     each sensor's T-pose heading is re-aligned there (:func:`align_headings`; for a T-pose
@@ -428,8 +449,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     :mod:`imurig.rootmotion`; needs sensors on both thighs and shanks), ``"fixed"`` (the root
     at its rest position) or ``"auto"`` (legs when those sensors exist); ``free_limbs`` the
     pose of bones no sensor drives, ``"relaxed"``, ``"rest"`` or ``"tpose"``
-    (:mod:`imurig.freelimbs`). Missing samples hold the last valid pose; the counts are in
-    ``animation.report``.
+    (:mod:`imurig.freelimbs`); ``pose`` the pose stood at the calibration, ``"t"``, ``"n"``,
+    ``"a"`` or ``"auto"`` (from the elbows, :mod:`imurig.calibpose`). Missing samples hold the
+    last valid pose; the counts are in ``animation.report``.
     """
     if root not in ("auto",) + ROOT_MODES:
         raise MappingError(f"unknown root mode {root!r}", expected="legs, fixed or auto",
@@ -491,6 +513,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
                                        sk.facing(), found)
 
     reference, free_report = reference_world(sk, joints, free_limbs)
+    reference, report["calibration_pose"] = _calibration_pose(pose, sk, joints, reference,
+                                                              q_GS, q0_GS, bone_list,
+                                                              recording.frame)
     mapper = Mapper.build(sk, joints, q0_GS, recording.frame, H, interpolate=interpolate,
                           reference=reference)
     q_PJ = np.empty((recording.n_frames, sk.n_joints, 4))

@@ -405,7 +405,8 @@ class RetargetReport(_Report):
     reference_world`: ``mode``, ``pose``, ``bones``); ``root_motion`` what root motion did
     (:class:`imurig.rootmotion.RootReport`) or None; ``assignment`` sensor -> ``{"bone",
     "confidence", "how"}`` when the sensors' segments were found from the motion
-    (:mod:`imurig.assign`), else None."""
+    (:mod:`imurig.assign`), else None; ``calibration_pose`` the pose stood at the calibration
+    and how it was found (:mod:`imurig.calibpose`), None without arm sensors."""
 
     heading: HeadingReport | None = None
     sensors: dict = field(default_factory=dict)
@@ -419,6 +420,7 @@ class RetargetReport(_Report):
     free_limbs: dict | None = None
     root_motion: Any = None
     assignment: dict | None = None
+    calibration_pose: str | None = None
 
     @property
     def driven_bones(self) -> tuple[str, ...]:
@@ -436,6 +438,8 @@ class RetargetReport(_Report):
     def lines(self) -> list[str]:
         """What the command line prints after a retarget (besides the output line)."""
         out = []
+        if self.calibration_pose:
+            out.append(f"calibration pose: {self.calibration_pose}")
         if self.assignment:
             out.append("segments found from the motion (confidence): " + ", ".join(
                 f"{s} {v['bone']} ({v['confidence']:.2f})" for s, v in self.assignment.items()))

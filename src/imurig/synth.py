@@ -303,10 +303,13 @@ def clip_slice(anim, start: float = 0.0, duration: float | None = None,
     return replace(out, times=out.times - t0)
 
 
-def with_tpose_lead(anim, still_seconds: float = 1.0, blend_seconds: float = 1.0):
+def with_tpose_lead(anim, still_seconds: float = 1.0, blend_seconds: float = 1.0,
+                    pose: str = "t"):
     """``anim`` with a T-pose prepended: ``still_seconds`` still in the skeleton's canonical
     T-pose (:meth:`Skeleton.tpose_local`), then ``blend_seconds`` of an eased slerp
     (smoothstep) of every joint's local rotation into the first frame, at the clip's rate.
+    ``pose`` ``"n"`` or ``"a"`` stands in the N- or A-pose instead, the arms turned down from
+    the T as the mapper's ``--pose`` expects them (:func:`imurig.calibpose.pose_world`).
 
     Returns ``(extended animation, offset)``: clip frame ``k`` is at ``offset + times[k]``.
     At least one T-pose sample is always prepended.
@@ -320,7 +323,14 @@ def with_tpose_lead(anim, still_seconds: float = 1.0, blend_seconds: float = 1.0
         u = _ease((t - still_seconds) / blend_seconds)
     else:
         u = np.zeros(K)
-    lead = Q.slerp(anim.skeleton.tpose_local()[None], anim.local[:1], u[:, None])
+    sk = anim.skeleton
+    if pose == "t":
+        start = sk.tpose_local()
+    else:
+        from .calibpose import pose_world
+
+        start = sk.local_from_world(pose_world(sk, pose))
+    lead = Q.slerp(start[None], anim.local[:1], u[:, None])
     offset = K / rate
     local = Q.continuous(np.concatenate((lead, anim.local), axis=0), axis=0)
     rt = np.concatenate((np.repeat(anim.root_translation[:1], K, axis=0),
@@ -426,7 +436,8 @@ def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
                frame: str = "xsens-nwu", heading_deg: float = 0.0, noise_deg: float = 0.0,
                drift_deg_per_min: float = 0.0, heading_drift_deg_per_min: float = 0.0,
                dropout_rate: float = 0.0, dropout_burst: float = 1.0,
-               tpose_seconds: float = 1.0, blend_seconds: float = 1.0) -> Synthesis:
+               tpose_seconds: float = 1.0, blend_seconds: float = 1.0,
+               pose: str = "t") -> Synthesis:
     """Virtual sensors on the clip ``anim`` (an :class:`Animation`, e.g. from a BVH file).
 
     ``sensors`` as :func:`sensor_bones`; ``mounting`` ``"random"`` (seeded by ``seed``) or
@@ -436,16 +447,17 @@ def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
     its own random stream derived from ``seed``. A T-pose of ``tpose_seconds`` plus a blend of
     ``blend_seconds`` is prepended (:func:`with_tpose_lead`) unless ``tpose_seconds`` is 0 and
     the first frame already is the T-pose; a clip that does not start in one always gets a
-    lead. Returns a :class:`Synthesis`.
+    lead. ``pose`` ``"n"`` or ``"a"``: the lead stands in the N- or A-pose (always
+    prepended). Returns a :class:`Synthesis`.
     """
     F = fr.get(frame)
     bones, notes = sensor_bones(sensors, anim.skeleton)
     first_is_t, off_deg = is_tpose(anim)
-    if tpose_seconds > 0 or not first_is_t:
+    if tpose_seconds > 0 or not first_is_t or pose != "t":
         if not first_is_t and tpose_seconds <= 0:
             notes.append(f"the clip's first frame is not a T-pose (up to {off_deg:.1f}° off):"
                          " prepended one anyway")
-        truth, offset = with_tpose_lead(anim, max(tpose_seconds, 0.0), blend_seconds)
+        truth, offset = with_tpose_lead(anim, max(tpose_seconds, 0.0), blend_seconds, pose)
         still = max(tpose_seconds, 0.0)
     else:
         truth, offset, still = anim, 0.0, 0.0
@@ -465,7 +477,8 @@ def synthesize(anim, sensors="full", *, mounting: str = "random", seed: int = 0,
     if broken:
         notes.append(f"{broken} frame(s) of the clip hold NaN: their samples are missing")
     params = {"clip": anim.skeleton.source.path or anim.skeleton.name,
-              "clip_offset_s": offset, "tpose_still_s": still, "heading_deg": heading_deg,
+              "clip_offset_s": offset, "tpose_still_s": still, "pose": pose,
+              "heading_deg": heading_deg,
               "mounting": mounting, "seed": seed, "noise_deg": noise_deg,
               "drift_deg_per_min": drift_deg_per_min,
               "heading_drift_deg_per_min": heading_drift_deg_per_min,

@@ -50,8 +50,11 @@ def add_heading6_flags(group) -> None:
     group.add_argument("--second-pose", metavar="T0:T1",
                        help="6-axis heading procedure: the second pose's window in s (with "
                             "--tpose; see docs/fusion.md)")
-    group.add_argument("--pose", default="squat", choices=["squat", "bend"],
-                       help="what the second pose is (default squat)")
+    group.add_argument("--pose", default=None, type=str.lower,
+                       choices=["auto", "t", "n", "a", "squat", "bend"],
+                       help="the pose stood: at the calibration t (arms out), n (arms at the "
+                            "sides), a (arms 45° down) or auto (default: from the elbows); "
+                            "for the 6-axis second pose squat (default) or bend")
     group.add_argument("--reset", action="append", default=[], metavar="T0:T1",
                        help="a later T-pose facing forward that re-aligns the headings "
                             "(repeatable)")
@@ -79,5 +82,15 @@ def heading6_of(rec, args):
         return rec, None
     from ..heading6 import calibrate
 
-    return calibrate(rec, args.tpose, args.second_pose, pose=args.pose, resets=args.reset,
-                     blend=args.blend)
+    return calibrate(rec, args.tpose, args.second_pose, pose=second_pose_kind(args),
+                     resets=args.reset, blend=args.blend)
+
+
+def second_pose_kind(args) -> str:
+    """The 6-axis procedure's second pose (``--pose squat|bend``, default squat)."""
+    return args.pose if getattr(args, "pose", None) in ("squat", "bend") else "squat"
+
+
+def calibration_pose(args) -> str:
+    """The pose stood at the calibration (``--pose t|n|a|auto``, default auto)."""
+    return args.pose if getattr(args, "pose", None) in ("t", "n", "a") else "auto"

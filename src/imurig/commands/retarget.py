@@ -14,6 +14,7 @@ from .raw_args import (
     add_heading6_flags,
     add_mag_flags,
     add_unit_flags,
+    calibration_pose,
     check_heading6_args,
     heading6_of,
     units_of,
@@ -219,7 +220,8 @@ def convert(args, notes: list[str] | None = None):
     auto = (args.map or "").strip().lower() == "auto"
     anim = retarget(rec, rig, sensor_map="auto" if auto else None, tpose=tpose, heading=heading,
                     target_frame=args.target_frame, interpolate=args.interpolate,
-                    align=args.align, root=args.root or "auto", free_limbs=args.free_limbs)
+                    align=args.align, root=args.root or "auto", free_limbs=args.free_limbs,
+                    pose=calibration_pose(args))
     if args.resample is not None:
         anim = anim.resample(args.resample)
     step(f"writing {out.name}")

@@ -54,6 +54,9 @@ def register(sub) -> None:
                    help="still T-pose prepended (default 1)")
     s.add_argument("--blend-seconds", type=float, default=1.0, metavar="B",
                    help="eased blend from the T-pose into the first frame (default 1)")
+    s.add_argument("--pose", default="t", type=str.lower, choices=["t", "n", "a"],
+                   help="the pose of the lead: t (default), n (arms at the sides) or a (arms "
+                        "45° down), as imurig retarget --pose reads them")
     s.add_argument("--start", type=float, default=0.0, help="clip start in seconds")
     s.add_argument("--duration", type=float, help="clip length in seconds (default: all)")
     s.add_argument("--rate", type=float, help="sample rate in Hz (default: the clip's)")
@@ -119,7 +122,8 @@ def make(args, check=None):
         drift_deg_per_min=args.drift_deg_per_min,
         heading_drift_deg_per_min=args.heading_drift_deg_per_min,
         dropout_rate=args.dropout_rate, dropout_burst=args.dropout_burst,
-        tpose_seconds=args.tpose_seconds, blend_seconds=args.blend_seconds)
+        tpose_seconds=args.tpose_seconds, blend_seconds=args.blend_seconds,
+        pose=getattr(args, "pose", "t"))
     step.close()
     return anim, res
 

@@ -140,8 +140,7 @@ def main(argv=None) -> int:
     res = {"cmp": cmp, "frames": peer["frames"], "opensense_fps": peer["frames_per_s"],
            "ours_fps": speed(rec)}
     plot(cmp, deg, a.plot)
-    cmd = "python -m bench.angles" + (" " + " ".join(argv) if argv else "")
-    text = markdown(res, cmd.strip())
+    text = markdown(res, "python -m bench.angles")  # the options only name the outputs
     print(text)
     print("not determined by the 8 sensors: " + ", ".join(c.undetermined))
     if a.markdown:

@@ -85,6 +85,18 @@ class Function:
             return np.polyval(self.a, x)
         return _spline(self.a, self.b)(x)
 
+    def derivative(self, x) -> np.ndarray:
+        """d f / d x at ``x`` (a spline's by central differences of 1e-7)."""
+        x = np.asarray(x, float)
+        if self.kind == "linear":
+            return np.full_like(x, self.a[0])
+        if self.kind == "constant":
+            return np.zeros_like(x)
+        if self.kind == "polynomial":
+            return np.polyval(np.polyder(self.a), x) if len(self.a) > 1 else np.zeros_like(x)
+        f = _spline(self.a, self.b)
+        return (f(x + 1e-7) - f(x - 1e-7)) / 2e-7
+
     def inverse_slope(self) -> float | None:
         """1/slope of a linear function (how a turned angle becomes the coordinate)."""
         return 1.0 / self.a[0] if self.kind == "linear" and self.a[0] != 0 else None
@@ -479,9 +491,10 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
         if primary is not None:
             held[primary[0]] = primary[1]
         if x is None:
-            x0 = (_twist_start(path[0], q_meas)[:, None] if len(names) == 1
-                  else np.zeros((n, len(names))))
-            x = _fit(path, names, q_meas, x0)
+            x = (_twist_start(path[0], q_meas)[:, None] if len(names) == 1
+                 else np.zeros((n, len(names))))
+            if not joint:  # else the joint fit below starts from here
+                x = _fit(path, names, q_meas, x)
         err = Q.angle(Q.mul(Q.conj(_chain_rotation(path, x, names)), q_meas))
         residual[bottom] = float(np.sqrt(np.mean(err ** 2)) * DEG)
         for i, c in enumerate(names):
@@ -504,38 +517,90 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
 
 
 def _fit_all(model: Model, names, targets: dict, x0: np.ndarray, free=None,
-             iters: int = 12):
+             iters: int = 40):
     """The coordinates ``free`` (indices into ``names``; default all) at once, the others
-    held at ``x0``: damped Gauss-Newton on the rotation vectors between every known body's
-    measured and modelled orientation (equal weights, as an IMU IK does)."""
+    held at ``x0``: Gauss-Newton on the rotation vectors between every known body's measured
+    and modelled orientation (equal weights, as an IMU IK does), every frame at once. The
+    Jacobian comes from the turn axes in the world (:func:`_pose`: a coordinate turns each
+    body below it about them) through the logarithm's (:func:`_left_jacobian_inverse`)."""
     x = x0.copy()
     n = x.shape[0]
     free = list(range(x.shape[1])) if free is None else list(free)
-    K = len(free)
-    if K == 0:
+    if not free:
         return x
+    col = {names[i]: k for k, i in enumerate(free)}
     bodies = list(targets)
     meas = np.stack([targets[b] for b in bodies], axis=1)  # (n, B, 4)
-
-    def resid(xv):
-        fk = set_coordinates(model, dict(zip(names, xv.T, strict=True)), n)
-        model_q = np.stack([fk[b] for b in bodies], axis=1)
-        return Q.to_rotvec(Q.mul(Q.conj(model_q), meas)).reshape(n, -1)
-
-    h = 1e-6
+    joints = [j for j in model.joints if any(_descends(model, b, j) for b in bodies)]
+    below = {j.name: [k for k, b in enumerate(bodies) if _descends(model, b, j)]
+             for j in joints}
+    K = len(free)
     for _ in range(iters):
-        r = resid(x)
-        Jm = np.empty(r.shape + (K,))
-        for k, col in enumerate(free):
-            xk = x.copy()
-            xk[:, col] += h
-            Jm[..., k] = (resid(xk) - r) / h
-        JtJ = np.einsum("nik,nil->nkl", Jm, Jm) + 1e-6 * np.eye(K)
-        step = np.linalg.solve(JtJ, -np.einsum("nik,ni->nk", Jm, r)[..., None])[..., 0]
-        x[:, free] += step
-        if np.max(np.abs(step)) < 1e-10:
+        world, axes = _pose(joints, dict(zip(names, x.T, strict=True)), n)
+        q_model = np.stack([world[b] for b in bodies], axis=1)
+        r = Q.to_rotvec(Q.mul(Q.conj(q_model), meas))  # (n, B, 3)
+        omega = np.zeros((n, len(bodies), K, 3))  # d(world turn of body) / d coordinate
+        for j in joints:
+            for coord, w in axes[j.name]:
+                if coord in col:
+                    omega[:, below[j.name], col[coord]] += w[:, None]
+        # r = log(E), E = q_model* ⊗ q_meas: a turn dθ of the model about the world axis ω
+        # turns E by -u dθ on the left, u = q_model* ω q_model, so r by -J_l⁻¹(r) u dθ
+        u = Q.rotate(Q.conj(q_model)[:, :, None], omega)  # (n, B, K, 3)
+        Jm = -_left_jacobian_inverse(r[:, :, None], u)
+        Jm = Jm.transpose(0, 1, 3, 2).reshape(n, -1, K)
+        JtJ = np.einsum("nik,nil->nkl", Jm, Jm) + 1e-9 * np.eye(K)
+        step = np.linalg.solve(JtJ, -np.einsum("nik,ni->nk", Jm, r.reshape(n, -1))[..., None])
+        x[:, free] += step[..., 0]
+        # rad (6e-5°): with residuals of a few degrees (soft tissue, a hinge for a knee)
+        # Gauss-Newton gains about a digit every two steps, so this costs ~13 of them
+        if np.max(np.abs(step)) < 1e-6:
             break
     return x
+
+
+def _left_jacobian_inverse(r: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """``J_l⁻¹(r) u`` for rotation vectors ``r`` (..., 3): how ``log(exp(ε) exp(r))`` moves
+    with ``ε`` along ``u``: ``u - ½ r×u + (1/θ² - (1 + cos θ)/(2θ sin θ)) r×(r×u)``."""
+    th = np.linalg.norm(r, axis=-1, keepdims=True)
+    small = th < 1e-6
+    ts = np.where(small, 1.0, th)
+    k = np.where(small, 1.0 / 12.0,
+                 1.0 / ts ** 2 - (1.0 + np.cos(ts)) / (2.0 * ts * np.sin(ts)))
+    rxu = np.cross(np.broadcast_to(r, u.shape), u)
+    return u - 0.5 * rxu + k * np.cross(np.broadcast_to(r, u.shape), rxu)
+
+
+def _descends(model: Model, body: str, joint: Joint) -> bool:
+    """Whether ``joint`` lies on the path from the ground to ``body``."""
+    b = body
+    while b != GROUND:
+        j = model.joint_of(b)
+        if j is None:
+            return False
+        if j is joint:
+            return True
+        b = j.parent
+    return False
+
+
+def _pose(joints, values: dict[str, np.ndarray], n: int):
+    """Forward kinematics along ``joints`` (parents first): ``q_GB`` (n, 4) per body, and
+    per joint its turns' (coordinate, world axis (n, 3) times the function's slope)."""
+    world = {GROUND: Q.identity((n,))}
+    axes = {}
+    for j in joints:
+        q = Q.mul(world[j.parent], np.asarray(j.q_PF, float))
+        out = []
+        for t in j.turns:
+            a = np.asarray(t.axis, float)
+            x = values.get(t.coordinate, np.zeros(n)) if t.coordinate else np.zeros(n)
+            if t.coordinate and t.function.kind != "constant":
+                out.append((t.coordinate, Q.rotate(q, a) * t.function.derivative(x)[:, None]))
+            q = Q.mul(q, Q.from_axis_angle(a, np.broadcast_to(t.function(x), (n,))))
+        world[j.child] = Q.mul(q, Q.conj(np.asarray(j.q_CM, float)))
+        axes[j.name] = out
+    return world, axes
 
 
 def set_coordinates(model: Model, values: dict[str, np.ndarray], n: int) -> dict:

@@ -15,12 +15,13 @@ gives the root's translation that goes with them.
    pose for a T-pose rig), so the character stands on it at the T-pose.
 3. **Stance, per point, low and slow.** A point is *low* when it is within ``enter_height`` of
    the lowest point (relative heights do not need the root) and *slow* when its implied world
-   speed (its motion relative to the root plus the root's current velocity) is below
-   ``enter_speed``; it enters contact when low and slow and leaves (hysteresis) when higher
-   than ``exit_height`` above the lowest point or when it slides against the other contacts
-   faster than ``exit_speed``. Several points may be down at once (a flat foot, double
-   support); each point's weight ramps over ``blend_s``, so a transition changes the root's
-   velocity smoothly and its position never jumps.
+   speed (its motion relative to the root plus the root's recent velocity, smoothed over
+   ``velocity_s``) is below ``enter_speed``; it enters contact when low and slow and leaves
+   (hysteresis) when higher than ``exit_height`` above the lowest point or faster than
+   ``exit_speed`` in the world. When no point qualifies, the slowest low one carries the body
+   (a stop, a quick turn). Several points may be down at once (a flat foot, double support);
+   a new contact's weight ramps in over ``blend_s`` and a lifted one stops counting at once
+   (its motion is the swing's), so the root's position never jumps.
 4. **Foot locking.** The horizontal root motion cancels the weighted mean horizontal motion of
    the contact points, ``Δroot = -Σ w_k Δp_k / Σ w_k``: a single planted point does not move
    in the world at all; two (double support) share the small disagreement their proportions
@@ -45,8 +46,8 @@ the root translation (n, 3) for :attr:`Animation.root_translation` (the root joi
 in its parent's coordinates), the displacement in W and the contact weights (n, K). It uses no
 future frame: its added latency is :data:`LATENCY_FRAMES` = 0 frames. The offline path
 (:func:`root_motion`) runs the same class over the whole take, so the two agree exactly.
-Without sensors on both thighs and shanks, :func:`legs_driven` says why and the root stays
-fixed (:func:`fixed_reason`).
+A frame whose rotations or time are not finite moves nothing and is forgotten. Without
+sensors on both thighs and shanks, :func:`legs_driven` says why and the root stays fixed.
 """
 
 from __future__ import annotations

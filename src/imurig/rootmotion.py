@@ -372,7 +372,7 @@ class RootReport:
         if self.mode != "legs":
             return [f"root fixed at its rest position: {self.why}"] if self.why else \
                 ["root fixed at its rest position (--root fixed)"]
-        out = [f"root motion from the legs: {self.distance:.3g} travelled, "
+        out = [f"root motion from the legs: {self.distance:.3g} rig units travelled, "
                + ", ".join(f"{k} {v} stances" for k, v in self.stances.items())]
         if self.stride_length is not None:
             out.append(f"stride length {self.stride_length:.3g} (median distance between a "

@@ -188,7 +188,7 @@ def decide(auto: bool, bone: str | None, sensor_axis, q_GS: np.ndarray, q0_GS: n
         return None, ""
     q0 = q0_GS[bones.index(bone)]
     given = V.horizontal(Q.rotate(q0, np.asarray(sensor_axis, float)), up)
-    axis = np.round(np.asarray(sensor_axis, float), 3).tolist()
+    axis = (np.round(np.asarray(sensor_axis, float), 3) + 0.0).tolist()  # no "-0.0"
     fits, by = nearest_axis(q0, est.facing_G)
     if np.linalg.norm(given) < 0.5:  # more than 60° from horizontal: no facing at all
         tilt = float(np.degrees(np.arccos(np.clip(np.linalg.norm(given), 0, 1))))

@@ -18,5 +18,5 @@ def test_nan_clip_frame_is_a_counted_missing_sample():
     absent = ~np.all(np.isfinite(rec.q_GS), axis=-1)
     assert absent.any(), "the broken frame should leave missing samples"
     # every missing sample is reported, and nothing else is
-    assert rec.report.missing_samples == int(absent.sum())
+    assert rec.report.synthesis["missing_samples"] == int(absent.sum())
     assert any("NaN" in note for note in res.notes)

@@ -3,6 +3,7 @@ warning naming the file, sensor and sample, or refused; never fused into a plaus
 orientation. Checked against the truth the signals were made from (scipy)."""
 
 import warnings
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -34,8 +35,8 @@ def _set(raw, signal, i, k, value):
 def test_impossible_motion_sample_is_masked_not_fused(tmp_path, signal, value):
     raw, R = _raw()
     i, k = 250, 1
-    bad = raw.__class__(raw.times, raw.sensors, raw.acc, raw.gyr, raw.mag, units=raw.units)
-    setattr(bad, signal, _set(raw, signal, i, k, value))
+    bad = replace(raw.__class__(raw.times, raw.sensors, raw.acc, raw.gyr, raw.mag,
+                                units=raw.units), **{signal: _set(raw, signal, i, k, value)})
     path = write_raw_csv(bad, tmp_path / "bad.csv")
     with pytest.warns(ImuRigWarning) as seen:
         rec = read_recording(path)

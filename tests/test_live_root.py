@@ -306,3 +306,27 @@ def test_the_live_viewer_walks_the_root_and_rings_the_planted_foot(walk_rec, tmp
     # went along (by whole cells)
     assert abs(ground["target"][2] - want[2]) < 0.5
     assert abs(ground["grid"][2] - want[2]) < 1.0 and ground["grid"][1] == ground["floor"]
+
+
+def test_live_free_limbs_are_offlines(walk_rec):
+    """Unsensored arms hang in a live session as in imurig retarget (relaxed by default),
+    and --free-limbs tpose keeps the T."""
+    from imurig.live.online import OnlineMapper
+
+    rec = walk_rec
+    rig = load_rig("a")
+    arm = rig.humanoid["leftUpperArm"]
+    for mode in ("relaxed", "tpose"):
+        off = retarget(rec, rig, heading=HEADING, free_limbs=mode)
+        m = OnlineMapper(rig, dict(rec.bones), rec.frame, heading=HEADING, free_limbs=mode)
+        for i in range(rec.n_frames):
+            m.update([(float(rec.times[i]), s, tuple(rec.q_GS[i, k]), 0.0)
+                      for k, s in enumerate(rec.sensors)], 0.0)
+            if i == 0:
+                m.capture_tpose()
+        world = Rotation.from_quat(m.world()[arm], scalar_first=True)
+        want = Rotation.from_quat(off.world()[-1, arm], scalar_first=True)
+        assert np.rad2deg((world.inv() * want).magnitude()) < 1e-6
+        # the arm's direction (+x of rig a's left arm at rest) against the vertical
+        down = world.apply([1.0, 0, 0])[1]
+        assert (down < -0.9) if mode == "relaxed" else (abs(down) < 1e-6)

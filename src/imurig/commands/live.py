@@ -78,6 +78,9 @@ def register(sub) -> None:
                    help="root motion as imurig retarget: legs (from the thigh and shank "
                         "sensors: the character walks, to VMC, the viewer and the recorded "
                         "frames), fixed (in place), auto (legs when mapped; default)")
+    p.add_argument("--free-limbs", default="relaxed", choices=("relaxed", "rest", "tpose"),
+                   help="bones no sensor drives, as imurig retarget: relaxed (arms hang; "
+                        "default), rest (the rig's rest pose) or tpose (held in the T-pose)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--control-port", type=int, default=0, metavar="PORT",
                    help="HTTP control on 127.0.0.1 (POST /tpose, /squat, /reset with the "
@@ -228,7 +231,8 @@ def run(args) -> int:
                       view_port=None if args.view is None else args.ws_port,
                       record=args.record, still_seconds=still,
                       tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag,
-                      squat=bool(args.squat), squat_still=squat_still, root=args.root)
+                      squat=bool(args.squat), squat_still=squat_still, root=args.root,
+                      free_limbs=args.free_limbs)
     viewer = control = None
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
     try:  # a port in use (--view, --control-port) closes what was opened before it

@@ -57,16 +57,24 @@ class OnlineMapper:
     ``bones`` sensor id -> canonical bone; ``frame`` the earth frame of the incoming
     quaternions; ``stale_after`` seconds without a sample before a sensor counts as silent
     (it holds its last pose meanwhile); ``still_seconds`` enables the automatic T-pose once
-    every sensor has stayed within ``still_deg`` of where it was for that long.
+    every sensor has stayed within ``still_deg`` of where it was for that long;
+    ``free_limbs`` the pose of the joints no sensor drives, as ``imurig retarget
+    --free-limbs`` (:func:`imurig.freelimbs.reference_world`).
     """
 
     def __init__(self, rig: Skeleton, bones: dict[str, str], frame: str, *,
                  heading=DEFAULT_HEADING, interpolate: bool = False,
                  stale_after: float = 0.5, still_seconds: float | None = None,
-                 still_deg: float = 3.0):
+                 still_deg: float = 3.0, free_limbs: str = "relaxed"):
+        from ..freelimbs import reference_world
+
         self.rig = rig
         ids = list(bones)
         _, joints, names, bone_list, self.report = assign_sensors(ids, bones, rig)
+        try:
+            self.reference, _ = reference_world(rig, joints, free_limbs)
+        except ValueError as e:
+            raise ImuRigError(str(e), fix="use --free-limbs relaxed, rest or tpose") from None
         self.sensors = names
         self.bones = bone_list
         self.joints = joints
@@ -189,7 +197,7 @@ class OnlineMapper:
         H, rep = heading_yaw(q0, self.bones, heading, self.frame, self.rig.frame,
                              self.rig.facing())
         self.mapper = Mapper.build(self.rig, self.joints, q0, self.frame, H,
-                                   interpolate=self.interpolate)
+                                   interpolate=self.interpolate, reference=self.reference)
         self.report = self.report.with_heading(rep)
         return rep
 

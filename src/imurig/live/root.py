@@ -61,6 +61,29 @@ class LiveRoot:
         self.root = self.rest.copy()
         self.planted[:] = False
 
+    def steps(self, times: np.ndarray, local: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Root translations (n, 3) and planted flags (n, 2) of ``n`` frames in time order
+        (``times`` (n,), ``local`` (n, J, 4)): one chunk for the stance logic when every frame
+        is finite (its forward kinematics vectorised), else frame by frame."""
+        n = len(times)
+        if self.motion is None:
+            return np.tile(self.root, (n, 1)), np.zeros((n, 2), bool)
+        if np.all(np.isfinite(times)) and np.all(np.isfinite(local)):
+            r = self.motion.step(local, np.asarray(times, float))
+            if np.all(np.isfinite(r.root_translation)):
+                side = self.motion.geometry.side
+                planted = np.stack([r.weights[:, side == k].max(axis=1) >= PLANTED
+                                    for k in range(2)], axis=1)
+                self.root, self.planted = r.root_translation[-1].copy(), planted[-1].copy()
+                return r.root_translation, planted
+            self.errors += 1  # a non-finite root from finite frames: hold the last good one
+            return np.tile(self.root, (n, 1)), np.zeros((n, 2), bool)
+        roots, planted = np.empty((n, 3)), np.zeros((n, 2), bool)
+        for i in range(n):
+            roots[i] = self.step(float(times[i]), local[i])
+            planted[i] = self.planted
+        return roots, planted
+
     def step(self, t: float, local: np.ndarray) -> np.ndarray:
         """The root translation (3,) for local rotations ``local`` (J, 4) at sample time
         ``t``; also sets :attr:`planted` (left, right)."""

@@ -242,13 +242,14 @@ class Session:
                  stale_after: float = 0.5, rate: float | None = None,
                  units: dict | None = None, mag: bool | None = None, squat: bool = False,
                  squat_still: float | None = None, heading_window: float = 1.0,
-                 root: str = "auto"):
+                 root: str = "auto", free_limbs: str = "relaxed"):
         bad = [s for s in bones if not valid_id(s)]
         if bad:
             raise ImuRigError(f"sensor id {bad[0]!r} cannot be streamed or recorded",
                               expected=ID_RULE, fix="rename the sensor in the map file")
         self.source = source
-        kw = dict(heading=heading, stale_after=stale_after, still_seconds=still_seconds)
+        kw = dict(heading=heading, stale_after=stale_after, still_seconds=still_seconds,
+                  free_limbs=free_limbs)
         self.vmc_mapper = OnlineMapper(normalised_humanoid(), bones, frame, **kw) if vmc else None
         self.rig_mapper = OnlineMapper(rig, bones, frame, **kw) if rig is not None else None
         self.mappers = [m for m in (self.vmc_mapper, self.rig_mapper) if m is not None]
@@ -348,6 +349,7 @@ class Session:
         if self.recorder:
             self.recorder.add_samples(self._recorded(samples))
         emitted = 0
+        frames: list[tuple] = []  # taken, sent by _send at the end (or before a new T-pose)
         start = 0
         for i in range(1, len(samples) + 1):  # group consecutive samples sharing a time
             if i < len(samples) and samples[i][0] == samples[start][0] \
@@ -369,6 +371,8 @@ class Session:
                 before = m.captures
                 used += m.update(group, now)
                 if m.captures != before:  # a new T-pose: stand again where the rest is
+                    self._send(frames)  # ... after the frames before it walked on
+                    frames.clear()
                     r.reset()
                 while m.notes:  # each mapper refuses the same T-pose: said once
                     note = m.notes.pop(0)
@@ -379,8 +383,9 @@ class Session:
             if all(m.mapper is not None for m in self.mappers):
                 self._tpose_pending = False
                 if used:  # a request, unknown ids or late samples alone change no pose
-                    self._emit(group)
+                    frames.append(self._take(group))
                     emitted += 1
+        self._send(frames)
         return emitted
 
     def _recorded(self, samples) -> list[tuple]:
@@ -451,27 +456,45 @@ class Session:
                      f"squat ({tb[0]:.2f}-{tb[-1]:.2f} s), degrees; the output is corrected "
                      "from now on:\n" + h.table())
 
-    def _emit(self, group) -> None:
-        t = group[-1][0]
-        for m, r in zip(self.mappers, self.roots, strict=True):
-            vmc = m is self.vmc_mapper and self.vmc is not None
-            rig = m is self.rig_mapper and (self.ws or self.recorder)
+    def _consumers(self, m) -> tuple[bool, bool]:
+        """Whether VMC, and the viewer or the recorder, get mapper ``m``'s frames."""
+        return (m is self.vmc_mapper and self.vmc is not None,
+                m is self.rig_mapper and bool(self.ws or self.recorder))
+
+    def _take(self, group) -> tuple:
+        """The frame ``group`` makes: its time, its newest arrival and the local rotations of
+        every mapper someone gets frames of (None for the others, never asked)."""
+        local = [m.local() if any(self._consumers(m)) else None for m in self.mappers]
+        return group[-1][0], max(s[3] for s in group), local
+
+    def _send(self, frames: list[tuple]) -> None:
+        """Root motion over the step's frames at once (one chunk per mapper: after a backlog
+        the stance logic's forward kinematics runs vectorised), then each frame to the sinks,
+        in order."""
+        if not frames:
+            return
+        times = np.array([f[0] for f in frames], float)
+        for k, (m, r) in enumerate(zip(self.mappers, self.roots, strict=True)):
+            vmc, rig = self._consumers(m)
             if not (vmc or rig):  # nobody gets this mapper's frames, in the whole session
                 continue
-            local = m.local()
-            root = r.step(t, local)
-            if vmc:
-                self.vmc.send(t, local, root if r.moving else None)
-            if rig:
-                if self.ws:
-                    self.ws.send(t, local, root=root if r.moving else None,
-                                 contact=r.planted.tolist() if r.moving else None)
-                if self.recorder:
-                    self.recorder.add_frame(t, root, local)
-        self.frames += 1
+            local = np.stack([f[2][k] for f in frames])
+            roots, planted = r.steps(times, local)
+            for i, f in enumerate(frames):
+                t = f[0]
+                if vmc:
+                    self.vmc.send(t, local[i], roots[i] if r.moving else None)
+                if rig:
+                    if self.ws:
+                        self.ws.send(t, local[i], root=roots[i] if r.moving else None,
+                                     contact=planted[i].tolist() if r.moving else None)
+                    if self.recorder:
+                        self.recorder.add_frame(t, roots[i], local[i])
         now = time.monotonic()
-        self.latency.append(now - max(s[3] for s in group))
-        self.sent_at.append(now)
+        for f in frames:
+            self.frames += 1
+            self.latency.append(now - f[1])
+            self.sent_at.append(now)
 
     def status(self) -> str:
         """One line: sensors seen, rate per sensor, drops, latency."""

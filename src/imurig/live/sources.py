@@ -524,6 +524,8 @@ def _query(spec: str, query: str, key: str, kind, default, check, expected: str)
 # device module adds its line when imported (imurig/live/__init__.py imports them all)
 DEVICE_SCHEMES: dict = {}
 MULTI_PORT = frozenset({"ngimu"})  # ngimu://HOST:8001,8002
+CONNECTS_OUT = frozenset({"ximu3"})  # HOST is the device imurig connects to: nothing listens
+EVERY_INTERFACE = frozenset({"ximu3udp"})  # its library binds every interface: --host always
 
 
 def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
@@ -556,8 +558,11 @@ def open_source(spec: str, *, host_allowed: bool = False, sensor_map=None,
                               expected="a port number from 0 to 65535",
                               fix=f"write e.g. {u.scheme}://127.0.0.1:9000")
         host = u.hostname or "127.0.0.1"
-        if not host_allowed and not (host.startswith("127.") or host in ("localhost", "::1")):
-            raise ImuRigError(f"refusing to listen on {host}: only loopback by default",
+        loopback = host.startswith("127.") or host in ("localhost", "::1")
+        if not host_allowed and u.scheme not in CONNECTS_OUT and (
+                not loopback or u.scheme in EVERY_INTERFACE):
+            raise ImuRigError(f"refusing to listen on {host}: only loopback by default"
+                              if not loopback else f"{u.scheme}:// listens on every interface",
                               fix="pass --host to listen on another interface on purpose")
         if u.scheme in DEVICE_SCHEMES:  # a device family's own protocol (docs/devices.md)
             return DEVICE_SCHEMES[u.scheme](host, port, u.query, spec)

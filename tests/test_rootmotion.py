@@ -258,3 +258,17 @@ def test_a_frame_of_nan_moves_nothing_and_is_forgotten(walked):
             rm.step(walked.local[i], np.nan)
     ref = clean.step(walked.local[:100], walked.times[:100]).root_translation
     np.testing.assert_allclose(np.array(out), ref, atol=1e-12)
+
+
+def test_pelvis_thighs_and_shanks_are_enough(walk, walked):
+    keep = [k for k, s in enumerate(walk.sensors) if not walk.bones.get(s, "").endswith("Foot")]
+    assert len(keep) == len(walk.sensors) - 2
+    rec = Recording(times=walk.times, sensors=[walk.sensors[k] for k in keep],
+                    q_GS=walk.q_GS[:, keep], frame=walk.frame,
+                    bones={walk.sensors[k]: walk.bones[walk.sensors[k]] for k in keep})
+    anim = retarget(rec, builtin_rig("a"), heading="pelvis:+z", root="legs")
+    rep, full = anim.report.root_motion, walked.report.root_motion
+    assert rep.mode == "legs"
+    # the feet follow the shanks rigidly: the walk is the same within a tenth
+    assert rep.distance == pytest.approx(full.distance, rel=0.1)
+    assert rep.stride_length == pytest.approx(full.stride_length, rel=0.1)

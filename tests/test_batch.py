@@ -152,6 +152,10 @@ def wait_for_workers(address: str, n: int, procs, logs) -> None:
                 + " | ".join(log.read_text()[-500:] for log in logs))
 
 
+#: what docs/batch.md tells to set where `dask worker` runs (a dict, as Dask reads it)
+BLAS_AS_IS = '{"OMP_NUM_THREADS": None, "MKL_NUM_THREADS": None, "OPENBLAS_NUM_THREADS": None}'
+
+
 def dask_cluster(tmp: Path, n_workers: int = 2, wrap=lambda cmd: cmd):
     """`dask scheduler` and ``n_workers`` `dask worker` processes on loopback (free ports);
     ``wrap`` turns a worker's command into another (a mount namespace). Returns (address,
@@ -163,12 +167,15 @@ def dask_cluster(tmp: Path, n_workers: int = 2, wrap=lambda cmd: cmd):
     logs = [tmp / "scheduler.log"] + [tmp / f"worker{i}.log" for i in range(n_workers)]
     procs = [start([*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                     "--no-dashboard"], logs[0])]
+    # the workers keep the BLAS threads of a plain process, as docs/batch.md says to start
+    # them for outputs byte for byte those of `imurig retarget` here (dask's nanny sets 1)
+    env = {**os.environ, "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": BLAS_AS_IS}
     try:
         for i in range(n_workers):
             procs.append(start(wrap([*dask, "worker", address, "--host", "127.0.0.1",
                                      "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
                                      "--local-directory", str(tmp / f"w{i}")]),
-                               logs[i + 1], cwd=tmp))
+                               logs[i + 1], cwd=tmp, env=env))
         wait_for_workers(address, n_workers, procs, logs)
     except BaseException:
         stop(procs)
@@ -187,16 +194,22 @@ def test_a_dask_cluster_writes_what_the_local_run_and_imurig_retarget_write(tria
     local_rows = check_summary(tmp_path / "local", rigs, ".glb")
     assert outputs(tmp_path / "local") == ref
 
+    # the cluster writes GLB and BVH (text, where the last bit of a number can show)
     address, procs = dask_cluster(tmp_path / "cluster")
     try:
         r = imurig_cli("batch", trials, *OPTS, "--rig", *rigs, "--scheduler", address,
                        "-o", tmp_path / "remote")
+        rb = imurig_cli("batch", trials, *OPTS, "--rig", *rigs, "--scheduler", address,
+                        "--format", "bvh", "-o", tmp_path / "remote_bvh")
     finally:
         stop(procs)
-    assert r.returncode == 1, r.stderr
+    assert r.returncode == 1 and rb.returncode == 1, r.stderr + rb.stderr
     assert f"on the Dask cluster at {address} (2 worker(s))" in r.stdout
     remote_rows = check_summary(tmp_path / "remote", rigs, ".glb")
     assert outputs(tmp_path / "remote") == ref
+    check_summary(tmp_path / "remote_bvh", rigs, ".bvh")
+    assert outputs(tmp_path / "remote_bvh") == reference(trials, tmp_path / "ref_bvh", rigs,
+                                                         ".bvh")
 
     def same(rs):  # all but the times and the output folder
         return [(r["input"], r["rig"], r["status"], r["frames"],

@@ -42,7 +42,7 @@ def test_a_file_reads_back_exactly_and_through_the_registry(tmp_path):
                 read_recording(tmp_path / "walk.h5")):
         np.testing.assert_array_equal(got.times, rec.times)
         np.testing.assert_array_equal(got.q_GS, rec.q_GS)  # NaN where missing, too
-        assert list(got.sensors) == rec.sensors and got.frame == "enu"
+        assert tuple(got.sensors) == tuple(rec.sensors) and got.frame == "enu"
         assert got.report.synthesis["seed"] == 42 and got.report.synthesis["clip"] == "walk.bvh"
     np.testing.assert_array_equal(synth_h5.read_truth(tmp_path / "walk.h5")["truth_R"], truth_R)
     write(tmp_path / "again.h5", rec, truth_R)

@@ -4,6 +4,7 @@ sensors on many clips, locally or on a Dask cluster (the engine: :mod:`imurig.ba
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import sys
 from pathlib import Path
@@ -42,9 +43,8 @@ NOT_RECORDINGS = (".md", ".toml", ".xml", ".json", ".html", ".pdf", ".png", ".jp
                   ".zip", ".bvh", ".fbx", ".vrma", ".glb", ".gltf", ".vrm", ".mot")
 CLIP_EXTENSIONS = (".bvh",)  # what --synth takes from a folder
 DEFAULT_FORMAT = "glb"
-# options whose meaning differs between retarget and synth (one flag, both modes)
-SHARED = ("frame", "heading", "rate")
-SYNTH_FRAMES = ("xsens-nwu", "enu", "ned")
+#: batch's own options, which neither command's of the same name stands for
+OWN = ("output", "format", "help")
 
 
 def _adopt(target: argparse.ArgumentParser, source: argparse.ArgumentParser, skip,
@@ -79,6 +79,8 @@ def _parser_of(module) -> argparse.ArgumentParser:
 
 
 _OWN: dict[str, list[str]] = {}
+#: options both commands have, by dest: each with its own meaning (synth's action kept here)
+_SHARED: dict[str, argparse.Action] = {}
 
 
 def register(sub) -> None:
@@ -110,9 +112,13 @@ def register(sub) -> None:
                         "(one .h5 per clip and index.csv)")
     r = _adopt(b, _parser_of(retarget), {"recording", "rig", "output"},
                "retarget options (as imurig retarget)")
-    s = _adopt(b, _parser_of(synth), {"clip", "output", "format", "truth_out", *SHARED},
+    synth_parser = _parser_of(synth)
+    _SHARED.clear()
+    _SHARED.update({a.dest: a for a in synth_parser._actions if a.dest not in OWN and any(
+        o in b._option_string_actions for o in a.option_strings)})  # --frame, --heading...
+    s = _adopt(b, synth_parser, {"clip", "output", "format", "truth_out"},
                "--synth options (as imurig synth)")
-    _OWN["retarget"] = [a.dest for a in r if a.dest not in SHARED]
+    _OWN["retarget"] = [a.dest for a in r if a.dest not in _SHARED]
     _OWN["synth"] = [a.dest for a in s]
     defaults: dict = {}
     for a in r + s:  # as argparse does: the first action of a dest sets its default
@@ -226,7 +232,7 @@ def _retarget_tasks(args, outdir: Path):
                           expected=", ".join(e.lstrip(".") for e in known),
                           fix=f"give --format {DEFAULT_FORMAT}, bvh or csv")
     options = {d: _absolute(v)
-               for d, v in _options(args, _OWN["retarget"] + list(SHARED)).items()}
+               for d, v in _options(args, _OWN["retarget"] + list(_SHARED)).items()}
     retarget.check_options(argparse.Namespace(**options))
     files = [v for v in (*map(_absolute, rigs), *options.values())
              if isinstance(v, str) and os.path.isabs(v)]  # rigs, map, calibration, model...
@@ -286,17 +292,7 @@ def _synth_tasks(args, outdir: Path):
     if args.rig:
         raise ImuRigError("--rig has no meaning with --synth (the clips carry their skeleton)",
                           fix="drop --rig, or drop --synth to retarget recordings")
-    frame = args.frame or "xsens-nwu"
-    if frame not in SYNTH_FRAMES:
-        raise ImuRigError(f"--frame {frame}: a synthesised recording's earth frame is one of "
-                          + ", ".join(SYNTH_FRAMES), fix="give --frame xsens-nwu")
-    try:
-        heading = 0.0 if args.heading is None else float(args.heading)
-    except ValueError:
-        raise ImuRigError(f"--heading {args.heading}: with --synth it is the subject's azimuth "
-                          "in degrees", fix="give --heading 40 (or drop it: 0, north)") from None
-    options = {**_options(args, _OWN["synth"]), "frame": frame, "heading": heading,
-               "rate": args.rate}
+    options = {**_options(args, _OWN["synth"]), **_synth_meaning(args)}
     synth.check_options(argparse.Namespace(**options))
     check_output(outdir, args.inputs, None, folder=True)
     skipped: list[str] = []
@@ -318,6 +314,31 @@ def _synth_tasks(args, outdir: Path):
                                 shown_input=shown, shown_output=str(outdir / name),
                                 options={**options, "seed": clip_seed(args.seed, inp.name)}))
     return tasks, synth_task, [p for p in skipped if not Path(p).name.startswith(".")]
+
+
+def _synth_meaning(args) -> dict:
+    """The options both commands have (``--frame``, ``--heading``, ``--rate``, ``--pose``) as
+    imurig synth reads them: its default when not given, else the value through synth's own
+    type and choices (``--heading`` in degrees, ``--frame`` an earth frame...)."""
+    out = {}
+    for dest, action in _SHARED.items():
+        v = getattr(args, dest, None)
+        flag = action.option_strings[-1]
+        if v is None or v == args._defaults.get(dest):
+            out[dest] = action.default
+            continue
+        try:
+            v = action.type(str(v)) if action.type else v
+        except (ValueError, TypeError, argparse.ArgumentTypeError):
+            v = None
+        if isinstance(v, float) and not (math.isfinite(v) and abs(v) <= 1e9):
+            v = None
+        if v is None or (action.choices and v not in action.choices):
+            raise ImuRigError(f"{flag} {getattr(args, dest)}: with --synth it is imurig "
+                              f"synth's: {action.help}", fix=f"give {flag} as imurig synth "
+                              "takes it, or drop it")
+        out[dest] = v
+    return out
 
 
 def _write_index(outdir: Path, tasks, rows_by_output) -> None:

@@ -12,19 +12,21 @@ show as what they are anatomically, whatever the straps:
    held at one angle makes thigh and shank one rigid body: refused). The thigh is the one of
    each pair that moves less (a shank swings further than its thigh); the knees give the
    heading (:mod:`imurig.heading_auto`), and with it the axes ``B``.
-2. **Pelvis**: of the other sensors, the one against which both thighs move most like a hip
-   (the most of their relative rotation about the lateral axis, flexion forward). **Left and
-   right legs**: a thigh abducts (about +x for the left leg, -x for the right) further than it
-   adducts, and knees toe out (the left knee's axis turned to the left of the right's); the
-   two cues must agree.
-3. **Feet**: per shank, the remaining sensor whose relative rotation is an ankle (a hinge about
-   the lateral axis, bending both ways).
-4. **Elbows**: disjoint pairs hinged about an axis near vertical (the T-pose's arms point
+2. **Pelvis**: of the other sensors, the one both thighs move least against (the pelvis turns
+   with the legs' swing, the trunk above it counter-rotates). **Left and right legs**: a thigh
+   abducts (about +x for the left leg, -x for the right) further than it adducts, and knees
+   toe out (the left knee's axis turned to the left of the right's); the two cues must agree.
+3. **Elbows**: disjoint pairs hinged about an axis near vertical (the T-pose's arms point
    sideways, an elbow bends about up): the lower arm moves more; an elbow flexes about -z on
-   the left, +z on the right. **Hands**: the remaining sensor hinged best to each lower arm.
+   the left, +z on the right.
+4. **Hands, then feet**: per lower arm, then per shank, the remaining sensor that moves more
+   than it and least against it (a wrist or an ankle turns less than the joint above, and far
+   less than any other limb against that segment; hands first, since in walking an arm swings
+   with the other leg and comes near a foot's reading).
 5. **Torso, head, shoulders**: what remains, by how little it moves against the pelvis
-   (torso), how its rotation about up differs from the torso's (head), and against which upper
-   arm it moves least (shoulders).
+   (torso), whether it turns against the torso mostly about up (head), and against which upper
+   arm it moves least (shoulders). Clips where the clavicles move with the upper chest as one
+   body, or nearly, are refused here.
 
 Wherever two readings are close (the margins in the code) the assignment is refused, naming
 the sensors and the movement that would tell them apart: it never guesses.
@@ -261,26 +263,7 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
         how[pelvis] = f"the thighs move least against it ({np.degrees(hip[pelvis]):.1f}° RMS)"
         rest.remove(pelvis)
 
-    # ---- 3. feet -------------------------------------------------------------------------
-    # a foot moves more than its shank and least against it (the ankle moves less than the
-    # knee, and far less than the other leg or an arm against that shank)
-    for th, sh in ((a1, b1), (a2, b2)):
-        knee = _rms_rate(D, th, sh, dt)
-        near = {k: _rms_rate(D, sh, k, dt) for k in rest if act[k] > act[sh]}
-        best = sorted(near, key=near.get)
-        if not best or near[best[0]] > FOOT_MAX * knee:
-            continue  # no foot sensor on this leg
-        if len(best) > 1 and near[best[1]] < FOOT_MARGIN * near[best[0]]:
-            refuse(f"two sensors move against the {out[sh]} equally little, like a foot",
-                   "walking a few steps", best[:2])
-        out[best[0]] = out[sh].replace("LowerLeg", "Foot")
-        conf[best[0]] = round(min(1.0, (near[best[1]] / near[best[0]] - 1) / 0.6)
-                              if len(best) > 1 else 1.0, 3)
-        how[best[0]] = (f"moves least against the shank ({near[best[0]]:.2f} rad/s, the knee "
-                        f"{knee:.2f})")
-        rest.remove(best[0])
-
-    # ---- 4. arms -------------------------------------------------------------------------
+    # ---- 3. arms -------------------------------------------------------------------------
     arms = []
     elbow = []
     for a in rest:
@@ -314,26 +297,33 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
             how[k] = f"elbow hinge about {'-' if side == 'left' else '+'}z, activity ratio {r:.2f}"
         rest.remove(a)
         rest.remove(b)
-    # hands
-    for la in [k for k, v in out.items() if v.endswith("LowerArm")]:
-        if not rest:
-            break
-        scores = {}
-        for k in rest:
-            sc, axis, share, one, spread = pairs.hinge(la, k)
-            scores[k] = share if spread > 5 and act[k] > 0.9 * act[la] else 0.0
-        best = sorted(scores, key=lambda k: -scores[k])
-        if scores[best[0]] < 0.6:
-            continue
-        if len(best) > 1 and scores[best[0]] - scores[best[1]] < 0.05:
-            refuse(f"two sensors move against the {out[la]} equally like a hand",
-                   "moving the wrists", best[:2])
-        out[best[0]] = out[la].replace("LowerArm", "Hand")
-        conf[best[0]] = round(min(1.0, scores[best[0]]), 3)
-        how[best[0]] = f"wrist hinge {scores[best[0]]:.2f}"
-        rest.remove(best[0])
+    # ---- hands, then feet ----------------------------------------------------------------
+    # a hand or a foot moves more than the segment it hangs from and least against it (a wrist
+    # or an ankle moves less than the elbow or knee above, and far less than any other limb
+    # against that segment); hands first, as in walking an arm swings with the other leg
+    def distal(parent: int, joint: float, kind: str, tolerance: float, movement: str):
+        near = {k: _rms_rate(D, parent, k, dt) for k in rest if act[k] > tolerance * act[parent]}
+        best = sorted(near, key=near.get)
+        if not best or near[best[0]] > FOOT_MAX * joint:
+            return  # no sensor there
+        if len(best) > 1 and near[best[1]] < FOOT_MARGIN * near[best[0]]:
+            refuse(f"two sensors move against the {out[parent]} equally little, like a {kind}",
+                   movement, best[:2])
+        k = best[0]
+        out[k] = out[parent].replace("LowerLeg", "Foot").replace("LowerArm", "Hand")
+        conf[k] = round(min(1.0, (near[best[1]] / near[k] - 1) / 0.6) if len(best) > 1
+                        else 1.0, 3)
+        how[k] = (f"moves least against the {out[parent]} ({near[k]:.2f} rad/s, the joint "
+                  f"above {joint:.2f})")
+        rest.remove(k)
 
-    # ---- 5. torso, head, shoulders -------------------------------------------------------
+    for ua in [k for k, v in out.items() if v.endswith("UpperArm")]:
+        la = next(k for k, v in out.items() if v == out[ua].replace("Upper", "Lower"))
+        distal(la, _rms_rate(D, ua, la, dt), "hand", 0.9, "moving the wrists")
+    for th, sh in ((a1, b1), (a2, b2)):
+        distal(sh, _rms_rate(D, th, sh, dt), "foot", 1.0, "walking a few steps")
+
+    # ---- 4. torso, head, shoulders -------------------------------------------------------
     if rest:
         rate = {k: float(np.sqrt(np.mean(np.sum(Q.body_rates(
             Q.mul(Q.conj(D[:, pelvis]), D[:, k]), dt) ** 2, axis=-1)))) for k in rest}

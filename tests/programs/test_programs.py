@@ -109,11 +109,11 @@ def _blender() -> str:
     return exe
 
 
-@pytest.fixture(scope="session")
-def blender(exports, tmp_path_factory):
-    """One headless Blender run importing every file; results keyed by (subject, kind)."""
+def run_blender(exports: dict, work: Path, timeout: float = 600) -> dict:
+    """One headless Blender run importing each export's GLB (its ``imurig`` action) and BVH
+    (``exports``: name -> an object with ``glb``, ``bvh``, ``times`` and ``anim``); results
+    keyed by (name, "glb" | "bvh")."""
     exe = _blender()
-    work = tmp_path_factory.mktemp("blender")
     keys, jobs = [], []
     for n, e in exports.items():
         keys += [(n, "glb"), (n, "bvh")]
@@ -125,9 +125,15 @@ def blender(exports, tmp_path_factory):
     cmd = [exe, "-b", "--factory-startup", "--python-exit-code", "1", "-P",
            str(HERE / "blender_dump.py"), "--", str(work / "jobs.json"), str(work / "out.json")]
     r = subprocess.run(cmd, env=BLENDER_ENV, cwd=work, capture_output=True, text=True,
-                       timeout=600)
+                       timeout=timeout)
     assert r.returncode == 0, f"blender failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
     return dict(zip(keys, json.loads((work / "out.json").read_text()), strict=True))
+
+
+@pytest.fixture(scope="session")
+def blender(exports, tmp_path_factory):
+    """One headless Blender run importing every file; results keyed by (subject, kind)."""
+    return run_blender(exports, tmp_path_factory.mktemp("blender"))
 
 
 def _blender_rest_offset(e) -> Rotation:

@@ -30,7 +30,7 @@ from imurig.synth import virtual_recording
 
 from ..conftest import AXES_BY_HAND, REPO, SHARED
 from ..test_live_root import walking_truth
-from .test_programs import BLENDER_ENV, _blender
+from .test_programs import run_blender
 
 HERE = Path(__file__).resolve().parent
 CHARS = SHARED / "assets" / "characters"
@@ -149,22 +149,7 @@ def test_the_walk_is_on_the_rig_floor_in_imurig(walks):
 # --------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def blender(walks, tmp_path_factory):
-    exe = _blender()
-    work = tmp_path_factory.mktemp("blender-root")
-    keys, jobs = [], []
-    for n, w in walks.items():
-        keys += [(n, "glb"), (n, "bvh")]
-        jobs.append({"file": str(w.glb), "kind": "glb", "times": w.times.tolist(),
-                     "action": "imurig"})
-        jobs.append({"file": str(w.bvh), "kind": "bvh", "times": w.times.tolist(),
-                     "fps": w.anim.fps})
-    (work / "jobs.json").write_text(json.dumps(jobs))
-    cmd = [exe, "-b", "--factory-startup", "--python-exit-code", "1", "-P",
-           str(HERE / "blender_dump.py"), "--", str(work / "jobs.json"), str(work / "out.json")]
-    r = subprocess.run(cmd, env=BLENDER_ENV, cwd=work, capture_output=True, text=True,
-                       timeout=900)
-    assert r.returncode == 0, f"blender failed:\n{r.stdout[-3000:]}\n{r.stderr[-3000:]}"
-    return dict(zip(keys, json.loads((work / "out.json").read_text()), strict=True))
+    return run_blender(walks, tmp_path_factory.mktemp("blender-root"), timeout=900)
 
 
 @pytest.mark.parametrize("kind", ["glb", "bvh"])

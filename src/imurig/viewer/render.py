@@ -244,13 +244,19 @@ def parse_frames(text: str | None) -> tuple[int | None, int | None]:
     return first, last
 
 
-def _pick_frames(times: list[float], spec: RenderSpec, still: bool) -> list[int]:
+def _frame_range(times: list[float], spec: RenderSpec) -> tuple[int, int]:
+    """``spec.frames`` with its ends filled in (the whole clip), checked against the clip."""
     n = len(times)
     first = 0 if spec.frames[0] is None else spec.frames[0]
     last = n - 1 if spec.frames[1] is None else spec.frames[1]
     if first >= n or last >= n:
         raise ImuRigError(f"frame {max(first, last)} does not exist",
                           expected=f"frames 0..{n - 1}", fix="choose frames inside the clip")
+    return first, last
+
+
+def _pick_frames(times: list[float], spec: RenderSpec, still: bool) -> list[int]:
+    first, last = _frame_range(times, spec)
     if still:
         return [first]
     fps = spec.fps or (20.0 if spec.output.suffix.lower() == ".gif" else 30.0)
@@ -267,12 +273,7 @@ def _pick_frames(times: list[float], spec: RenderSpec, still: bool) -> list[int]
 
 def _sheet_frames(times: list[float], spec: RenderSpec) -> list[int]:
     """``spec.sheet`` frames spread evenly over ``spec.frames`` (both ends included)."""
-    n = len(times)
-    first = 0 if spec.frames[0] is None else spec.frames[0]
-    last = n - 1 if spec.frames[1] is None else spec.frames[1]
-    if first >= n or last >= n:
-        raise ImuRigError(f"frame {max(first, last)} does not exist",
-                          expected=f"frames 0..{n - 1}", fix="choose frames inside the clip")
+    first, last = _frame_range(times, spec)
     return sorted({int(round(f)) for f in np.linspace(first, last, spec.sheet)})
 
 

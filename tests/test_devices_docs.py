@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from pythonosc.osc_bundle_builder import OscBundleBuilder
 from pythonosc.osc_message_builder import OscMessageBuilder
@@ -44,7 +45,7 @@ def test_every_family_has_an_example():
         assert "```sh\nimurig " in text[start:nxt if nxt > 0 else None], family
         for part in ("**Frame.**", "| symptom |") if family.startswith("## ") else ():
             assert part in text[start:nxt if nxt > 0 else None], (family, part)
-    assert len(commands()) == 6
+    assert len(commands()) == 7
 
 
 @pytest.fixture()
@@ -119,6 +120,21 @@ def _feed(scheme: str, ports: list[int]) -> None:
 
 @pytest.mark.parametrize("cmd", commands())
 def test_the_examples_run_on_loopback(cmd, workdir):
+    if "ximu3://" in cmd:  # a device imurig connects to: the emulated one on loopback
+        pytest.importorskip("ximu3", reason="optional dependency ximu3 not installed")
+        from .test_ximu3_live import Device
+
+        dev = Device(np.tile([0.9, 0.1, 0.3, -0.3], (50, 1)), np.arange(50) / 50.0)
+        args = [re.sub(r"ximu3://[\d.]+:\d+", f"ximu3://127.0.0.1:{dev.port}", a)
+                for a in shlex.split(cmd)][1:] + ["--duration", "4"]
+        proc = subprocess.Popen([sys.executable, "-m", "imurig", *args], cwd=workdir,
+                                stderr=subprocess.PIPE, text=True)
+        assert dev.connected.wait(20)
+        dev.go.set()
+        _, err = proc.communicate(timeout=30)
+        assert proc.returncode == 0, err
+        assert int(re.findall(r"sensors (\d+)/", err)[-1]) == 1, err[-500:]
+        return
     if cmd.startswith("imurig live"):
         args, ports = _loopback(cmd, workdir)
         proc = subprocess.Popen([sys.executable, "-m", "imurig", *args], cwd=workdir,

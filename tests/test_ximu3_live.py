@@ -37,13 +37,13 @@ class Device:
         self.port = self.server.getsockname()[1]
         self.q, self.times = q, times
         self.connected = threading.Event()
+        self.go = threading.Event()  # set by the test: start sending
         self.sent = 0
         threading.Thread(target=self._serve, daemon=True).start()
 
     def _serve(self):
         conn, _ = self.server.accept()
         self.connected.set()
-        self.go = threading.Event()
         self.go.wait(20)
         start = time.monotonic()
         with conn:

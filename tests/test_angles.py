@@ -47,6 +47,23 @@ def test_builtin_rajagopal_is_the_model_file():
     # the angles (written in degrees) and the translations (metres) told apart alike
     assert A.RAJAGOPAL.rotational == m.rotational & set(A.RAJAGOPAL.coordinates)
     assert {"pelvis_tilt", "knee_angle_r"} <= m.rotational and "pelvis_tx" not in m.rotational
+    assert {"subtalar_angle_r", "subtalar_angle_l", "mtp_angle_r", "mtp_angle_l"} <= m.locked
+    assert not m.locked & {"knee_angle_r", "ankle_angle_l", "hip_rotation_r"}
+
+
+def test_a_locked_coordinate_is_held_at_zero():
+    """The model file locks the subtalar joints: they stay zero and are not written, the
+    ankle then takes the foot's motion alone; with them at zero the truth is recovered."""
+    m = read_osim(shared(*MODEL))
+    rng = np.random.default_rng(seed("locked"))
+    vals = random_coordinates(m, 30, rng)
+    vals["subtalar_angle_r"] = vals["subtalar_angle_l"] = np.zeros(30)
+    fk = A.set_coordinates(m, vals, 30)
+    c = A.coordinates(m, {b: fk[b] for b in ("pelvis", "femur_r", "tibia_r", "calcn_r")})
+    assert "subtalar_angle_r" not in c.names and "subtalar_angle_r" in c.locked
+    assert "subtalar_angle_r" not in c.undetermined
+    i = c.names.index("ankle_angle_r")
+    assert np.degrees(np.abs(c.values[:, i] - vals["ankle_angle_r"])).max() < 1e-6
 
 
 def test_hip_and_pelvis_are_intrinsic_zxy_as_scipy_says():

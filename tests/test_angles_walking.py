@@ -93,7 +93,7 @@ def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path, run_cli):
     assert "pelvis_tx" not in labels and "knee_angle_r" in labels
     assert table.getNumRows() == anim.n_frames
     lib = write_mot(anim, tmp_path / "lib.mot")  # the library writes the same numbers
-    assert np.allclose(np.loadtxt(lib, skiprows=10), np.loadtxt(mot, skiprows=10), atol=1e-6)
+    assert np.allclose(table_of(lib), table_of(mot), atol=1e-6)
     assert table.getTableMetaDataAsString("inDegrees") == "yes"
     undetermined = table.getTableMetaDataAsString("undetermined_coordinates").split(",")
     assert {"pelvis_tx", "mtp_angle_r", "arm_flex_r"} <= set(undetermined)
@@ -156,6 +156,12 @@ def test_mot_drives_the_rajagopal_model_in_opensim(walk, tmp_path, run_cli):
 
 def sp(q):
     return Rotation.from_quat(q, scalar_first=True)
+
+
+def table_of(path) -> np.ndarray:
+    """The numbers of a .mot (below its column labels)."""
+    lines = path.read_text().splitlines()
+    return np.loadtxt(lines[lines.index("endheader") + 2:])
 
 
 @needs("opensim")

@@ -205,6 +205,7 @@ class Model:
     joints: tuple
     coordinates: tuple  # every coordinate of the model
     rotational: frozenset = field(default_factory=frozenset)  # those that are angles
+    locked: frozenset = field(default_factory=frozenset)  # held at zero by the model
 
     def joint_of(self, body: str) -> Joint | None:
         """The joint whose child is ``body``."""
@@ -346,6 +347,7 @@ class Coordinates:
     values: np.ndarray
     undetermined: tuple
     residual_deg: dict
+    locked: tuple = ()  # the model's locked coordinates: held at zero, not written
 
 
 def _chains(model: Model, known) -> list[tuple[str, str, list[Joint]]]:
@@ -499,6 +501,9 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
         residual[bottom] = float(np.sqrt(np.mean(err ** 2)) * DEG)
         for i, c in enumerate(names):
             found[c] = np.unwrap(x[:, i])
+    for c in model.locked & set(found):  # the model holds it: zero, as OpenSim's IK does
+        found[c] = np.zeros(n)
+        held[c] = found[c]
     names = tuple(c for c in model.coordinates if c in found)
     values = np.column_stack([found[c] for c in names]) if names else np.zeros((n, 0))
     if primary_held and held:  # a hinge's flexion exactly as its two segments measure it
@@ -507,13 +512,17 @@ def coordinates(model: Model, bodies: dict[str, np.ndarray], *, joint: bool = Tr
         values = np.column_stack([found[c] for c in names])
     if joint and names:
         targets = {b: q for b, q in known.items() if b in residual}
-        free = [i for i, c in enumerate(names) if not (primary_held and c in held)]
+        free = [i for i, c in enumerate(names)
+                if not (primary_held and c in held or c in model.locked)]
         values = _fit_all(model, names, targets, values, free)
         fk = set_coordinates(model, dict(zip(names, values.T, strict=True)), n)
         residual = {b: float(np.sqrt(np.mean(Q.angle(Q.mul(Q.conj(fk[b]), q)) ** 2)) * DEG)
                     for b, q in targets.items()}
-    return Coordinates(names, values, tuple(c for c in model.coordinates if c not in found),
-                       residual)
+    keep = [i for i, c in enumerate(names) if c not in model.locked]
+    return Coordinates(tuple(names[i] for i in keep), values[:, keep],
+                       tuple(c for c in model.coordinates
+                             if c not in found and c not in model.locked),
+                       residual, tuple(c for c in model.coordinates if c in model.locked))
 
 
 def _fit_all(model: Model, names, targets: dict, x0: np.ndarray, free=None,

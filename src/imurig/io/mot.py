@@ -8,6 +8,7 @@ Layout (what OpenSim's Storage and TimeSeriesTable read)::
     nColumns=19
     inDegrees=yes
     undetermined_coordinates=pelvis_tx,pelvis_ty,...   (the sensors do not give these)
+    locked_coordinates=none                            (the model holds these at zero)
     model=Rajagopal 2015
     endheader
     time<TAB>pelvis_tilt<TAB>...
@@ -82,6 +83,7 @@ def write_mot(anim, path, *, model=None) -> Path:
     m, c = mot_coordinates(anim, model)
     cols = A.coordinates_deg(c, m)
     header = {"undetermined_coordinates": ",".join(c.undetermined) or "none",
+              "locked_coordinates": ",".join(c.locked) or "none",
               "model": m.name.replace("\n", " "),
               "fit_residual_deg": ",".join(f"{b}:{v:.2f}" for b, v in c.residual_deg.items())}
     return write_table(path, anim.times, cols, name=Path(path).stem, header=header)

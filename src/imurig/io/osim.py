@@ -3,7 +3,8 @@
 Only what joint angles need is read: each joint of the ``<JointSet>`` (``CustomJoint`` with its
 ``SpatialTransform`` rotations, ``PinJoint`` about z, ``UniversalJoint`` x then y, ``WeldJoint``
 none; a ``BallJoint``, ``GimbalJoint`` or ``FreeJoint`` as three body-fixed turns about x, y, z),
-the orientations of its parent and child frames (``PhysicalOffsetFrame`` in ``<frames>``,
+which coordinates are locked (held at zero, as OpenSim's IK holds them; not written), the
+orientations of its parent and child frames (``PhysicalOffsetFrame`` in ``<frames>``,
 body-fixed x-y-z angles) and the functions of the coordinates (``LinearFunction``,
 ``Constant``, ``SimmSpline``/``NaturalCubicSpline``/``GCVSpline`` as a cubic spline,
 ``PolynomialFunction``, ``MultiplierFunction``). Geometry, muscles and markers are not read.
@@ -160,11 +161,13 @@ def read_osim(path) -> Model:
         raise FormatError("no <JointSet> (an OpenSim 3 model keeps its joints in the bodies)",
                           file=path, expected="an OpenSim 4 model",
                           fix="open and save the model in OpenSim 4 to convert it")
-    joints, coords, rot = [], [], set()
+    joints, coords, rot, locked = [], [], set(), set()
     for el in js:
         name = el.get("name") or el.tag
         for c in el.findall("./coordinates/Coordinate"):
             coords.append(c.get("name"))
+            if (c.findtext("locked") or "").strip().lower() == "true":
+                locked.add(c.get("name"))
         parent, q_PF = _frame(el, el.findtext("socket_parent_frame"), path, name)
         child, q_CM = _frame(el, el.findtext("socket_child_frame"), path, name)
         turns = _turns(el, el.tag, name, path)
@@ -184,4 +187,5 @@ def read_osim(path) -> Model:
             placed.add(j.child)
         todo = [j for j in todo if j not in ready]
     order += todo
-    return Model(model.get("name") or path.stem, tuple(order), tuple(coords), frozenset(rot))
+    return Model(model.get("name") or path.stem, tuple(order), tuple(coords), frozenset(rot),
+                 frozenset(locked))

@@ -132,3 +132,38 @@ def test_ngimu_round_trip_live_equals_offline(tmp_path):
     assert r.returncode == 0, r.stderr
     ot, _, olocal = read_frames(out)
     assert angle_deg(olocal, local[complete]).max() < 1e-4
+
+
+def test_ngimu_sensors_fused_live(tmp_path):
+    """``?use=sensors``: the /sensors message (deg/s, g, uT) fused by the session's causal VQF;
+    an NGIMU lying still, tilted 30 degrees about x, ends with its z axis 30 degrees off up."""
+    from scipy.spatial.transform import Rotation
+
+    port = free_port()
+    take = tmp_path / "take.csv"
+    tilt = Rotation.from_rotvec([np.deg2rad(30), 0, 0])
+    g_S = tilt.inv().apply([0, 0, 1.0])  # the specific force in the sensor's axes, in g
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "imurig", "live", "--source",
+         f"ngimu://127.0.0.1:{port}?use=sensors", "--map",
+         str(write_map(tmp_path / "m.toml", [str(port)], ["hips"])), "--frame", "xsens-nwu",
+         "--rate", "50", "--no-mag", "--tpose", "first", "--record", str(take),
+         "--duration", "60"], stderr=subprocess.PIPE, text=True)
+    try:
+        assert "listening" in proc.stderr.readline()
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        start = time.monotonic()
+        for i in range(150):
+            while time.monotonic() < start + i / 50.0:
+                time.sleep(0.0005)
+            s.sendto(bundle(EPOCH + i / 50.0, [("/sensors", [0, 0, 0, *g_S, 20, 0, -40,
+                                                             1013])]), ("127.0.0.1", port))
+        time.sleep(0.5)
+    finally:
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=20)
+    assert proc.returncode == 0, err
+    assert "fused 1 raw at 50 Hz" in err
+    got = read_live_samples(take)
+    z = Rotation.from_quat(got.q_GS[-1, 0], scalar_first=True).apply([0, 0, 1])
+    assert abs(np.rad2deg(np.arccos(np.clip(z[2], -1, 1))) - 30.0) < 1.0

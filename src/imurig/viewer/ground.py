@@ -4,10 +4,10 @@ The floor is the rig's rest floor, the height root motion puts a planted foot on
 (:func:`imurig.rootmotion.foot_geometry`), used where the clip's feet do stand on it (a motion
 capture clip with its own floor, or an in-place clip whose feet float, keeps the page's own
 floor: the lowest point of the clip). The contacts are the stance weights of root motion run
-on the clip's rotations (:func:`imurig.rootmotion.root_motion`, the result a retarget with
-``--root legs`` computed), per foot: planted while a contact point of that foot carries at
-least half its weight. They are drawn only when the clip's root moves: a character held in
-place slides its "planted" foot.
+on the clip's rotations (:class:`imurig.rootmotion.RootMotion` over the clip, the result a
+retarget with ``--root legs`` computed), per foot: planted while a contact point of that foot
+carries at least half its weight. They are drawn only when the clip's root moves: a character
+held in place slides its "planted" foot.
 
 Heights are along the rig frame's up axis, which is the page's y (glTF and BVH are y up).
 """
@@ -16,11 +16,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from .. import progress
 from .. import quat as Q
 from ..errors import ImuRigError
 
 ON_FLOOR = 0.02     # × leg length: the clip's feet stand on the rig floor (median lowest point)
 PLANTED = 0.5       # a foot is planted while one of its points has this much contact weight
+CHUNK = 5000        # frames per step of the stance logic (a progress bar beyond 4 of them)
 _SIDES = ("left", "right")
 
 
@@ -44,7 +46,7 @@ def ground_info(anim) -> dict:
     the rig floor's height or None, ``rootJoint`` the root joint's name (the live stream moves
     it), ``feet`` (:func:`feet`, empty for a rig without), ``contact`` None or ``{"times":
     [s], "planted": [[0/1 per frame] per foot]}``."""
-    from ..rootmotion import contact_points, foot_geometry, root_motion
+    from ..rootmotion import RootMotion, contact_points, foot_geometry
 
     sk = anim.skeleton
     root = int(np.nonzero(sk.parents < 0)[0][0])
@@ -62,10 +64,14 @@ def ground_info(anim) -> dict:
     moves = np.ptp(anim.root_translation, axis=0).max() > 1e-3 * geo.leg_length
     if not moves:
         return out
-    _, _, step = root_motion(sk, anim.local, anim.times)
-    if step is None:
-        return out
-    out["contact"] = {"planted": planted(geo, step.weights).T.astype(int).tolist(),
+    # the stance logic over the clip in chunks, with a bar for a long take (~0.4 ms a frame)
+    rm = RootMotion(sk)
+    starts = range(0, anim.n_frames, CHUNK)
+    weights = np.concatenate([rm.step(anim.local[a:a + CHUNK], anim.times[a:a + CHUNK]).weights
+                              for a in (progress.bar(starts, desc="foot contacts",
+                                                     unit="chunk")
+                                        if len(starts) > 4 else starts)])
+    out["contact"] = {"planted": planted(geo, weights).T.astype(int).tolist(),
                       "times": np.round(anim.times - anim.times[0], 6).tolist()}
     return out
 

@@ -237,3 +237,81 @@ def test_sweep_never_assigns_wrongly():
     print("\n| clip | sensors | correct | refused | wrong | refusals |\n|---|---|---|---|---|---|")
     for clip, n, ok, refused, why in rows:
         print(f"| {clip} | {n} | {ok} | {refused} | 0 | {why} |")
+
+
+def _walk_with(change):
+    """The real walking trial (no map) changed by ``change(ids, q) -> (ids, q)``."""
+    rec = read_recording(shared(*WALK) / "IMUData")
+    ids, q = change(list(rec.sensors), np.array(rec.q_GS))
+    return Recording(times=rec.times, sensors=ids, q_GS=q, frame=rec.frame)
+
+
+def _refusal(rec, **kw):
+    with pytest.raises(AssignmentError) as e:
+        assign(rec.q_GS, rec.times, rec.sensors, rec.frame, **kw)
+    return e.value
+
+
+PELVIS, TIBIA_R, CALCN_L = "00B42279", "00B4227D", "00B421E6"
+
+
+def _drop(*gone):
+    return lambda ids, q: ([i for i in ids if i not in gone],
+                           q[:, [k for k, i in enumerate(ids) if i not in gone]])
+
+
+def _copy(src, new):
+    return lambda ids, q: (ids + [new], np.concatenate((q, q[:, [ids.index(src)]]), axis=1))
+
+
+def test_one_knee_only_is_refused():
+    e = _refusal(_walk_with(_drop(TIBIA_R, "00B421EF")))
+    assert e.message.startswith("only one pair of sensors bends like a knee: ")
+    assert "both knees bending" in e.fix
+
+
+def test_a_thigh_and_a_foot_are_not_taken_for_a_knee():
+    """Without the right shank's sensor the right thigh and foot bend like a knee too; their
+    far end moves twice as much as the near one where the left knee's shank moves 1.6 times
+    as much: refused, never a foot driving a shank."""
+    e = _refusal(_walk_with(_drop(TIBIA_R)))
+    assert e.message.startswith("the two knees differ (the far segment moves 1.56 and 2.06")
+    assert "one pair may be a thigh and a foot" in e.message
+    assert "a sensor on each shank" in e.fix
+
+
+def test_no_sensor_left_for_the_pelvis_is_refused():
+    e = _refusal(_walk_with(_drop(PELVIS, "00B42268", CALCN_L, "00B421EF")))
+    assert e.message.startswith("there is no sensor left for the pelvis")
+
+
+def test_two_sensors_moving_as_one_pelvis_are_refused():
+    """A second sensor strapped on the pelvis beside the first: the motion cannot say which
+    one is the pelvis, and says so."""
+    e = _refusal(_walk_with(_copy(PELVIS, "00B4FFFF")))
+    assert "equally little, like a pelvis" in e.message
+    assert PELVIS in e.message and "00B4FFFF" in e.message
+
+
+def test_two_sensors_moving_as_one_foot_are_refused():
+    e = _refusal(_walk_with(_copy(CALCN_L, "00B4FFFE")))
+    assert "equally little, like a foot" in e.message
+    assert CALCN_L in e.message and "00B4FFFE" in e.message
+
+
+def test_a_sensor_the_motion_places_nowhere_is_refused():
+    """A sensor lying still on a table beside the subject."""
+    def still(ids, q):
+        one = np.zeros((q.shape[0], 1, 4))
+        one[..., 0] = 1.0
+        return ids + ["table"], np.concatenate((q, one), axis=1)
+
+    e = _refusal(_walk_with(still))
+    assert e.message.startswith("the motion does not say where these sensors are: ")
+    assert "table" in e.message
+
+
+def test_a_found_segment_a_named_sensor_drives_is_refused():
+    rec = _walk_with(lambda ids, q: (ids, q))
+    e = _refusal(rec, known={PELVIS: "leftFoot"})
+    assert "which a named sensor drives" in e.message and CALCN_L in e.message

@@ -57,6 +57,9 @@ HINGE_MIN = 0.8
 KNEE_RANGE_DEG = 50.0
 #: An elbow's angle spans at least this (degrees).
 ELBOW_RANGE_DEG = 15.0
+#: The two knees' shank/thigh activity ratios agree within this factor (walks: 1.02-1.08;
+#: a thigh and a foot read as a knee beside a true knee: 1.31).
+KNEE_SYMMETRY = 1.2
 #: The activity ratio (RMS angular rate) that tells a distal segment from its proximal one.
 MIN_ACTIVITY_RATIO = 1.08
 #: Left-right evidence below this (degrees) does not decide.
@@ -204,6 +207,13 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
     if prox > dist:  # the first of each pair moves more: it is the shank
         a1, b1, a2, b2, ax1, ax2 = b1, a1, b2, a2, -ax1, -ax2
     ratio = float(max(prox, dist) / min(prox, dist))
+    # both legs alike: a pair that is a thigh and a foot (no shank sensor on that leg) bends
+    # like a knee too, but its far end moves much more than a shank does
+    r1, r2 = act[b1] / act[a1], act[b2] / act[a2]
+    if max(r1, r2) > KNEE_SYMMETRY * min(r1, r2):
+        refuse(f"the two knees differ (the far segment moves {r1:.2f} and {r2:.2f} times as "
+               "much as the near one): one pair may be a thigh and a foot", "a sensor on each "
+               "shank, and walking a few steps", [a1, b1, a2, b2])
     thighs, shanks = [a1, a2], [b1, b2]
     legset = set(thighs + shanks)
     est = facing_from_motion(q, q0, _bones_for(S, {a1: "leftUpperLeg", b1: "leftLowerLeg",
@@ -344,7 +354,9 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
             # a shoulder turns with its upper arm's elevation; the head about up
             rv = body(pairs.rv(torso, k))
             e = np.sum(rv * rv, axis=0) / max(np.sum(rv * rv), 1e-12)
-            if e[2] > 0.5:
+            # ... and is carried by the body: a sensor left lying still is no head
+            carried = act[k] > 0.5 * act[torso] and _rms_rate(D, torso, k, dt) < act[torso]
+            if e[2] > 0.5 and carried:
                 out[k], conf[k], how[k] = "head", round(float(e[2]), 3), "turns about up"
                 rest.remove(k)
         for k in list(rest):

@@ -45,7 +45,8 @@ def register(sub) -> None:
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
     r.add_argument("recording", help=FormatsHelp("recording: {readers}"))
     r.add_argument("--rig", help="rig file (.glb .gltf .vrm .bvh) or built-in a/b; not needed for "
-                              "-o x.vrma (the VRM normalised humanoid, built-in a)")
+                              "-o x.vrma (the VRM normalised humanoid, built-in a) nor for "
+                              "-o x.mot (OpenSim joint angles)")
     r.add_argument("--humanoid-map", metavar="FILE.toml",
                    help='rig bone names when they are not detected: [bones] leftUpperArm = '
                         '"Arm_L" (`imurig info RIG --write-humanoid-map F` writes a template)')
@@ -146,7 +147,9 @@ def _rig_spec(rig, writer: str, out: Path) -> str:
     raise ImuRigError(f"-o {out.name} needs a character to move: --rig is missing",
                       expected="--rig FILE (.glb .gltf .vrm .bvh) or a built-in rig a/b",
                       fix=f"add --rig character.glb (or --rig a), or write -o "
-                          f"{out.with_suffix('.vrma').name}, a VRM Animation, which needs none")
+                          f"{out.with_suffix('.vrma').name}, a VRM Animation, or -o "
+                          f"{out.with_suffix('.mot').name}, OpenSim joint angles: they need "
+                          "none")
 
 
 def run(args) -> int:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import re
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -30,6 +29,7 @@ from imurig.rigs import load_rig
 from imurig.synth import arm_circles, virtual_recording
 
 from .conftest import imurig_cli, seed
+from .test_live import free_port
 from .trackers.slimevr_emulator import Tracker
 
 HEADING = 35.0
@@ -54,14 +54,6 @@ def scene():
     rec = virtual_recording(t, truth, frame="enu", heading_deg=HEADING,
                             seed=seed("slimevr") % 1000)
     return rec
-
-
-def free_port() -> int:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    port = s.getsockname()[1]
-    s.close()
-    return port
 
 
 def write_map(path, ids=IDS, bones=BONES):

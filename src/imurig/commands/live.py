@@ -47,8 +47,9 @@ def register(sub) -> None:
                        epilog=EXAMPLE, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument("--source", required=True,
                    help="udp://HOST:PORT | osc://HOST:PORT | serial:///dev/ttyUSB0 | "
-                        "replay:FILE[?speed=N] | slimevr://HOST:PORT (SlimeVR trackers, "
-                        "docs/devices.md)")
+                        "replay:FILE[?speed=N] | slimevr://HOST:PORT (SlimeVR trackers) | "
+                        "ngimu://HOST:PORT[,PORT] | ximu3://IP:PORT | "
+                        "sensorlogger://HOST:PORT (phones; devices: docs/devices.md)")
     p.add_argument("--rig", help="character for the viewer and the recorded frames")
     p.add_argument("--map", help="sensor map (TOML): ids -> bones, earth frame")
     p.add_argument("--sensors", help="comma-separated bone names used as sensor ids (no map)")

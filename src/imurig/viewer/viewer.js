@@ -842,8 +842,9 @@ function wireHud() {
   for (const el of document.querySelectorAll('[data-needs="two"]')) {
     el.hidden = models.length < 2;
   }
-  const walks = Boolean(follow) || (cfg.live && models[0].cfg.rootJoint);
-  for (const el of document.querySelectorAll('[data-needs="path"]')) el.hidden = !walks;
+  const walks = Boolean(follow) || Boolean(cfg.live && models[0].cfg.rootJoint);
+  for (const el of document.querySelectorAll('[data-needs="follow"]')) el.hidden = !walks;
+  for (const el of document.querySelectorAll('[data-needs="path"]')) el.hidden = !pathMesh;
   const contact = models.some((m) => m.contacts && m.contacts.length);
   for (const el of document.querySelectorAll('[data-needs="contact"]')) el.hidden = !contact;
   // live: the stream drives the pose, so the clip's play, timeline and speed mean nothing

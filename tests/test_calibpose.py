@@ -115,3 +115,29 @@ def test_cli_pose_flag(tmp_path):
     assert "calibration pose: N-pose (from elbow axes" in r.stdout
     r = imurig_cli("retarget", syn_out, "--rig", "a", "--pose", "x", "-o", tmp_path / "x.bvh")
     assert r.returncode == 2 and "--pose" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_live_capture_in_the_n_pose_matches_the_offline_mapping():
+    """The live T-pose capture takes the same poses: an N-pose lead captured live maps as the
+    offline --pose n does; auto, which needs motion, is refused with the fix."""
+    from imurig.errors import ImuRigError
+    from imurig.live.online import OnlineMapper
+
+    anim = synth.load_clip(shared("assets", "motions", CLIPS[0]))
+    syn = synth.synthesize(anim, "full", seed=4, heading_deg=80.0, pose="n", tpose_seconds=1.0)
+    rec = syn.recording
+    rig = builtin_rig("b")
+    offline = retarget(rec, rig, heading=80.0, pose="n", free_limbs="relaxed")
+    m = OnlineMapper(rig, dict(rec.bones), rec.frame, heading=80.0, pose="n")
+    m.update([(float(rec.times[0]), s, tuple(rec.q_GS[0, k]), 0.0)
+              for k, s in enumerate(rec.sensors)], 0.0)
+    m.capture_tpose(0.0)
+    for i in (150, 400, 700):
+        now = float(rec.times[i])
+        m.update([(now, s, tuple(rec.q_GS[i, k]), now) for k, s in enumerate(rec.sensors)],
+                 now)
+        assert _angle_deg(m.local(), offline.local[i]) < 1e-9
+    with pytest.raises(ImuRigError) as e:
+        OnlineMapper(rig, dict(rec.bones), rec.frame, heading=80.0, pose="auto")
+    assert "cannot tell the pose from the motion" in e.value.message
+    assert "--pose n" in e.value.fix

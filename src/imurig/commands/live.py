@@ -82,6 +82,9 @@ def register(sub) -> None:
     p.add_argument("--free-limbs", default="relaxed", choices=("relaxed", "rest", "tpose"),
                    help="bones no sensor drives, as imurig retarget: relaxed (arms hang; "
                         "default), rest (the rig's rest pose) or tpose (held in the T-pose)")
+    p.add_argument("--pose", default="t", type=str.lower, choices=("t", "n", "a"),
+                   help="the pose stood at the T-pose capture: t (arms out; default), n (arms "
+                        "at the sides, palms in) or a (arms 45° down)")
     p.add_argument("--duration", type=float, help="stop after this many seconds")
     p.add_argument("--control-port", type=int, default=0, metavar="PORT",
                    help="HTTP control on 127.0.0.1 (POST /tpose, /squat, /reset with the "
@@ -233,7 +236,7 @@ def run(args) -> int:
                       record=args.record, still_seconds=still,
                       tpose_first=mode == "first", rate=args.rate, units=units, mag=args.mag,
                       squat=bool(args.squat), squat_still=squat_still, root=args.root,
-                      free_limbs=args.free_limbs)
+                      free_limbs=args.free_limbs, pose=args.pose)
     viewer = control = None
     tmp = tempfile.TemporaryDirectory(prefix="imurig-live-")
     try:  # a port in use (--view, --control-port) closes what was opened before it

@@ -59,13 +59,15 @@ class OnlineMapper:
     (it holds its last pose meanwhile); ``still_seconds`` enables the automatic T-pose once
     every sensor has stayed within ``still_deg`` of where it was for that long;
     ``free_limbs`` the pose of the joints no sensor drives, as ``imurig retarget
-    --free-limbs`` (:func:`imurig.freelimbs.reference_world`).
+    --free-limbs`` (:func:`imurig.freelimbs.reference_world`); ``pose`` the pose stood at the
+    capture, ``"t"``, ``"n"`` or ``"a"`` (:mod:`imurig.calibpose`).
     """
 
     def __init__(self, rig: Skeleton, bones: dict[str, str], frame: str, *,
                  heading=DEFAULT_HEADING, interpolate: bool = False,
                  stale_after: float = 0.5, still_seconds: float | None = None,
-                 still_deg: float = 3.0, free_limbs: str = "relaxed"):
+                 still_deg: float = 3.0, free_limbs: str = "relaxed", pose: str = "t"):
+        from .. import calibpose
         from ..freelimbs import reference_world
 
         self.rig = rig
@@ -75,6 +77,13 @@ class OnlineMapper:
             self.reference, _ = reference_world(rig, joints, free_limbs)
         except ValueError as e:
             raise ImuRigError(str(e), fix="use --free-limbs relaxed, rest or tpose") from None
+        self.pose = calibpose.parse(pose)
+        if self.pose == "auto":  # a live capture has no motion yet to read the pose from
+            raise ImuRigError("a live T-pose capture cannot tell the pose from the motion",
+                              expected="--pose t, n or a", fix="say the pose stood, e.g. --pose n")
+        if self.pose != "t":
+            self.reference = calibpose.pose_world(rig, self.pose, self.reference,
+                                                  calibpose.driven_sides(rig, joints))
         self.sensors = names
         self.bones = bone_list
         self.joints = joints

@@ -242,14 +242,14 @@ class Session:
                  stale_after: float = 0.5, rate: float | None = None,
                  units: dict | None = None, mag: bool | None = None, squat: bool = False,
                  squat_still: float | None = None, heading_window: float = 1.0,
-                 root: str = "auto", free_limbs: str = "relaxed"):
+                 root: str = "auto", free_limbs: str = "relaxed", pose: str = "t"):
         bad = [s for s in bones if not valid_id(s)]
         if bad:
             raise ImuRigError(f"sensor id {bad[0]!r} cannot be streamed or recorded",
                               expected=ID_RULE, fix="rename the sensor in the map file")
         self.source = source
         kw = dict(heading=heading, stale_after=stale_after, still_seconds=still_seconds,
-                  free_limbs=free_limbs)
+                  free_limbs=free_limbs, pose=pose)
         self.vmc_mapper = OnlineMapper(normalised_humanoid(), bones, frame, **kw) if vmc else None
         self.rig_mapper = OnlineMapper(rig, bones, frame, **kw) if rig is not None else None
         self.mappers = [m for m in (self.vmc_mapper, self.rig_mapper) if m is not None]

@@ -80,6 +80,7 @@ COMMANDS = {
     "synth": ("synth", "samples/jumping_jacks.bvh", "--sensors", "full", "-o", "{out}.csv"),
     "evaluate": ("evaluate", "samples/jumping_jacks.bvh", "--truth",
                  "samples/jumping_jacks.bvh"),
+    "batch": ("batch", *WALK, "--rig", "a", "b", "--format", "bvh", "-o", "{out}"),
 }
 
 

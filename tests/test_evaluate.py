@@ -306,3 +306,35 @@ def test_plot_title_and_legend_fit_the_figure(tmp_path):
         if title is long:  # wrapped, not cut: every word is still there
             assert "\n" in ax.get_title() and ax.get_title().split() == long.split()
     assert E.plot_errors(ev, tmp_path / "e.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_a_bvh_read_onto_the_rig_it_was_written_from_keeps_its_motion(tmp_path):
+    # a BVH holds the motion since an axis-aligned rest; read onto a glTF rig (its own rest
+    # rotations, its own frame) it must pose that rig as it posed the file's skeleton
+    rig = shared("assets", "characters", "mixamo_Soldier.glb")
+    clip = shared("assets", "motions", "cmu_131_01_walk_3dsmax.bvh")
+    rec, truth = tmp_path / "rec.csv", tmp_path / "truth.bvh"
+    r = imurig("synth", clip, "--sensors", "full", "--seed", "5", "--duration", "3",
+               "--truth-out", truth, "-o", rec)
+    assert r.returncode == 0, r.stderr
+    for ext in (".bvh", ".glb"):
+        r = imurig("retarget", rec, "--rig", rig, "-o", tmp_path / f"anim{ext}")
+        assert r.returncode == 0, r.stderr
+    out = tmp_path / "anim.bvh"
+    plain, onto = E.load_animation(out), E.load_animation(out, rig=rig)
+    # joint positions are a physical fact both readings must agree on (in one frame)
+    p_plain = plain.in_frame(onto.skeleton.frame).positions()
+    np.testing.assert_allclose(onto.positions(), p_plain, atol=1e-4 * np.ptp(p_plain))
+    # and the evaluation of the BVH on the rig is the GLB's, bone for bone (the GLB says
+    # which bones the sensors drove)
+    found = []
+    for how in (["anim.glb"], ["anim.bvh", "--rig", rig]):
+        js = tmp_path / "e.json"
+        r = imurig("evaluate", tmp_path / how[0], *how[1:], "--truth", truth, "--json", js)
+        assert r.returncode == 0, r.stdout + r.stderr
+        found.append(json.loads(js.read_text())["bones"])
+    driven = set(found[0])
+    assert {"hips", "leftUpperLeg", "leftFoot", "rightLowerArm", "head"} <= driven
+    for b in driven:
+        assert found[1][b]["max_deg"] == pytest.approx(found[0][b]["max_deg"], abs=1e-3), b
+    assert max(found[1][b]["max_deg"] for b in ("hips", "leftUpperLeg", "leftFoot")) < 1e-3

@@ -179,7 +179,7 @@ def load_clip(path, *, animation=-1, rig=None):
         if sk.names != anim.skeleton.names:
             raise ImuRigError("the rig does not have the BVH file's joints", file=path,
                               fix="read the BVH file without --rig")
-        return replace(anim, skeleton=sk)
+        return anim if rig is None else _bvh_onto_rig(anim, sk)
     if ext in (".glb", ".gltf", ".vrm"):
         from .io.gltf import read_gltf_animation
         sk = load_rig(path if rig is None else rig, require_humanoid=False)
@@ -190,6 +190,19 @@ def load_clip(path, *, animation=-1, rig=None):
     raise ImuRigError(f"cannot read a motion from {path.name}", file=path,
                       expected=".bvh, .glb, .gltf, .vrm or .vrma",
                       fix="give a BVH or glTF motion file")
+
+
+def _bvh_onto_rig(anim, sk):
+    """A BVH's motion posed on the rig ``sk`` with the same joints. The file's channels are
+    each bone's world motion since an axis-aligned rest (:func:`imurig.io.bvh.write_bvh`), not
+    the rig's local rotations (a glTF rig has rest rotations of its own, and its own frame):
+    ``q_WJ = (q_WJ(t) ⊗ q_WJ(rest)*)_file ⊗ q_WJ(rest)_rig``, the root where the file puts it."""
+    a = anim.in_frame(sk.frame)
+    q_WJ = Q.mul(a.world_relative_to_rest(), sk.rest_world()[None])
+    root = int(np.nonzero(sk.parents < 0)[0][0])
+    p_W = a.positions()[:, root]
+    root_P = Q.rotate(Q.conj(sk.root_parent), p_W - sk.root_parent_position)
+    return replace(anim, skeleton=sk, local=sk.local_from_world(q_WJ), root_translation=root_P)
 
 
 # --------------------------------------------------------------------------------------------

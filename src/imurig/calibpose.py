@@ -30,6 +30,7 @@ import numpy as np
 
 from . import quat as Q
 from .errors import MappingError
+from .heading_auto import bent_rotvecs
 from .skeleton import Skeleton
 from .tpose import canonical_axes
 
@@ -138,16 +139,11 @@ def detect(q_GS: np.ndarray, q0_GS: np.ndarray, bones: list[str],
         if ua not in bones or la not in bones:
             continue
         pairs += 1
-        a, b = bones.index(ua), bones.index(la)
-        d_a = Q.mul(q_GS[:, a], Q.conj(q0_GS[a]))
-        d_b = Q.mul(q_GS[:, b], Q.conj(q0_GS[b]))
-        rv = Q.to_rotvec(Q.mul(Q.conj(d_a), d_b))
-        ok = np.all(np.isfinite(rv), axis=-1) & (np.linalg.norm(rv, axis=-1)
-                                                  > np.deg2rad(MIN_BEND_DEG))
-        if ok.sum() < MIN_SAMPLES:
+        v = bent_rotvecs(q_GS, q0_GS, bones.index(ua), bones.index(la), MIN_BEND_DEG)
+        if len(v) < MIN_SAMPLES:
             continue
-        w, vecs = np.linalg.eigh(rv[ok].T @ rv[ok])
-        p = rv[ok] @ vecs[:, -1]
+        w, vecs = np.linalg.eigh(v.T @ v)
+        p = v @ vecs[:, -1]
         # an elbow is a hinge that bends one way: anything else is no elbow to read
         if w[-1] < MIN_HINGE * w.sum() or abs(p.sum()) < MIN_ONE_WAY * np.abs(p).sum():
             continue

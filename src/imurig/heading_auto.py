@@ -62,19 +62,24 @@ class FacingEstimate:
     method: str
 
 
+def bent_rotvecs(q_GS, q0_GS, a: int, b: int, min_deg: float) -> np.ndarray:
+    """Rotation vectors (n, 3) of ``r(t) = Δ_a(t)* ⊗ Δ_b(t)`` (module docstring; in G at the
+    calibration) over the samples bent more than ``min_deg`` degrees."""
+    d_a = Q.mul(q_GS[:, a], Q.conj(q0_GS[a]))
+    d_b = Q.mul(q_GS[:, b], Q.conj(q0_GS[b]))
+    rv = Q.to_rotvec(Q.mul(Q.conj(d_a), d_b))
+    ok = np.all(np.isfinite(rv), axis=-1) & (np.linalg.norm(rv, axis=-1) > np.deg2rad(min_deg))
+    return rv[ok]
+
+
 def _joint_axis(q_GS, q0_GS, a: int, b: int, up: np.ndarray, sign: float):
     """The axis (3,) of the joint between sensors ``a`` and ``b`` (module docstring) in G at
     the calibration, horizontal and oriented to point left, with how hinge-like the joint
     moved (module docstring) and the number of bent samples; None when fewer than
     :data:`MIN_SAMPLES` bent."""
-    d_a = Q.mul(q_GS[:, a], Q.conj(q0_GS[a]))
-    d_b = Q.mul(q_GS[:, b], Q.conj(q0_GS[b]))
-    rv = Q.to_rotvec(Q.mul(Q.conj(d_a), d_b))
-    ok = np.all(np.isfinite(rv), axis=-1) & (np.linalg.norm(rv, axis=-1)
-                                              > np.deg2rad(MIN_BEND_DEG))
-    if ok.sum() < MIN_SAMPLES:
+    v = bent_rotvecs(q_GS, q0_GS, a, b, MIN_BEND_DEG)
+    if len(v) < MIN_SAMPLES:
         return None
-    v = rv[ok]
     w, vecs = np.linalg.eigh(v.T @ v)
     axis = vecs[:, -1]
     # the principal axis has no sign: the joint's range does (a knee bends one way, a hip
@@ -85,7 +90,7 @@ def _joint_axis(q_GS, q0_GS, a: int, b: int, up: np.ndarray, sign: float):
     hinge = float(w[-1] / w.sum()) * float(np.linalg.norm(V.horizontal(axis, up)))
     axis = V.horizontal(axis, up)
     axis /= np.linalg.norm(axis)
-    return axis, hinge, int(ok.sum())
+    return axis, hinge, len(v)
 
 
 def facing_from_motion(q_GS: np.ndarray, q0_GS: np.ndarray, bones: list[str],

@@ -33,9 +33,10 @@ TARGETS = {"hip_flexion": 3.0, "knee_angle": 3.0, "ankle_angle": 6.0, "hip_adduc
            "hip_rotation": 6.0}
 
 
-def ours(rec, yaw_deg: float = 0.0):
-    """(times, coordinates in degrees, Coordinates) of the trial; the pelvis turned by
-    ``yaw_deg`` about the vertical (y) first."""
+def ours(rec, yaw_deg: float = 0.0, model=None):
+    """(times, coordinates in degrees, Coordinates) of the trial in ``model`` (default the
+    built-in Rajagopal conventions); the pelvis turned by ``yaw_deg`` about the vertical
+    (y) first."""
     from imurig import angles as A
     from imurig import quat as Q
     from imurig.mapping import retarget
@@ -46,8 +47,9 @@ def ours(rec, yaw_deg: float = 0.0):
     if yaw_deg:
         turn = Q.from_axis_angle(np.array([0.0, 1.0, 0.0]), np.radians(yaw_deg))
         seg = {b: Q.mul(turn, q) for b, q in seg.items()}
-    c = A.coordinates(A.RAJAGOPAL, A.bodies_of(seg, A.RAJAGOPAL))
-    return anim.times, A.coordinates_deg(c, A.RAJAGOPAL), c
+    m = model or A.RAJAGOPAL
+    c = A.coordinates(m, A.bodies_of(seg, m))
+    return anim.times, A.coordinates_deg(c, m), c
 
 
 def speed(rec, repeat: int = 3) -> float:
@@ -109,13 +111,16 @@ def markdown(res: dict, cmd: str) -> str:
              "| coordinate | RMS difference | mean difference | imurig range | OpenSense range "
              "| target |", "|---|---|---|---|---|---|"]
     for name, r in rows.items():
-        base = name[:-2] if name[-2:] in ("_r", "_l") else name
+        key = name.split(" ")[0]
+        base = key[:-2] if key[-2:] in ("_r", "_l") else key
         goal = TARGETS.get(base)
         mark = "" if goal is None else (f"≤ {goal:g}° " + ("met" if r["rms"] <= goal
                                                              else "**not met**"))
         lines.append(f"| {name} | {r['rms']:.1f}° | {r['mean']:+.1f}° | "
                      f"{r['ours'][0]:.1f} to {r['ours'][1]:.1f}° | "
                      f"{r['opensense'][0]:.1f} to {r['opensense'][1]:.1f}° | {mark} |")
+    lines += ["", "![hip, knee and ankle coordinates over the trial, imurig and OpenSense IK]"
+                  "(img/angles_vs_opensense.png)"]
     return "\n".join(lines) + "\n"
 
 
@@ -123,6 +128,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.angles", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--markdown", metavar="FILE", help="write the table as Markdown")
+    ap.add_argument("--docs", action="store_true",
+                    help=f"rewrite the section {SECTION!r} of docs/accuracy.md")
     ap.add_argument("--plot", default=str(ROOT / "docs" / "img" / "angles_vs_opensense.png"))
     a = ap.parse_args(argv)
     if not WALK.exists():
@@ -137,6 +144,13 @@ def main(argv=None) -> int:
     times, deg, c = ours(rec)
     _, pelvis_deg, _ = ours(rec, yaw_deg=float(cols["pelvis_rotation"][0]))
     cmp = compare(times, deg, peer["mot"], pelvis_deg)
+    # the model file as OpenSense reads it: its subtalar joints locked
+    from imurig.io.osim import read_osim
+
+    _, file_deg, _ = ours(rec, model=read_osim(WALK / "model" / "Rajagopal_2015.osim"))
+    extra = compare(times, {f"{k}_{s}": file_deg[f"{k}_{s}"] for k in ("ankle_angle",)
+                            for s in "rl"}, peer["mot"], pelvis_deg)["rows"]
+    cmp["rows"].update({f"{k} (--model, subtalar locked)": v for k, v in extra.items()})
     res = {"cmp": cmp, "frames": peer["frames"], "opensense_fps": peer["frames_per_s"],
            "ours_fps": speed(rec)}
     plot(cmp, deg, a.plot)
@@ -145,7 +159,33 @@ def main(argv=None) -> int:
     print("not determined by the 8 sensors: " + ", ".join(c.undetermined))
     if a.markdown:
         Path(a.markdown).write_text(text)
+    if a.docs:
+        update_section(ROOT / "docs" / "accuracy.md", text)
     return 0
+
+
+SECTION = "## Joint angles against OpenSense IK"
+
+
+def update_section(path: Path, table: str) -> None:
+    """Put ``table`` under :data:`SECTION` in ``path`` (after the notes kept by hand between
+    the heading and the line ``<!-- bench.angles table -->``), replacing the last run's, up to
+    the next section; the section is appended when missing (at the end, where
+    bench/accuracy.py keeps what other benchmarks wrote)."""
+    old = path.read_text(encoding="utf-8")
+    mark = "<!-- bench.angles table -->"
+    at = old.find("\n" + SECTION + "\n")
+    if at < 0:
+        path.write_text(old.rstrip("\n") + f"\n\n{SECTION}\n\n{mark}\n\n{table}",
+                        encoding="utf-8")
+        return
+    end = old.find("\n## ", at + 1)
+    end = len(old) if end < 0 else end
+    body = old[at:end]
+    k = body.find(mark)
+    head = body[:k + len(mark)] if k >= 0 else body.rstrip("\n") + "\n\n" + mark
+    path.write_text(old[:at] + head + "\n\n" + table.rstrip("\n") + "\n" + old[end:],
+                    encoding="utf-8")
 
 
 if __name__ == "__main__":

@@ -179,7 +179,7 @@ def load_clip(path, *, animation=-1, rig=None):
         if sk.names != anim.skeleton.names:
             raise ImuRigError("the rig does not have the BVH file's joints", file=path,
                               fix="read the BVH file without --rig")
-        return anim if rig is None else _bvh_onto_rig(anim, sk)
+        return replace(anim, skeleton=sk) if rig is None else _bvh_onto_rig(anim, sk)
     if ext in (".glb", ".gltf", ".vrm"):
         from .io.gltf import read_gltf_animation
         sk = load_rig(path if rig is None else rig, require_humanoid=False)

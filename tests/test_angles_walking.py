@@ -3,7 +3,9 @@ angular rate, the .mot in OpenSim 4.6, and the coordinates against OpenSense's I
 
 from __future__ import annotations
 
+import importlib.util
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -18,6 +20,7 @@ from imurig.rigs import builtin_rig
 from .conftest import needs, shared
 
 WALK = ("data", "opensense_walking_xsens8")
+PEER = Path(__file__).resolve().parents[1] / "bench" / "peers" / "opensense_peer.py"
 HEADING = "pelvis:+z"  # the pelvis sensor's z points forward (OpenSense's base heading axis)
 
 
@@ -166,33 +169,17 @@ def table_of(path) -> np.ndarray:
 
 @needs("opensim")
 def test_coordinates_agree_with_opensense_ik(walk, tmp_path):
-    """OpenSense's IMUPlacer and IMU IK on the trial, as its tutorial sets them up, beside
-    ours on the same frames (7.25-10 s, walking): hip and knee flexion within 3° RMS, ankle
-    angle, hip adduction and rotation within 6°."""
+    """OpenSense's IMUPlacer and IMU IK on the trial, as its tutorial sets them up
+    (``bench/peers/opensense_peer.py``, run in this process), beside ours on the same frames
+    (7.25-10 s, walking): hip and knee flexion within 3° RMS, ankle angle, hip adduction and
+    rotation within 6°."""
     import opensim as osim
 
     rec, anim, seg = walk
-    for f in ("walking_orientations.sto", "placement_orientations.sto"):
-        shutil.copy(shared(*WALK, f), tmp_path / f)
-    shutil.copy(shared(*WALK, "model", "Rajagopal_2015.osim"), tmp_path / "model.osim")
-    osim.Logger.setLevelString("Error")
-    rotation = osim.Vec3(-np.pi / 2, 0, 0)
-    placer = osim.IMUPlacer()
-    placer.set_model_file(str(tmp_path / "model.osim"))
-    placer.set_orientation_file_for_calibration(str(tmp_path / "placement_orientations.sto"))
-    placer.set_sensor_to_opensim_rotations(rotation)
-    placer.set_base_imu_label("pelvis_imu")
-    placer.set_base_heading_axis("z")
-    placer.run(False)
-    placer.getCalibratedModel().printToXML(str(tmp_path / "calibrated.osim"))
-    ik = osim.IMUInverseKinematicsTool()
-    ik.set_model_file(str(tmp_path / "calibrated.osim"))
-    ik.set_orientations_file(str(tmp_path / "walking_orientations.sto"))
-    ik.set_sensor_to_opensim_rotations(rotation)
-    ik.set_results_directory(str(tmp_path))
-    ik.set_time_range(0, 7.25)
-    ik.set_time_range(1, 10.0)
-    ik.run(False)
+    spec = importlib.util.spec_from_file_location("opensense_peer", PEER)
+    peer = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(peer)  # the bench's own peer: IMUPlacer, then IMU IK
+    peer.main(str(shared(*WALK)), str(tmp_path), 7.25, 10.0)
     theirs = osim.TimeSeriesTable(str(tmp_path / "ik_walking_orientations.mot"))
     t_ik = np.array(theirs.getIndependentColumn())
     c = A.coordinates(A.RAJAGOPAL, A.bodies_of(seg, A.RAJAGOPAL))

@@ -11,7 +11,7 @@ from imurig import quat as Q
 from imurig.errors import FormatError
 from imurig.io.osim import read_osim
 
-from .conftest import seed, shared
+from .conftest import needs, seed, shared
 
 WALK = ("data", "opensense_walking_xsens8")
 MODEL = (*WALK, "model", "Rajagopal_2015.osim")
@@ -278,3 +278,92 @@ def test_angles_command_refuses_before_reading(run_cli, tmp_path):
     r = run_cli("angles", rec, "-o", rec)
     assert r.returncode == 2 and "overwrite the input" in r.stderr
     assert "Traceback" not in r.stderr
+
+
+def _frame(name, parent, orientation):
+    return (f'<PhysicalOffsetFrame name="{name}"><socket_parent>{parent}</socket_parent>'
+            f"<translation>0 0 0</translation><orientation>{orientation}</orientation>"
+            "</PhysicalOffsetFrame>")
+
+
+def _axis(k, coordinate, axis, function):
+    coords = f"<coordinates>{coordinate}</coordinates>" if coordinate else "<coordinates/>"
+    return (f'<TransformAxis name="{k}">{coords}<axis>{axis}</axis>{function}'
+            "</TransformAxis>")
+
+
+TOY = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<OpenSimDocument Version="40000"><Model name="toy">
+<BodySet name="bodyset"><objects>{"".join(
+    f'<Body name="{b}"><mass>1</mass><mass_center>0 0 0</mass_center>'
+    f'<inertia>0.1 0.1 0.1 0 0 0</inertia></Body>' for b in "abc")}</objects></BodySet>
+<JointSet name="jointset"><objects>
+<CustomJoint name="j1"><socket_parent_frame>g_off</socket_parent_frame>
+<socket_child_frame>a_off</socket_child_frame>
+<coordinates><Coordinate name="q0"/><Coordinate name="q1"/><Coordinate name="q2"/></coordinates>
+<frames>{_frame("g_off", "/ground", "0.3 -0.2 0.5")}{_frame("a_off", "/bodyset/a",
+                                                            "-0.4 0.1 0.2")}</frames>
+<SpatialTransform>
+{_axis("rotation1", "q0", "0.2 0.1 1",
+       '<LinearFunction name="function"><coefficients>1 0.1</coefficients></LinearFunction>')}
+{_axis("rotation2", "q1", "1 0.3 0",
+       '<LinearFunction name="function"><coefficients>-2 0</coefficients></LinearFunction>')}
+{_axis("rotation3", "q2", "0 1 0.2",
+       '<SimmSpline name="function"><x>-2 -1 0 1 2</x><y>-1.2 -0.5 0 0.3 0.9</y></SimmSpline>')}
+{"".join(_axis(f"translation{k}", None, ax,
+               '<Constant name="function"><value>0</value></Constant>')
+         for k, ax in ((1, "1 0 0"), (2, "0 1 0"), (3, "0 0 1")))}
+</SpatialTransform></CustomJoint>
+<PinJoint name="j2"><socket_parent_frame>a_off2</socket_parent_frame>
+<socket_child_frame>b_off</socket_child_frame><coordinates><Coordinate name="q3"/></coordinates>
+<frames>{_frame("a_off2", "/bodyset/a", "0.5 1.2 -0.3")}{_frame("b_off", "/bodyset/b",
+                                                              "0.1 0.2 0.3")}</frames>
+</PinJoint>
+<UniversalJoint name="j3"><socket_parent_frame>b_off2</socket_parent_frame>
+<socket_child_frame>c_off</socket_child_frame>
+<coordinates><Coordinate name="q4"/><Coordinate name="q5"/></coordinates>
+<frames>{_frame("b_off2", "/bodyset/b", "-1 0.4 0.7")}{_frame("c_off", "/bodyset/c",
+                                                            "0.2 -0.5 0.9")}</frames>
+</UniversalJoint>
+</objects></JointSet></Model></OpenSimDocument>
+"""
+
+
+@needs("opensim")
+def test_any_model_read_as_opensim_places_its_bodies(tmp_path):
+    """A model unlike Rajagopal's (oblique axes, a spline, a negative slope, offset frames on
+    both sides, a pin and a universal joint): imurig's reading of the .osim puts every body
+    where OpenSim does, and recovers the coordinates from the bodies' orientations."""
+    import opensim as osim
+
+    p = tmp_path / "toy.osim"
+    p.write_text(TOY)
+    m = read_osim(p)
+    assert m.coordinates == ("q0", "q1", "q2", "q3", "q4", "q5")
+    osim.Logger.setLevelString("Error")
+    model = osim.Model(str(p))
+    state = model.initSystem()
+    rng = np.random.default_rng(seed("toy model"))
+    n = 12
+    vals = {c: rng.uniform(-0.8, 0.8, n) for c in m.coordinates}
+    ours = A.set_coordinates(m, vals, n)
+    theirs = {b: [] for b in "abc"}
+    for i in range(n):
+        for c in m.coordinates:
+            model.getCoordinateSet().get(c).setValue(state, vals[c][i], False)
+        model.realizePosition(state)
+        for b in "abc":
+            R = model.getBodySet().get(b).getTransformInGround(state).R()
+            theirs[b].append([[R.get(r, k) for k in range(3)] for r in range(3)])
+    for b in "abc":
+        err = (Rotation.from_matrix(theirs[b]).inv() * sp(ours[b])).magnitude()
+        assert np.degrees(err).max() < 1e-9, b
+    c = A.coordinates(m, {b: ours[b] for b in "abc"})
+    assert c.names == m.coordinates
+    # three oblique axes may reach one orientation two ways: either is the joint's; the
+    # coordinates found put every body back where it was
+    again = A.set_coordinates(m, dict(zip(c.names, c.values.T, strict=True)), n)
+    for b in "abc":
+        assert np.degrees(Q.angle(Q.mul(Q.conj(again[b]), ours[b]))).max() < 1e-6, b
+    same = np.all(np.abs(c.values - np.column_stack([vals[k] for k in c.names])) < 1e-8, axis=1)
+    assert same.mean() > 0.8  # mostly the very values that made them

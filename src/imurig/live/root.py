@@ -6,7 +6,7 @@ refused at the start otherwise), ``"fixed"`` (the root at its rest offset, the o
 behaviour) or ``"auto"`` (legs when those sensors are mapped, else fixed with the reason in
 :attr:`LiveRoot.why`). The causal logic looks at no future frame
 (:data:`imurig.rootmotion.LATENCY_FRAMES` = 0), so root motion adds no frame of latency, only
-its computing time (``python -m bench live_root``, docs/performance.md).
+its computing time (``python -m bench.live_root``, docs/performance.md).
 
 No frame stops a session: a frame whose root cannot be computed (a non-finite pose, a time
 that goes backwards) keeps the last root and counts in :attr:`LiveRoot.errors`.

@@ -388,7 +388,7 @@ class Mapper:
     def _world(self, ext_GS: np.ndarray, joints: np.ndarray, B: np.ndarray) -> np.ndarray:
         """``q_WJ`` (..., len(joints), 4) from the extended ``q_GS`` (:meth:`_ext`)."""
         flat = ext_GS.reshape(ext_GS.shape[:-2] + (-1,))
-        q_WJ = (flat @ B).reshape(ext_GS.shape[:-2] + (len(joints), 4))
+        q_WJ = _product(flat, B).reshape(ext_GS.shape[:-2] + (len(joints), 4))
         mixed = self.src_a[joints] != self.src_b[joints]
         if np.any(mixed):
             js = joints[mixed]
@@ -425,6 +425,26 @@ def _gemm_blocks(A: np.ndarray, src: np.ndarray, n_src: int) -> np.ndarray:
     B = np.zeros((n_src, 4, J, 4))
     B[src, :, np.arange(J), :] = np.swapaxes(A, -1, -2)
     return B.reshape(n_src * 4, J * 4)
+
+
+#: OpenBLAS multiplies on one thread below m·n·k = 65536·4 and splits a larger product over
+#: its threads, with kernels whose sums round differently in the last bit: row blocks below
+#: that bound keep every product on the one-thread path, so the mapping (and the bytes of a
+#: BVH) do not depend on how many BLAS threads the process has (Dask's workers have one),
+#: and on two cores it measured no slower than the single product.
+_ONE_THREAD_MNK = 262_144
+
+
+def _product(flat: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``flat @ B`` for ``flat`` (..., K), in row blocks OpenBLAS keeps on one thread."""
+    rows = flat.reshape(-1, flat.shape[-1])
+    block = max(1, (_ONE_THREAD_MNK - 1) // max(1, B.shape[0] * B.shape[1]))
+    if len(rows) <= block:
+        return flat @ B
+    out = np.empty((len(rows), B.shape[1]))
+    for i in range(0, len(rows), block):
+        np.matmul(rows[i:i + block], B, out=out[i:i + block])
+    return out.reshape(flat.shape[:-1] + (B.shape[1],))
 
 
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,

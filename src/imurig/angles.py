@@ -305,12 +305,17 @@ RAJAGOPAL = _rajagopal()
 
 def segments_from_animation(anim, bones=None) -> dict[str, np.ndarray]:
     """``q_GB`` (N, 4) per humanoid bone that a sensor drove (or ``bones``), in OpenSim's
-    ground: each bone's world rotation since the T-pose, ``q_WJ(t) ⊗ q_WJ(T)*``, written in
-    the ``opensim`` frame. At the T-pose every segment is aligned with the ground."""
+    ground: each bone's world rotation from the neutral pose, ``q_WJ(t) ⊗ q_WJ(N)*``,
+    written in the ``opensim`` frame. The neutral pose ``N`` is the models' default: upright,
+    arms at the sides (:func:`imurig.calibpose.pose_world`, the N-pose); in it every segment
+    is aligned with the ground. A subject who calibrated in a T-pose (the mapper tells the
+    pose from the elbows) so shows the arms abducted 90° then, as they were."""
+    from .calibpose import pose_world
+
     sk = anim.skeleton
     bones = list(bones if bones is not None else (anim.driven_bones or sk.humanoid))
     world = anim.world()
-    ref = sk.tpose_world()
+    ref = pose_world(sk, "n")
     C = fr.matrix("opensim", sk.frame)
     out = {}
     for b in bones:

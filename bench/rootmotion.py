@@ -46,6 +46,9 @@ class Cell:
     below_cm: float
     flight_frames: int
     frames: int
+    lock_max_deg: float = 0.0
+    lock_median_deg: float = 0.0
+    lock_frames_pct: float = 0.0
 
 
 def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS) -> Cell:
@@ -65,7 +68,17 @@ def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS) -> Cell:
                 distance_cm=re.distance_cm, stances=int(re.skate_cm.size),
                 skate_median_cm=re.skate_median_cm, skate_max_cm=re.skate_max_cm,
                 on_floor_pct=100 * re.on_floor_fraction(1.5), below_cm=re.deepest_cm,
-                flight_frames=int(rm.flight_frames), frames=int(re.floor_cm.size))
+                flight_frames=int(rm.flight_frames), frames=int(re.floor_cm.size),
+                **_lock(rm))
+
+
+def _lock(rm) -> dict:
+    """The leg rotation change foot locking made (``--root legs``)."""
+    fl = rm.foot_lock
+    if fl is None or not fl.of:
+        return {}
+    return {"lock_max_deg": fl.max_deg, "lock_median_deg": fl.median_deg,
+            "lock_frames_pct": 100.0 * fl.frames / fl.of}
 
 
 def _root_report(anim):
@@ -78,13 +91,15 @@ def table(cells) -> str:
     table's precision share a row (noise-free, the mounting cancels exactly)."""
     lines = ["| clip | rig | seeds | hips path error (worst, % of distance) | distance (cm) | "
              "stances | skate median (cm) | skate worst (cm) | lower foot within 1.5 cm "
-             "of the floor | deepest below (cm) | flight frames |",
-             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "of the floor | deepest below (cm) | flight frames | leg IK change max / "
+             "median (°, frames) |",
+             "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     rows: dict = {}
     for c in cells:
         text = (f"{c.path_error_pct:.2f} | {c.distance_cm:.0f} | {c.stances} | "
                 f"{c.skate_median_cm:.2f} | {c.skate_max_cm:.2f} | {c.on_floor_pct:.1f}% | "
-                f"{c.below_cm:.2f} | {c.flight_frames} of {c.frames}")
+                f"{c.below_cm:.2f} | {c.flight_frames} of {c.frames} | "
+                f"{c.lock_max_deg:.1f} / {c.lock_median_deg:.1f} ({c.lock_frames_pct:.0f}%)")
         rows.setdefault((c.clip, c.rig, text), []).append(str(c.seed))
     for (clip, rig, text), seeds in rows.items():
         lines.append(f"| {clip.removesuffix('.bvh')} | {rig.removesuffix('.glb')} | "

@@ -41,6 +41,7 @@ from . import vec as V
 from . import window
 from .animation import Animation
 from .errors import MappingError
+from .footlock import lock_planted_feet
 from .freelimbs import MODES as FREE_MODES
 from .freelimbs import reference_world
 from .recording import Recording, resolve_bones
@@ -466,8 +467,10 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     ``align`` a time or window of ``recording`` where the performer stands as at the T-pose:
     each sensor's T-pose heading is re-aligned there (:func:`align_headings`; for a T-pose
     from another session); ``root`` ``"legs"`` (root translation from the legs,
-    :mod:`imurig.rootmotion`; needs sensors on both thighs and shanks), ``"fixed"`` (the root
-    at its rest position) or ``"auto"`` (legs when those sensors exist); ``free_limbs`` the
+    :mod:`imurig.rootmotion`; needs sensors on both thighs and shanks; planted feet kept put
+    by two-bone leg IK where the root alone cannot, :mod:`imurig.footlock`), ``"fixed"`` (the
+    root at its rest position) or ``"auto"`` (legs when those sensors exist, the root alone:
+    the sensored rotations untouched); ``free_limbs`` the
     pose of bones no sensor drives, ``"relaxed"``, ``"rest"`` or ``"tpose"``
     (:mod:`imurig.freelimbs`); ``pose`` the pose stood at the calibration, ``"t"``, ``"n"``,
     ``"a"`` or ``"auto"`` (from the elbows, :mod:`imurig.calibpose`). Missing samples hold the
@@ -566,7 +569,11 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     if root == "fixed" or why:
         report["root_motion"] = RootReport(mode="fixed", why=None if root == "fixed" else why)
     else:
-        root_translation, report["root_motion"], _ = root_motion(sk, q_PJ, recording.times)
+        root_translation, report["root_motion"], steps = root_motion(sk, q_PJ,
+                                                                     recording.times)
+        if root == "legs" and steps is not None:  # the legs keep both planted feet put
+            q_PJ, lock = lock_planted_feet(sk, q_PJ, recording.times, root_translation, steps)
+            report["root_motion"] = replace(report["root_motion"], foot_lock=lock)
     return Animation(skeleton=sk, times=recording.times, local=q_PJ,
                      root_translation=root_translation,
                      report=replace(assigned, **report, rig_tpose=sk.source.tpose))

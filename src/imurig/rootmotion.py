@@ -357,7 +357,9 @@ class RootReport:
     ``"fixed"``, ``why`` the reason when fixed, ``points`` the contact points, per point
     ``stances`` (how many times it was planted), ``stride_length`` (the median distance between
     a heel's successive plants, world units) and ``distance`` travelled by the hips
-    horizontally, ``flight_frames`` frames without contact, ``floor`` the floor height."""
+    horizontally, ``flight_frames`` frames without contact, ``floor`` the floor height,
+    ``foot_lock`` what foot locking by the legs did (:class:`imurig.footlock.LockReport`,
+    ``--root legs`` only)."""
 
     mode: str = "fixed"
     why: str | None = None
@@ -367,6 +369,7 @@ class RootReport:
     distance: float | None = None
     flight_frames: int = 0
     floor: float | None = None
+    foot_lock: object | None = None
 
     def lines(self) -> list[str]:
         if self.mode != "legs":
@@ -381,13 +384,16 @@ class RootReport:
             out.append(f"{self.flight_frames} frames in flight: the last stance's velocity "
                        "held, the take-off's arc under gravity (orientations do not observe "
                        "flight)")
+        if self.foot_lock is not None:
+            out.extend(self.foot_lock.lines())
         return out
 
     def as_dict(self) -> dict:
         return {"mode": self.mode, "why": self.why, "points": list(self.points),
                 "stances": dict(self.stances), "stride_length": self.stride_length,
                 "distance": self.distance, "flight_frames": self.flight_frames,
-                "floor": self.floor}
+                "floor": self.floor,
+                "foot_lock": None if self.foot_lock is None else self.foot_lock.as_dict()}
 
 
 def stances(weights: np.ndarray) -> list[tuple[int, int]]:

@@ -152,10 +152,6 @@ def wait_for_workers(address: str, n: int, procs, logs) -> None:
                 + " | ".join(log.read_text()[-500:] for log in logs))
 
 
-#: what docs/batch.md tells to set where `dask worker` runs (a dict, as Dask reads it)
-BLAS_AS_IS = '{"OMP_NUM_THREADS": None, "MKL_NUM_THREADS": None, "OPENBLAS_NUM_THREADS": None}'
-
-
 def dask_cluster(tmp: Path, n_workers: int = 2, wrap=lambda cmd: cmd):
     """`dask scheduler` and ``n_workers`` `dask worker` processes on loopback (free ports);
     ``wrap`` turns a worker's command into another (a mount namespace). Returns (address,
@@ -167,15 +163,12 @@ def dask_cluster(tmp: Path, n_workers: int = 2, wrap=lambda cmd: cmd):
     logs = [tmp / "scheduler.log"] + [tmp / f"worker{i}.log" for i in range(n_workers)]
     procs = [start([*dask, "scheduler", "--host", "127.0.0.1", "--port", str(port),
                     "--no-dashboard"], logs[0])]
-    # the workers keep the BLAS threads of a plain process, as docs/batch.md says to start
-    # them for outputs byte for byte those of `imurig retarget` here (dask's nanny sets 1)
-    env = {**os.environ, "DASK_DISTRIBUTED__NANNY__PRE_SPAWN_ENVIRON": BLAS_AS_IS}
     try:
         for i in range(n_workers):
             procs.append(start(wrap([*dask, "worker", address, "--host", "127.0.0.1",
                                      "--nthreads", "1", "--nworkers", "1", "--no-dashboard",
                                      "--local-directory", str(tmp / f"w{i}")]),
-                               logs[i + 1], cwd=tmp, env=env))
+                               logs[i + 1], cwd=tmp))
         wait_for_workers(address, n_workers, procs, logs)
     except BaseException:
         stop(procs)
@@ -194,7 +187,8 @@ def test_a_dask_cluster_writes_what_the_local_run_and_imurig_retarget_write(tria
     local_rows = check_summary(tmp_path / "local", rigs, ".glb")
     assert outputs(tmp_path / "local") == ref
 
-    # the cluster writes GLB and BVH (text, where the last bit of a number can show)
+    # the cluster writes GLB and BVH (text, where the last bit of a number can show); its
+    # workers run with Dask's one BLAS thread, `imurig retarget` here with numpy's default
     address, procs = dask_cluster(tmp_path / "cluster")
     try:
         r = imurig_cli("batch", trials, *OPTS, "--rig", *rigs, "--scheduler", address,
@@ -215,6 +209,23 @@ def test_a_dask_cluster_writes_what_the_local_run_and_imurig_retarget_write(tria
         return [(r["input"], r["rig"], r["status"], r["frames"],
                  Path(r["output"]).name, r["error"]) for r in rs]
     assert same(remote_rows) == same(local_rows)
+
+
+def test_a_retarget_does_not_depend_on_the_blas_threads(trials, tmp_path):
+    """Dask's workers run numpy's BLAS on one thread: the same input gives the same bytes
+    there as in a process with the default threads."""
+    outs = []
+    for i, threads in enumerate([None, "1"]):
+        env = dict(os.environ)
+        for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.pop(v, None)
+            if threads:
+                env[v] = threads
+        r = imurig_cli("retarget", trials / "walk_xsens", *OPTS, "--rig", CESIUM, "-q",
+                       "-o", tmp_path / f"t{i}.bvh", env=env)
+        assert r.returncode == 0, r.stderr
+        outs.append((tmp_path / f"t{i}.bvh").read_bytes())
+    assert outs[0] == outs[1]
 
 
 @pytest.mark.parametrize("ext", [".bvh", ".csv"])

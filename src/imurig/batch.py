@@ -312,17 +312,8 @@ def _quiet_dask() -> None:
         logging.getLogger(name).setLevel(logging.CRITICAL)
 
 
-#: Dask's nanny starts workers with one BLAS thread; OpenBLAS then takes another kernel for
-#: a mid-sized product than a process with its default threads, and the mapping differs in
-#: the last bit (2e-16), which a BVH's decimals can show. Local workers keep this process's
-#: setting instead, so that their outputs are byte for byte what `imurig retarget` writes.
-SAME_BLAS = {f"distributed.nanny.pre-spawn-environ.{v}": None
-             for v in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")}
-
-
 def _connect(scheduler: str | None, workers: int | None, n_tasks: int, say):
     """(client, cluster or None) for ``scheduler`` or a new LocalCluster."""
-    import dask
     import distributed
 
     _quiet_dask()
@@ -333,10 +324,9 @@ def _connect(scheduler: str | None, workers: int | None, n_tasks: int, say):
         main = threading.current_thread() is threading.main_thread()
         old = signal.signal(signal.SIGINT, signal.SIG_IGN) if main else None
         try:
-            with dask.config.set(SAME_BLAS):
-                cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
-                                                   processes=True, dashboard_address=None,
-                                                   silence_logs=logging.CRITICAL)
+            cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1,
+                                               processes=True, dashboard_address=None,
+                                               silence_logs=logging.CRITICAL)
         finally:
             if main:
                 signal.signal(signal.SIGINT, old)

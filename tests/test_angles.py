@@ -184,6 +184,9 @@ def test_isb_angles_against_scipy():
     for name, want in truth.items():
         err = np.abs((got[name] - want + 180) % 360 - 180)
         assert err.max() < 1e-6, (name, err.max())
+    # a full suit's trunk sensor sits on the upper chest (T8): the thorax all the same
+    t8 = {("upperChest" if b == "chest" else b): q for b, q in seg.items()}
+    assert A.isb_angles(t8).keys() == got.keys()
 
 
 def test_isb_knee_is_grood_suntay():

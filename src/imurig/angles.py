@@ -332,7 +332,7 @@ def bodies_of(segments: dict[str, np.ndarray], model: Model) -> dict[str, np.nda
     body's default orientation: ``q_GB = Δ_G ⊗ q_GB(default)``."""
     default = model.default_world()
     out: dict[str, np.ndarray] = {}
-    for bone in ("hips", "chest", "upperChest", "spine", *BONE_TO_BODY):
+    for bone in ("hips", *THORAX, *BONE_TO_BODY):
         body = BONE_TO_BODY.get(bone)
         if bone in segments and body in default and body not in out:
             out[body] = Q.mul(segments[bone], default[body])
@@ -656,6 +656,10 @@ _ISB_SIDED = (
 )
 
 
+#: the bones a trunk sensor may sit on, the thorax's first (T8, the sternum's level)
+THORAX = ("upperChest", "chest", "spine")
+
+
 def isb_joints() -> list[tuple[str, str, str, str, tuple]]:
     """(joint, parent bone or ground, child bone, sequence, ((angle, sign), ...)) for every
     ISB joint, sided ones with ``_r``/``_l`` names and the left side's signs mirrored."""
@@ -680,6 +684,9 @@ def isb_angles(segments: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     if not segments:
         return {}
     n = next(iter(segments.values())).shape[0]
+    thorax = next((b for b in THORAX if b in segments), None)
+    if thorax is not None:  # the trunk's segment, wherever its sensor sits
+        segments = {**segments, "chest": segments[thorax]}
     out = {}
     for _, parent, child, seq, angs in isb_joints():
         if child not in segments or (parent != GROUND and parent not in segments):

@@ -370,3 +370,29 @@ def test_any_model_read_as_opensim_places_its_bodies(tmp_path):
         assert np.degrees(Q.angle(Q.mul(Q.conj(again[b]), ours[b]))).max() < 1e-6, b
     same = np.all(np.abs(c.values - np.column_stack([vals[k] for k in c.names])) < 1e-8, axis=1)
     assert same.mean() > 0.8  # mostly the very values that made them
+
+
+def test_bench_rewrites_only_its_table_in_the_accuracy_report(tmp_path):
+    """bench/angles.py --docs replaces the last table under its section, keeps the notes
+    above its marker and the sections after it; the section sits after the Fusion one, which
+    bench/accuracy.py keeps when it rewrites the report."""
+    import sys
+
+    from .conftest import REPO
+
+    sys.path.insert(0, str(REPO))
+    from bench.accuracy import KEPT_FROM
+    from bench.angles import SECTION, update_section
+
+    p = tmp_path / "accuracy.md"
+    p.write_text("# Accuracy\n\n## Fusion\n\nf\n")
+    update_section(p, "table 1\n")
+    assert p.read_text().endswith(f"{SECTION}\n\n<!-- bench.angles table -->\n\ntable 1\n")
+    text = p.read_text().replace("<!-- bench.angles", "notes by hand\n\n<!-- bench.angles")
+    p.write_text(text + "\n## Later\n\nkept\n")
+    update_section(p, "table 2\n")
+    out = p.read_text()
+    assert "table 1" not in out and "table 2" in out and "notes by hand" in out
+    assert out.endswith("\n## Later\n\nkept\n") and out.startswith("# Accuracy\n\n## Fusion")
+    real = (REPO / "docs" / "accuracy.md").read_text()
+    assert real.index(KEPT_FROM) < real.index("\n" + SECTION + "\n")

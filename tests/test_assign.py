@@ -315,3 +315,62 @@ def test_a_found_segment_a_named_sensor_drives_is_refused():
     rec = _walk_with(lambda ids, q: (ids, q))
     e = _refusal(rec, known={PELVIS: "leftFoot"})
     assert "which a named sensor drives" in e.message and CALCN_L in e.message
+
+
+def _synth_walk(spec: str, change):
+    """CMU's walk with the sensors of ``spec`` named by bone, changed by ``change``."""
+    anim = synth.load_clip(shared("assets", "motions", CLIPS[0]))
+    syn = synth.synthesize(anim, spec, seed=21, heading_deg=130.0)
+    r = syn.recording
+    ids, q = change(list(r.sensors), np.array(r.q_GS))
+    return Recording(times=r.times, sensors=ids, q_GS=q, frame=r.frame), syn.tpose_window
+
+
+ARMS_AND_LEGS = ("hips,upperChest,leftUpperArm,leftLowerArm,leftHand,rightUpperArm,"
+                 "rightLowerArm,rightHand,leftUpperLeg,leftLowerLeg,rightUpperLeg,rightLowerLeg")
+
+
+def _as(pairs):
+    """Replace the columns ``new <- old`` by copies of ``old``."""
+    def change(ids, q):
+        q = q.copy()
+        for new, old in pairs:
+            q[:, ids.index(new)] = q[:, ids.index(old)]
+        return ids, q
+    return change
+
+
+def test_the_same_way_for_both_legs_is_refused():
+    """Both legs doing the same thing (the right leg's sensors reading the left's): no side
+    can be told."""
+    rec, tw = _synth_walk(ARMS_AND_LEGS, _as([("rightUpperLeg", "leftUpperLeg"),
+                                              ("rightLowerLeg", "leftLowerLeg")]))
+    e = _refusal(rec, tpose=tw)
+    assert e.message.startswith("the legs' left and right cannot be told (thigh abduction "
+                                "differs by +0.0°")
+    assert "jumping jacks or side steps" in e.fix
+
+
+def test_both_elbows_bending_the_same_way_are_refused():
+    rec, tw = _synth_walk(ARMS_AND_LEGS, _as([("rightUpperArm", "leftUpperArm"),
+                                              ("rightLowerArm", "leftLowerArm"),
+                                              ("rightHand", "leftHand")]))
+    e = _refusal(rec, tpose=tw)
+    assert e.message.startswith("both elbows bend the same way")
+    assert "swinging the arms with the elbows bending" in e.fix
+
+
+def test_two_sensors_moving_as_one_hand_are_refused():
+    rec, tw = _synth_walk(ARMS_AND_LEGS, _copy("leftHand", "extra"))
+    e = _refusal(rec, tpose=tw)
+    assert "equally little, like a hand" in e.message
+    assert "leftHand" in e.message and "extra" in e.message and "wrists" in e.fix
+
+
+def test_a_hand_is_never_taken_for_a_shoulder():
+    """CMU's right hand turns too fast against its forearm for the wrist rule (more than 2.5
+    times the elbow's rate): it is refused as placed nowhere, not read as a shoulder (which
+    moves less than the upper arm, and less against the trunk)."""
+    rec, tw = _synth_walk(ARMS_AND_LEGS, lambda ids, q: (ids, q))
+    e = _refusal(rec, tpose=tw)
+    assert e.message == "the motion does not say where these sensors are: rightHand"

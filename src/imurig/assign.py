@@ -70,6 +70,9 @@ PELVIS_MARGIN = 1.03
 #: many times slower than any other sensor does.
 FOOT_MAX = 1.3
 FOOT_MARGIN = 1.3
+#: A hand turns against its lower arm at most this fraction of the elbow's RMS rate (a wrist
+#: is quicker than an ankle).
+HAND_MAX = 2.5
 
 
 class AssignmentError(MappingError):
@@ -311,10 +314,11 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
     # a hand or a foot moves more than the segment it hangs from and least against it (a wrist
     # or an ankle moves less than the elbow or knee above, and far less than any other limb
     # against that segment); hands first, as in walking an arm swings with the other leg
-    def distal(parent: int, joint: float, kind: str, tolerance: float, movement: str):
+    def distal(parent: int, joint: float, kind: str, tolerance: float, movement: str,
+               most: float):
         near = {k: _rms_rate(D, parent, k, dt) for k in rest if act[k] > tolerance * act[parent]}
         best = sorted(near, key=near.get)
-        if not best or near[best[0]] > FOOT_MAX * joint:
+        if not best or near[best[0]] > most * joint:
             return  # no sensor there
         if len(best) > 1 and near[best[1]] < FOOT_MARGIN * near[best[0]]:
             refuse(f"two sensors move against the {out[parent]} equally little, like a {kind}",
@@ -329,9 +333,9 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
 
     for ua in [k for k, v in out.items() if v.endswith("UpperArm")]:
         la = next(k for k, v in out.items() if v == out[ua].replace("Upper", "Lower"))
-        distal(la, _rms_rate(D, ua, la, dt), "hand", 0.9, "moving the wrists")
+        distal(la, _rms_rate(D, ua, la, dt), "hand", 0.9, "moving the wrists", HAND_MAX)
     for th, sh in ((a1, b1), (a2, b2)):
-        distal(sh, _rms_rate(D, th, sh, dt), "foot", 1.0, "walking a few steps")
+        distal(sh, _rms_rate(D, th, sh, dt), "foot", 1.0, "walking a few steps", FOOT_MAX)
 
     # ---- 4. torso, head, shoulders -------------------------------------------------------
     if rest:
@@ -362,7 +366,11 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
         for k in list(rest):
             near = {u: float(np.sqrt(np.mean(np.sum(pairs.rv(u, k) ** 2, axis=-1))))
                     for u in uppers}
-            if len(near) == 2:
+            # a shoulder sits between the trunk and the upper arm: it moves less than the upper
+            # arm, and less against the trunk (a hand the wrist rule did not place does not)
+            inner = all(act[k] < act[u] and _rms_rate(D, torso, k, dt)
+                        < _rms_rate(D, torso, u, dt) for u in uppers)
+            if len(near) == 2 and inner:
                 u = sorted(near, key=near.get)
                 if near[u[1]] < 1.2 * near[u[0]]:
                     refuse("a sensor moves equally with both upper arms", "lifting one arm "

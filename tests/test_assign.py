@@ -22,11 +22,13 @@ from imurig.rigs import builtin_rig
 from .conftest import imurig_cli, seed, shared
 
 #: The sensor sets of the proof: a lower-body suit as OpenSense's (8), lower body and arms
-#: without feet (10), a full Xsens suit (17).
+#: without feet (10), with the hands (12), a full Xsens suit (17).
 SETS = {8: "hips,chest,leftUpperLeg,leftLowerLeg,leftFoot,rightUpperLeg,rightLowerLeg,"
            "rightFoot",
         10: "hips,upperChest,leftUpperArm,leftLowerArm,rightUpperArm,rightLowerArm,"
             "leftUpperLeg,leftLowerLeg,rightUpperLeg,rightLowerLeg",
+        12: "hips,upperChest,leftUpperArm,leftLowerArm,leftHand,rightUpperArm,rightLowerArm,"
+            "rightHand,leftUpperLeg,leftLowerLeg,rightUpperLeg,rightLowerLeg",
         17: "full"}
 CLIPS = ["cmu_131_01_walk_3dsmax.bvh", "bandai2_walk_normal_001.bvh",
          "cmu_01_01_playground.bvh", "cmu_13_29_jumpingjacks.bvh"]
@@ -326,8 +328,7 @@ def _synth_walk(spec: str, change):
     return Recording(times=r.times, sensors=ids, q_GS=q, frame=r.frame), syn.tpose_window
 
 
-ARMS_AND_LEGS = ("hips,upperChest,leftUpperArm,leftLowerArm,leftHand,rightUpperArm,"
-                 "rightLowerArm,rightHand,leftUpperLeg,leftLowerLeg,rightUpperLeg,rightLowerLeg")
+ARMS_AND_LEGS = SETS[12]
 
 
 def _as(pairs):

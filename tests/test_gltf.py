@@ -142,9 +142,9 @@ def test_bind_pose_equals_node_pose_where_the_exporter_bound_in_the_node_pose(na
     VRM's -Z facing); read in that space the bind pose is exactly the node pose, upright."""
     _needs(CHARS / name)
     src = read_gltf_rig(CHARS / name).source
-    assert src["bind_vs_node_deg"] < 1e-3
-    assert src["bind_vs_node_position"] < 1e-4
-    assert src["bind_space_node"] is not None
+    assert src.bind_vs_node_deg < 1e-3
+    assert src.bind_vs_node_position < 1e-4
+    assert src.bind_space_node is not None
 
 
 @pytest.mark.parametrize("name", ["quaternius_RobotExpressive.glb", "mixamo_Soldier.glb"])

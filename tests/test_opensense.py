@@ -230,8 +230,8 @@ def test_calibration_facing_x_and_negx(swinger):
     assert joint_rms(a, c, ["chest"])["chest"] < 3.0
     # the report says what alignment did, per sensor
     rep = b.report.align
-    assert set(rep["heading_change_deg"]) == set(trial.sensors)
-    assert rep["tilt_mismatch_deg"]["tibia_l_imu"] > 3  # the trial starts with knees bent
+    assert set(rep.heading_change_deg) == set(trial.sensors)
+    assert rep.tilt_mismatch_deg["tibia_l_imu"] > 3  # the trial starts with knees bent
 
 
 def test_alignment_recovers_per_sensor_heading_errors_exactly():
@@ -254,7 +254,7 @@ def test_alignment_recovers_per_sensor_heading_errors_exactly():
     fixed = retarget(rec, rig, tpose=cal, heading=30.0, align=0.0)
     assert np.degrees(Q.angle_between(off.local, ref.local)).max() > 5
     assert np.degrees(Q.angle_between(fixed.local, ref.local)).max() < 1e-9
-    got = np.array(list(fixed.report.align["heading_change_deg"].values()))
+    got = np.array(list(fixed.report.align.heading_change_deg.values()))
     np.testing.assert_allclose(got, -np.degrees(yaw.as_rotvec() @ up), atol=1e-3)
 
 

@@ -125,10 +125,14 @@ def test_the_builder_refuses_a_misspelt_field():
 def test_reports_survive_pickle_copies_and_json(tmp_path):
     rec = read_recording(_table(tmp_path / "t.csv", frame_line="", spelling="{s}_q{c}")[0])
     assert rec.report.frame_source.startswith("assumed xsens-nwu") and rec.report.warnings
-    for value in (rec.report, rec):
-        back = pickle.loads(pickle.dumps(value))
-        assert back.report == rec.report if value is rec else back == rec.report
-        assert copy.deepcopy(value) is not None
+    assert pickle.loads(pickle.dumps(rec.report)) == rec.report
+    for back in (pickle.loads(pickle.dumps(rec)), copy.deepcopy(rec)):
+        assert back.report == rec.report and np.array_equal(back.q_GS, rec.q_GS, equal_nan=True)
+        with pytest.raises(ValueError, match="read-only"):
+            back.q_GS[0, 0, 0] = 0.5  # as frozen as the value written
+    rig = pickle.loads(pickle.dumps(builtin_rig("b")))
+    assert not rig.rest_local.flags.writeable and rig.source == RigSource(kind="builtin",
+                                                                          variant="b")
     assert json.loads(json.dumps(rec.report.as_dict()))["warnings"] == list(rec.report.warnings)
     assert json.loads(json.dumps(rec.summary()))["frame_source"] == rec.report.frame_source
 

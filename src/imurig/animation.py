@@ -12,7 +12,7 @@ from . import frames as fr
 from . import quat as Q
 from .errors import ImuRigError
 from .formats import REGISTRY
-from .reports import ClipReport, RetargetReport, readonly
+from .reports import ClipReport, ReadOnlyState, RetargetReport, readonly
 from .skeleton import Skeleton
 
 MAX_RESAMPLED_FRAMES = 50_000_000  # a day at 500 Hz: beyond it the time stamps are wrong
@@ -33,7 +33,7 @@ def sample_rotations(times_src, q_src, times_dst) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class Animation:
+class Animation(ReadOnlyState):
     """Motion of a :class:`Skeleton`; immutable (a change is a new one: :meth:`with_report`,
     :meth:`at`, :meth:`in_frame`, :func:`dataclasses.replace`).
 

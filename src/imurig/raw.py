@@ -30,7 +30,7 @@ import numpy as np
 
 from .errors import FormatError, ImuRigError
 from .formats import REGISTRY
-from .reports import ReadReport, ReportBuilder, freeze, readonly
+from .reports import ReadOnlyState, ReadReport, ReportBuilder, freeze, readonly
 from .timeline import Timeline
 from .validate import regular_file
 
@@ -87,7 +87,7 @@ def unit_factor(kind: str, unit: str) -> float | None:
 
 
 @dataclass(frozen=True)
-class RawRecording(Timeline):
+class RawRecording(Timeline, ReadOnlyState):
     """Raw samples of S sensors at N instants (module docstring).
 
     ``times`` (N,) seconds, increasing; ``sensors`` S ids; ``acc``, ``gyr``, ``mag``

@@ -18,12 +18,12 @@ from . import frames as fr
 from .errors import FormatError, ImuRigError, MappingError
 from .formats import REGISTRY, is_many
 from .raw import read_raw
-from .reports import ReadReport, freeze, readonly, thaw
+from .reports import ReadOnlyState, ReadReport, freeze, readonly, thaw
 from .timeline import Timeline
 
 
 @dataclass(frozen=True)
-class Recording(Timeline):
+class Recording(Timeline, ReadOnlyState):
     """Orientations of S sensors at N instants; immutable (a change is a new one:
     :meth:`with_frame`, :meth:`with_bones`, :meth:`with_report`, :meth:`with_q_GS` or
     :func:`dataclasses.replace`).

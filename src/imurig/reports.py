@@ -68,6 +68,15 @@ def readonly(a):
     return v
 
 
+class ReadOnlyState:
+    """For the frozen values (Recording, RawRecording, Skeleton, Animation): one unpickled or
+    deep-copied gets its arrays back as read-only views, as the constructor made them."""
+
+    def __setstate__(self, state: dict) -> None:
+        for k, v in state.items():
+            object.__setattr__(self, k, readonly(v) if hasattr(v, "flags") else v)
+
+
 def thaw(value):
     """Plain data from a frozen value: FrozenDict -> dict, tuple -> list, a report -> its
     :meth:`as_dict` (for JSON and for the comments of a written file)."""

@@ -20,11 +20,11 @@ from . import frames as fr
 from . import quat as Q
 from . import vec as V
 from .errors import RigError
-from .reports import RigSource, freeze, readonly
+from .reports import ReadOnlyState, RigSource, freeze, readonly
 
 
 @dataclass(frozen=True)
-class Skeleton:
+class Skeleton(ReadOnlyState):
     """A rig's joint hierarchy and rest pose (see the module docstring for frames); immutable
     (a change is a new one: :meth:`in_frame`, :meth:`with_source`, :func:`dataclasses.replace`;
     the arrays are read-only).

@@ -375,3 +375,15 @@ def test_a_hand_is_never_taken_for_a_shoulder():
     rec, tw = _synth_walk(ARMS_AND_LEGS, lambda ids, q: (ids, q))
     e = _refusal(rec, tpose=tw)
     assert e.message == "the motion does not say where these sensors are: rightHand"
+
+
+def test_a_long_take_is_read_evenly_spaced_and_gives_the_same_map():
+    """Twenty walking trials end to end (48,640 samples, over MAX_SAMPLES): the same map."""
+    from imurig import assign as A
+
+    walk = shared(*WALK)
+    rec = read_recording(walk / "IMUData", sensor_map=walk / "myIMUMappings.xml")
+    q = np.concatenate([rec.q_GS] * 20)
+    assert len(q) > A.MAX_SAMPLES
+    found = assign(q, np.arange(len(q)) / rec.rate, rec.sensors, rec.frame)
+    assert found.bones == rec.bones

@@ -46,6 +46,8 @@ from . import window
 from .errors import MappingError
 from .heading_auto import _joint_axis, azimuth, facing_from_motion
 
+#: The most samples the assignment reads (longer takes are read evenly spaced).
+MAX_SAMPLES = 8000
 #: Relative rotations smaller than this (degrees) are not read as a joint bending.
 MIN_BEND_DEG = 10.0
 #: A pair bent in fewer samples than this says nothing.
@@ -155,8 +157,12 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
     up = F.up
     q, held = window.fill_missing(np.asarray(q_GS, float))
     q0, _ = window.tpose_reference(q, ~held, times, tpose, sensors, source)
+    # every pair's rotations are kept: an hour-long take is read at most MAX_SAMPLES samples
+    # apart evenly (the rates compare segments with one another, at any common step)
+    step = max(1, -(-len(times) // MAX_SAMPLES))
+    q, t_used = q[::step], np.asarray(times)[::step]
     D = Q.mul(q, Q.conj(q0)[None])
-    dt = float(np.median(np.diff(times))) if len(times) > 1 else 1.0
+    dt = float(np.median(np.diff(t_used))) if len(t_used) > 1 else 1.0
     pairs = _Pairs(D, dt)
     act = _activity(D, dt)
     S = len(sensors)

@@ -183,3 +183,23 @@ def test_a_retarget_reports_heading_held_samples_and_the_rigs_tpose():
     relabelled = anim.with_report(ClipReport(source="x"))
     assert anim.report is r and relabelled.driven_bones is None
     assert replace(anim, times=anim.times + 1.0).times[0] == pytest.approx(1.0)
+
+
+def test_a_live_session_says_the_heading_it_found_at_the_tpose():
+    """The live session prints the T-pose's heading report: an ENU pelvis sensor at identity
+    points its +x east, a compass azimuth of 90°."""
+    from imurig.live.session import Session
+    from imurig.live.sources import Source
+
+    src = Source(max_age=None)
+    session = Session(src, {"hips": "hips"}, "enu", tpose_first=True)
+    try:
+        src.queue.extend((0.01 * k, "hips", (1.0, 0.0, 0.0, 0.0), 0.01 * k) for k in range(3))
+        session.step()
+        heading = session.mappers[0].report.heading
+        said = [m for m in session.messages if m.startswith("T-pose captured")]
+    finally:
+        session.close()
+    assert said == ["T-pose captured: " + "; ".join(heading.lines())]
+    assert heading.facing_azimuth_deg == pytest.approx(90.0, abs=1e-9)
+    assert "subject faced 90.0° azimuth" in said[0]

@@ -374,6 +374,8 @@ class Session:
                     self._send(frames)  # ... after the frames before it walked on
                     frames.clear()
                     r.reset()
+                    if m is self.mappers[0] and self.heading6 is None:  # one line per T-pose
+                        self.say("T-pose captured: " + "; ".join(m.report.heading.lines()))
                 while m.notes:  # each mapper refuses the same T-pose: said once
                     note = m.notes.pop(0)
                     if note not in list(self.messages)[-len(self.mappers):]:

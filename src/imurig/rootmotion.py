@@ -34,10 +34,14 @@ gives the root's translation that goes with them.
    times gravity (for a human-sized character, :data:`HUMAN_LEG_M`), the feet have left the
    ground. And sliding: no point qualifies for contact and even the slowest low one moves
    faster than ``flight_speed`` in the world. In flight the root keeps the horizontal velocity
-   of the last stance (at most ``max_flight_s``) and its height follows the take-off's
-   vertical velocity under gravity, never below the floor, so it neither drifts nor sinks;
-   it lands when the feet reach the floor. A jump whose take-off shows neither cue is taken
-   for a stance: its feet stay on the floor.
+   of the last stance (at most ``max_flight_s``), so it does not drift; its height is the
+   take-off height plus the take-off's vertical velocity under gravity, never below the
+   take-off height, so it does not sink (tucked feet do not pull it down); it lands when the
+   feet come within ``landing_height`` of the floor, and a landing's absorbing bend is not a
+   new take-off for ``settle_s``. ``flight="hold"`` holds the take-off height instead (no
+   arc): measured on CMU clips it lands late and breaks the path and skate targets
+   (``docs/accuracy.md``, "Flight"). A jump whose take-off shows neither cue is taken for a
+   stance: its feet stay on the floor.
 
 **Online (causal) API**, for the live path: :class:`RootMotion` ``(skeleton, *,
 params=RootParams())``; :meth:`RootMotion.step` ``(local, times) -> RootStep`` takes one frame
@@ -86,6 +90,8 @@ class RootParams:
     max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
     lift_off_g: float = 0.8      # × g: the body leaves the ground when asked to fall faster
     landing_height: float = 0.03  # × L: coming down, the feet land this far above the arc
+    flight: str = "arc"          # "hold": the take-off height; "arc": under gravity
+    settle_s: float = 0.15       # after a landing the legs absorb it: no take-off this soon
 
 
 @dataclass(frozen=True)
@@ -230,6 +236,8 @@ class _State:
     flight_s: float = 0.0
     hold: float = 0.0        # the height at take-off
     vu_off: float = 0.0      # and the vertical velocity
+    tucked: bool = False     # in flight, the feet have left the floor's level
+    since_landing: float = np.inf  # seconds since the last landing
 
 
 class RootMotion:
@@ -309,6 +317,7 @@ class RootMotion:
         gravity = 9.81 * L / HUMAN_LEG_M  # in the rig's units, as if it were human-sized
         speed = np.linalg.norm(dp_h / dt + s.v, axis=-1)  # implied world speed of each point
         if not s.flying:
+            s.since_landing += dt
             down = s.down & ~((e > c.exit_height * L) | (speed > c.exit_speed * L))
             down |= (e < c.enter_height * L) & (speed < c.enter_speed * L)
             if not down.any():
@@ -317,8 +326,10 @@ class RootMotion:
                 # against the velocity the body had)
                 k = int(np.argmin(np.where(e < c.enter_height * L, speed, np.inf)))
                 down[k] = speed[k] < c.flight_speed * L
-            if not down.any() or (s.vu > 0 and acc < -c.lift_off_g * gravity):
+            settled = s.since_landing >= c.settle_s
+            if not down.any() or (settled and s.vu > 0 and acc < -c.lift_off_g * gravity):
                 s.flying, s.flight_s, s.hold, s.vu_off = True, 0.0, height, max(s.vu, 0.0)
+                s.tucked = False
         if s.flying:
             s.flight_s += dt
             down = np.zeros_like(s.down)
@@ -326,14 +337,23 @@ class RootMotion:
             v = s.v if s.flight_s <= c.max_flight_s else np.zeros(3)
             d_h = v * dt
             # the arc of the take-off's vertical velocity under gravity, never below the floor
-            arc = s.hold + s.vu_off * s.flight_s - 0.5 * gravity * s.flight_s ** 2
+            if c.flight == "hold":
+                # the feet land when they come back down to the floor after leaving it
+                arc = s.hold
+                s.tucked |= on_floor < s.hold - c.landing_height * L
+                falling = s.tucked
+            else:
+                # the take-off's vertical velocity under gravity, never below the take-off
+                # height: a body in the air does not sink below where it left the ground
+                # (tucked feet would otherwise pull it down and land it on them)
+                arc = s.hold + max(0.0, s.vu_off * s.flight_s - 0.5 * gravity * s.flight_s ** 2)
+                falling = s.flight_s * gravity > s.vu_off
             new_h = max(arc, on_floor)
             # the feet reach the floor (coming down, within landing_height: the arc is only an
             # estimate of the body's)
-            falling = s.flight_s * gravity > s.vu_off
-            if on_floor >= arc - (c.landing_height * L if falling else 0.0) \
-                    or s.flight_s > c.max_flight_s:
-                s.flying = False
+            if (on_floor >= arc - (c.landing_height * L if falling else 0.0)
+                    and (falling or c.flight != "hold")) or s.flight_s > c.max_flight_s:
+                s.flying, s.since_landing = False, 0.0
                 down = e < c.enter_height * L
                 wt = down * rate
                 new_h = on_floor
@@ -382,8 +402,8 @@ class RootReport:
                        "heel's plants)")
         if self.flight_frames:
             out.append(f"{self.flight_frames} frames in flight: the last stance's velocity "
-                       "held, the take-off's arc under gravity (orientations do not observe "
-                       "flight)")
+                       "held, the take-off's arc under gravity never below the take-off height "
+                       "(orientations do not observe flight)")
         if self.foot_lock is not None:
             out.extend(self.foot_lock.lines())
         return out

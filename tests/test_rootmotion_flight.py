@@ -1,0 +1,73 @@
+"""Flight: in a jump with orientation-only input the root carries the last stance's
+horizontal velocity, does not drift sideways and never sinks below the floor (a synthesised
+jump on the built-in rig: crouched stance gliding forward, push-off, tuck, landing)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from imurig.rigs import builtin_rig
+from imurig.rootmotion import RootMotion, contact_points, foot_geometry
+
+RATE = 100.0
+
+
+def _pitch(phi):
+    """(w, x, y, z) rotations about the rig's lateral axis (x; y up, z forward: +phi swings a
+    hanging bone backwards), from scipy."""
+    q = Rotation.from_rotvec(np.outer(phi, [1.0, 0.0, 0.0])).as_quat()
+    return q[:, [3, 0, 1, 2]]
+
+
+def jump(sk):
+    """Local rotations (N, J, 4), times (N,) and the phases' frame indices: stance with both
+    feet planted while the legs tilt forward (the hips glide ahead of the feet), push-off
+    (knees straighten), tuck (knees bend fast: the feet leave the floor), landing."""
+    t = np.arange(0.0, 2.2, 1.0 / RATE)
+    knots_t = [0.0, 1.0, 1.12, 1.2, 1.42, 1.55, 1.7, 2.2]
+    knots_a = [0.45, 0.45, 0.0, 0.8, 0.8, 0.05, 0.35, 0.35]   # half the knee bend (rad)
+    alpha = np.interp(t, knots_t, knots_a)
+    theta = np.interp(t, [0.0, 1.12, 2.2], [-0.25, 0.2, 0.2])  # the legs' forward tilt
+    local = np.tile(sk.tpose_local(), (t.size, 1, 1))
+    h = sk.humanoid
+    for side in ("left", "right"):
+        th, sh, ft = (h[side + b] for b in ("UpperLeg", "LowerLeg", "Foot"))
+        local[:, th] = _pitch(theta + alpha)
+        local[:, sh] = _pitch(-2 * alpha)
+        local[:, ft] = _pitch(-(theta - alpha))  # the foot flat in the world
+    return local, t, {"push": int(RATE * 1.0), "tuck": int(RATE * 1.12)}
+
+
+def test_a_jump_keeps_the_last_stance_velocity_never_drifts_sideways_nor_sinks():
+    sk = builtin_rig("a")
+    geo = foot_geometry(sk)
+    local, t, at = jump(sk)
+    step = RootMotion(sk).step(local, t)
+    assert step.flight.any()
+    fly = np.nonzero(step.flight)[0]
+    first, last = fly[0], fly[-1]
+    assert at["push"] < first < at["tuck"] + 20  # leaves the ground at the tuck
+    assert last < len(t) - 20  # and lands
+    d = step.displacement
+    up, fwd = geo.up, sk.facing()
+    side = np.cross(up, fwd)
+    v = np.diff(d, axis=0) * RATE
+    v_h = v - np.outer(v @ up, up)
+    # the stance glided forward; the flight carries that horizontal velocity unchanged: the
+    # velocity of the stance's last tenth of a second
+    held = v_h[first]
+    np.testing.assert_allclose(v_h[first:last], np.broadcast_to(held, v_h[first:last].shape),
+                               atol=1e-9)
+    before = (d[first] - d[first - 10]) * RATE / 10
+    before -= (before @ up) * up
+    assert before @ fwd > 0.3 * geo.leg_length
+    np.testing.assert_allclose(held, before, rtol=0.15, atol=0.02 * geo.leg_length)
+    # no sideways drift at all
+    np.testing.assert_allclose(d @ side, 0.0, atol=1e-12)
+    # the feet never go below the floor, on the ground or in the air
+    P = contact_points(sk, geo, local) + d[:, None]
+    assert (P @ up).min() >= geo.floor - 1e-9
+    # in the air the hips never fall below where the legs would put them on the floor
+    on_floor = geo.floor - (contact_points(sk, geo, local) @ up).min(axis=1)
+    assert np.all(d[fly] @ up >= on_floor[fly] - 1e-9)

@@ -203,3 +203,19 @@ def test_a_live_session_says_the_heading_it_found_at_the_tpose():
     assert said == ["T-pose captured: " + "; ".join(heading.lines())]
     assert heading.facing_azimuth_deg == pytest.approx(90.0, abs=1e-9)
     assert "subject faced 90.0° azimuth" in said[0]
+
+
+def test_a_read_reports_lines_say_what_the_reader_noticed(tmp_path):
+    path, _ = _table(tmp_path / "t.csv", frame_line="", spelling="{s}_q{c}")
+    text = path.read_text().splitlines()
+    cells = text[2].split(",")
+    cells[1:5] = ["", "", "", ""]  # the first sensor's second sample is missing
+    text[2] = ",".join(cells)
+    path.write_text("\n".join(text) + "\n", encoding="utf-8")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ImuRigWarning)
+        lines = read_recording(path).report.lines()
+    assert lines[0] == "format: table"
+    assert "earth frame: assumed xsens-nwu (no '# frame:' line)" in lines
+    assert "masked hips: missing 1" in lines
+    assert any(ln.startswith("warning: ") and "assuming xsens-nwu" in ln for ln in lines)

@@ -217,7 +217,7 @@ def test_round_trip_from_other_frames(tmp_path, frame):
 
 
 def test_multiple_roots_cannot_be_written(tmp_path):
-    sk = Skeleton(["a", "b"], [-1, -1], Q.identity(2), np.ones((2, 3)))
+    sk = Skeleton(["a", "b"], [-1, -1], Q.identity(2), np.ones((2, 3)), frame="gltf")
     with pytest.raises(RigError, match="exactly one root"):
         write_bvh(Animation(sk, np.arange(2) / 30, Q.identity((2, 2))), tmp_path / "x.bvh")
 

@@ -43,7 +43,7 @@ class Skeleton(ReadOnlyState):
     parents: np.ndarray
     rest_local: np.ndarray
     offsets: np.ndarray
-    frame: str = "gltf"
+    frame: str  # named by every maker of a rig: there is no default world frame
     humanoid: dict[str, int] = field(default_factory=dict)
     root_parent: np.ndarray = field(default_factory=lambda: Q.identity())
     root_parent_position: np.ndarray = field(default_factory=lambda: np.zeros(3))

@@ -82,9 +82,9 @@ def fill_missing(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return filled, ~valid
 
 
-def tpose_reference(q: np.ndarray, valid: np.ndarray, times: np.ndarray, spec,
+def tpose_reference(q_GS: np.ndarray, valid: np.ndarray, times: np.ndarray, spec,
                     names, source=None) -> tuple[np.ndarray, np.ndarray]:
-    """T-pose orientations ``q_GS(t0)`` (S, 4) from the samples ``q`` (N, S, 4), ``valid``
+    """T-pose orientations ``q_GS(t0)`` (S, 4) from the samples ``q_GS`` (N, S, 4), ``valid``
     (N, S) where a sample is real: one sample, or the mean of a window's valid samples
     (module docstring); returns them with the window's frame indices. ``names`` (S,) and
     ``source`` name the sensors and the file in the error."""
@@ -96,5 +96,6 @@ def tpose_reference(q: np.ndarray, valid: np.ndarray, times: np.ndarray, spec,
                            + ", ".join(np.array(names)[empty]),
                            file=source, fix="choose another --tpose time")
     if win.size == 1:
-        return q[win[0]], win
-    return np.stack([Q.mean(q[win][ok[:, k], k], axis=0) for k in range(q.shape[1])]), win
+        return q_GS[win[0]], win
+    win_GS = q_GS[win]
+    return np.stack([Q.mean(win_GS[ok[:, k], k], axis=0) for k in range(q_GS.shape[1])]), win

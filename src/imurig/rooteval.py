@@ -3,9 +3,12 @@
 Both sides are written in the reference frame R of :mod:`imurig.synth` (x the character's
 forward, y left, z up; :func:`imurig.synth.facing_yaw`), the truth turned by the constant
 rotation ``A`` the rotation evaluation found (:func:`imurig.evaluate.evaluate`) and scaled by
-the leg-length ratio ``s = L_character / L_subject`` (``L`` hip to floor in each skeleton's
-T-pose, :func:`imurig.rootmotion.foot_geometry`): a character with longer legs takes longer
-steps with the same rotations.
+the leg-length ratio ``s = L_character / L_subject`` (``L`` hip joint to ankle joint in each
+skeleton's T-pose, :func:`hip_to_ankle`): a character with longer legs takes longer steps
+with the same rotations. The hip's height above the floor would add the ankle's height,
+which makes no stride: on CMU walking it read the characters 4-7 % shorter-stepping than
+they walk (a least-squares fit of the path's scale gives 0.93-0.99 with it, 1.00-1.05 hip to
+ankle; ``docs/accuracy.md``).
 
 * **Hips path error**: ``|h(t) - h(t0) - s A (h_truth(t) - h_truth(t0))|`` (3-D), its worst
   moment as a % of the distance the scaled truth's hips travel horizontally.
@@ -107,6 +110,16 @@ def cm_per_unit(leg: float) -> tuple[float, str]:
                                        f"{HUMAN_LEG_M} m leg")
 
 
+def hip_to_ankle(sk) -> float:
+    """The leg length the path is scaled by: hip joint to ankle joint in the T-pose, the mean
+    of both legs (world units). The thigh and shank make the stride; the ankle's height above
+    the floor (a shoe, a thick sole) does not lengthen it."""
+    p = sk.positions(sk.tpose_local())
+    h = sk.humanoid
+    return float(np.mean([np.linalg.norm(p[h[s + "UpperLeg"]] - p[h[s + "Foot"]])
+                          for s in ("left", "right")]))
+
+
 def _in_R(v_W: np.ndarray, sk) -> np.ndarray:
     v = fr.convert_vectors(v_W, sk.frame, REFERENCE_FRAME)
     return Q.rotate(Q.conj(facing_yaw(sk)), v)
@@ -155,7 +168,7 @@ def evaluate_root(anim, truth, *, alignment=None, offset: float = 0.0,
                           fix="give the animation time of the truth's first frame with --offset")
     times = anim.times[sel]
     A = Q.identity() if alignment is None else np.asarray(alignment, float)
-    s = geo_a.leg_length / geo_t.leg_length
+    s = hip_to_ankle(anim.skeleton) / hip_to_ankle(truth.skeleton)
     cm, note = cm_per_unit(geo_a.leg_length)
     hips_a = anim.positions()[sel][:, anim.skeleton.humanoid["hips"]]
     hips_t = truth.positions()[:, truth.skeleton.humanoid["hips"]]

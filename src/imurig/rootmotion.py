@@ -79,7 +79,7 @@ class RootParams:
     """Thresholds of the stance detector, as fractions of the rig's leg length ``L`` (hip to
     floor) and seconds, so that they hold for a rig in metres or centimetres alike."""
 
-    enter_height: float = 0.02   # × L above the lowest point: low enough to plant
+    enter_height: float = 0.04   # × L above the lowest point: low enough to plant
     exit_height: float = 0.05    # × L: lifted, leaves contact
     enter_speed: float = 0.6     # × L per s: slow enough in the world to plant
     exit_speed: float = 0.9      # × L per s: sliding in the world, leaves

@@ -107,7 +107,9 @@ class Export:
 def export(name: str, out_dir: Path) -> Export:
     """Animate subject ``name`` from :func:`recording` and write ``name.glb``, ``name.bvh``."""
     rig = load_rig(SUBJECTS[name])
-    anim = retarget(recording(), rig, heading=HEADING_DEG)
+    # in place: the leg swings would walk the character (root motion's own program checks
+    # are test_root_programs.py); these compare rotations and the rig's offsets
+    anim = retarget(recording(), rig, heading=HEADING_DEG, root="fixed")
     out_dir.mkdir(parents=True, exist_ok=True)
     glb = anim.save(out_dir / f"{name}.glb")
     bvh = anim.save(out_dir / f"{name}.bvh")

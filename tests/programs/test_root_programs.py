@@ -243,12 +243,11 @@ def _root_offset(bvh: Path) -> np.ndarray:
 
 
 @pytest.mark.parametrize("name", list(SUBJECTS))
-def test_threejs_bvh_walks_the_hips_path_less_the_root_offset(name, walks, three_bvh,
-                                                              record_property):
-    """three.js' BVHLoader adds a joint's OFFSET to its position channel where imurig,
-    Blender and MotionBuilder take the channel as the position (docs/programs.md): its hips
-    are the file's root OFFSET above imurig's, all along; less that constant, the walk, the
-    feet and the floor hold."""
+def test_threejs_bvh_walks_the_hips_path(name, walks, three_bvh, record_property):
+    """three.js' BVHLoader adds a joint's OFFSET to its position channel where Blender and
+    MotionBuilder take the channel as the position (docs/programs.md); imurig writes the
+    ROOT's OFFSET as 0 0 0, so both readings put the hips where the channels say: the walk,
+    the feet and the floor hold in three.js as they are."""
     from imurig.io.bvh import portable_names
 
     w = _walk(name, walks)
@@ -259,5 +258,5 @@ def test_threejs_bvh_walks_the_hips_path_less_the_root_offset(name, walks, three
     joints = [sk.humanoid["hips"]] + w.feet()
     got = np.stack([res["position"][names[j]] for j in joints], axis=1)
     off = _root_offset(w.bvh)
-    assert np.linalg.norm(off) > 0.1 * w.height  # the hips' rest position: the trap is real
-    _check(w, got - off, _basis("bvh", sk.frame), f"three.js {name}.bvh", record_property)
+    assert np.all(off == 0)  # the two readings of a position channel agree only then
+    _check(w, got, _basis("bvh", sk.frame), f"three.js {name}.bvh", record_property)

@@ -414,8 +414,10 @@ def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
     Each joint's channels hold ``r_J = (q_WP(t) ⊗ q_WP(rest)*)* ⊗ (q_WJ(t) ⊗ q_WJ(rest)*)``
     as intrinsic Euler angles in ``order`` (a Tait-Bryan order), degrees, made continuous in
     time; the rig's own rest rotations (e.g. glTF bone frames) are thereby removed. OFFSETs
-    are the rest bone vectors in world axes, the root additionally gets its world position
-    per frame. A leaf joint gets an End Site from ``skeleton.end_sites`` (turned into world
+    are the rest bone vectors in world axes; the root's is ``0 0 0`` and its position channels
+    hold its world position per frame (Blender and MotionBuilder read a position channel as
+    the position, three.js' BVHLoader adds it to the OFFSET: with a zero root OFFSET both
+    readings agree). A leaf joint gets an End Site from ``skeleton.end_sites`` (turned into world
     axes likewise) or else a tenth of its incoming bone (along +Y, a tenth of the mean bone
     length, when that bone has zero length). Whitespace in names becomes ``_``; ``names``
     ``"keep"`` keeps the rest (``mixamorig:Hips``: Blender and MotionBuilder bind by it), with
@@ -439,7 +441,7 @@ def write_bvh(anim: Animation, path, *, order: str = "ZXY", scale: float = 1.0,
     parent_rest = np.where(nonroot[:, None], rest_world[np.maximum(sk.parents, 0)],
                            sk.root_parent)
     offsets = Q.rotate(parent_rest, sk.offsets)
-    offsets[root] = sk.rest_positions()[root]
+    offsets[root] = 0.0  # the root's channels carry its position (see the docstring)
     joint_names = _joint_names(sk.names, names, path)
     header = _hierarchy_lines(sk, joint_names, dfs, offsets * scale, rest_world, order, scale,
                               decimals)

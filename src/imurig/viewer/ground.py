@@ -3,7 +3,8 @@
 The floor is the rig's rest floor, the height root motion puts a planted foot on
 (:func:`imurig.rootmotion.foot_geometry`), used where the clip's feet do stand on it (a motion
 capture clip with its own floor, or an in-place clip whose feet float, keeps the page's own
-floor: the lowest point of the clip). The contacts are the stance weights of root motion run
+floor: the lowest point of the clip). A moving clip whose rig has no rest height (a BVH root at
+the origin at rest, ``OFFSET 0 0 0``, as imurig writes it) gets the floor its feet stand on. The contacts are the stance weights of root motion run
 on the clip's rotations (:class:`imurig.rootmotion.RootMotion` over the clip, the result a
 retarget with ``--root legs`` computed), per foot: planted while a contact point of that foot
 carries at least half its weight. They are drawn only when the clip's root moves: a character
@@ -59,9 +60,13 @@ def ground_info(anim) -> dict:
     # ... moved by the root's displacement from that offset (the clip's root translation)
     moved = Q.rotate(sk.root_parent, anim.root_translation - sk.offsets[geo.root])
     lowest = (p @ geo.up).min(axis=1) + moved @ geo.up
+    moves = np.ptp(anim.root_translation, axis=0).max() > 1e-3 * geo.leg_length
     if abs(float(np.median(lowest)) - geo.floor) <= ON_FLOOR * geo.leg_length:
         out["floor"] = round(float(geo.floor), 6)
-    moves = np.ptp(anim.root_translation, axis=0).max() > 1e-3 * geo.leg_length
+    elif moves and not np.any(sk.offsets[geo.root]):
+        # a root at the origin at rest (BVH ROOT OFFSET 0 0 0, as imurig and CMU write it):
+        # the file has no rest height, so the floor is where the walking feet stand
+        out["floor"] = round(float(np.median(lowest)), 6)
     if not moves:
         return out
     # the stance logic over the clip in chunks, with a bar for a long take (~0.4 ms a frame)

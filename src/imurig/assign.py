@@ -299,9 +299,20 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
             arms.append(c)
         if len(arms) == 2:
             break
+    taken = {k for c in arms for k in c[1:3]}
     for _, a, b, axis in arms:
         if act[b] < act[a]:
             a, b, axis = b, a, -axis
+        # an upper arm and a hand bend like an elbow too when the wrist barely moves: a
+        # sensor between them (moving between them, nearer each than they are to each other)
+        # is the lower arm
+        ab = _rms_rate(D, a, b, dt)
+        between = [c for c in rest if c not in taken and act[a] < act[c] < act[b]
+                   and _rms_rate(D, a, c, dt) < ab and _rms_rate(D, c, b, dt) < ab]
+        if between:
+            c = min(between, key=lambda c: _rms_rate(D, a, c, dt))
+            axis = pairs.hinge(a, c)[1]
+            b = c
         r = act[b] / act[a]
         if r < MIN_ACTIVITY_RATIO:
             refuse("an upper and a lower arm move alike (activity ratio "

@@ -8,7 +8,9 @@ Run from the repository root::
 
 Each cell: the clip (``../shared/assets/motions``, its first ``SECONDS`` s) with the full
 17-sensor suit strapped on at random (:func:`imurig.synth.synthesize`, seeds ``SEEDS``),
-:func:`imurig.mapping.retarget` onto the rig with ``root="legs"``, and
+:func:`imurig.mapping.retarget` onto the rig with ``root="legs"`` (root motion and foot locking
+by the legs; the last column the legs' rotation change against ``root="auto"``, the root
+alone), and
 :func:`imurig.rooteval.evaluate_root` from the clip's first frame (the synthetic T-pose lead
 moves the legs with the hips held, which no walk does), the truth turned by the rotation
 evaluation's alignment and scaled by the leg-length ratio.
@@ -69,16 +71,26 @@ def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS) -> Cell:
                 skate_median_cm=re.skate_median_cm, skate_max_cm=re.skate_max_cm,
                 on_floor_pct=100 * re.on_floor_fraction(1.5), below_cm=re.deepest_cm,
                 flight_frames=int(rm.flight_frames), frames=int(re.floor_cm.size),
-                **_lock(rm))
+                **_lock(out, mapping.retarget(res.recording, sk, tpose=res.tpose_window,
+                                              heading=0.0, root="auto"), res.offset))
 
 
-def _lock(rm) -> dict:
-    """The leg rotation change foot locking made (``--root legs``)."""
-    fl = rm.foot_lock
-    if fl is None or not fl.of:
+def _lock(out, plain, start: float) -> dict:
+    """The rotation change foot locking made on the thighs and shanks (``--root legs``
+    against the root alone, the same rotations otherwise) over the clip's frames: max and
+    median over the frames it changed, and the share of frames it changed (> 0.01°)."""
+    from imurig import quat as Q
+
+    h = out.skeleton.humanoid
+    legs = [h[s + b] for s in ("left", "right") for b in ("UpperLeg", "LowerLeg")]
+    sel = out.times >= start - 1e-9
+    deg = np.degrees(Q.angle_between(out.world()[sel][:, legs],
+                                     plain.world()[sel][:, legs])).max(axis=1)
+    on = deg > 0.01
+    if not on.any():
         return {}
-    return {"lock_max_deg": fl.max_deg, "lock_median_deg": fl.median_deg,
-            "lock_frames_pct": 100.0 * fl.frames / fl.of}
+    return {"lock_max_deg": float(deg.max()), "lock_median_deg": float(np.median(deg[on])),
+            "lock_frames_pct": 100.0 * float(on.mean())}
 
 
 def _root_report(anim):

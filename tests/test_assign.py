@@ -131,13 +131,14 @@ def test_rigid_knees_are_refused_naming_the_movement():
 
 def test_shoulders_rigid_with_the_trunk_are_refused():
     """On CMU's walk the clavicles never move against the upper chest."""
-    rec, truth, h, tw, _ = trial("cmu_131_01_walk_3dsmax.bvh", 17, 0)
-    with pytest.raises(AssignmentError) as e:
-        assign(rec.q_GS, rec.times, rec.sensors, rec.frame, tpose=tw)
-    assert "equally like the torso" in e.value.message
-    named = e.value.message.split(": ")[-1].split(", ")
-    assert {truth[s] for s in named} <= {"upperChest", "leftShoulder", "rightShoulder"}
-    assert "shrugging" in e.value.fix
+    spec = ("hips,upperChest,leftShoulder,leftUpperArm,leftLowerArm,rightShoulder,"
+            "rightUpperArm,rightLowerArm,leftUpperLeg,leftLowerLeg,rightUpperLeg,rightLowerLeg")
+    rec, tw = _synth_walk(spec, lambda ids, q: (ids, q))
+    e = _refusal(rec, tpose=tw)
+    assert "equally like the torso" in e.message
+    named = e.message.split(": ")[-1].split(", ")
+    assert set(named) <= {"upperChest", "leftShoulder", "rightShoulder"}
+    assert "shrugging" in e.fix
 
 
 def test_a_tpose_only_clip_is_refused():
@@ -368,11 +369,17 @@ def test_two_sensors_moving_as_one_hand_are_refused():
     assert "leftHand" in e.message and "extra" in e.message and "wrists" in e.fix
 
 
-def test_a_hand_is_never_taken_for_a_shoulder():
-    """CMU's right hand turns too fast against its forearm for the wrist rule (more than 2.5
-    times the elbow's rate): it is refused as placed nowhere, not read as a shoulder (which
-    moves less than the upper arm, and less against the trunk)."""
+def test_a_hand_is_never_taken_for_a_shoulder(monkeypatch):
+    """CMU's right hand turns against its forearm at 3.2 times the elbow's rate; with the
+    wrist rule held to 2.5 times it is not placed as a hand, and then refused as placed
+    nowhere, not read as a shoulder (which moves less than the upper arm, and less against
+    the trunk). With the rule's own 3.5 it is the right hand."""
+    from imurig import assign as A
+
     rec, tw = _synth_walk(ARMS_AND_LEGS, lambda ids, q: (ids, q))
+    assert assign(rec.q_GS, rec.times, rec.sensors, rec.frame,
+                  tpose=tw).bones["rightHand"] == "rightHand"
+    monkeypatch.setattr(A, "HAND_MAX", 2.5)
     e = _refusal(rec, tpose=tw)
     assert e.message == "the motion does not say where these sensors are: rightHand"
 

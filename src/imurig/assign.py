@@ -72,9 +72,9 @@ PELVIS_MARGIN = 1.03
 #: many times slower than any other sensor does.
 FOOT_MAX = 1.3
 FOOT_MARGIN = 1.3
-#: A hand turns against its lower arm at most this fraction of the elbow's RMS rate (a wrist
+#: A hand turns against its lower arm at most this many times the elbow's RMS rate (a wrist
 #: is quicker than an ankle).
-HAND_MAX = 2.5
+HAND_MAX = 3.5
 
 
 class AssignmentError(MappingError):

@@ -117,7 +117,7 @@ def test_ngimu_round_trip_live_equals_offline(tmp_path):
     assert got.n_frames == N and got.valid.all()  # one row per time tag, all four sensors
     assert np.allclose(got.times, rec.times - rec.times[0], atol=1e-5)  # from the first tag
     rig = load_rig("a")
-    off = retarget(rec, rig, heading=HEADING, free_limbs="tpose")
+    off = retarget(rec, rig, heading=HEADING)
     lt, names, local = read_frames(str(take) + ".frames.csv")
     assert names == list(rig.names)
     # every live frame after the last sensor of a time tag arrived shows that sample
@@ -127,7 +127,7 @@ def test_ngimu_round_trip_live_equals_offline(tmp_path):
     err = angle_deg(local[complete], off.local[i[complete]])
     assert err.max() < 1e-4, err.max()
     out = tmp_path / "offline.csv"
-    r = imurig_cli("retarget", take, "--rig", "a", "--heading", HEADING, "--free-limbs", "tpose",
+    r = imurig_cli("retarget", take, "--rig", "a", "--heading", HEADING,
                    "-o", out)
     assert r.returncode == 0, r.stderr
     ot, _, olocal = read_frames(out)

@@ -79,13 +79,13 @@ def test_two_phones_push_live_equals_offline(tmp_path):
     got = read_live_samples(take)
     assert got.n_frames == rec.n_frames and got.valid.all()
     assert np.allclose(got.times, rec.times - rec.times[0], atol=1e-6)  # from the first
-    off = retarget(rec, load_rig("a"), heading=HEADING, free_limbs="tpose")
+    off = retarget(rec, load_rig("a"), heading=HEADING)
     lt, _, local = read_frames(str(take) + ".frames.csv")
     last = np.r_[lt[1:] != lt[:-1], True]  # the frame after both phones of an instant
     assert last.sum() == rec.n_frames
     assert angle_deg(local[last], off.local).max() < 1e-4
     out = tmp_path / "offline.csv"
-    r = imurig_cli("retarget", take, "--rig", "a", "--heading", HEADING, "--free-limbs", "tpose",
+    r = imurig_cli("retarget", take, "--rig", "a", "--heading", HEADING,
                    "-o", out)
     assert r.returncode == 0, r.stderr
     assert angle_deg(read_frames(out)[2], local[last]).max() < 1e-4

@@ -150,13 +150,11 @@ def test_three_trackers_two_sensors_live_equals_offline(tmp_path):
         assert len(rows) == sent[:, k].sum()
         assert np.abs(rows - q[sent[:, k], k]).max() < 1e-6  # float32 on the wire
     # the live frames against offline retarget of the recording as streamed (the vanished
-    # tracker's samples missing: they hold, as live); bones without a sensor held in the
-    # T-pose, as the live mapper holds them
+    # tracker's samples missing: they hold, as live)
     rig = load_rig("a")
     streamed = np.where(sent[..., None], q, np.nan)
     off = retarget(Recording(times=rec.times, sensors=IDS, q_GS=streamed, frame="enu",
-                             bones=dict(zip(IDS, BONES, strict=True))), rig, heading=HEADING,
-                   free_limbs="tpose")
+                             bones=dict(zip(IDS, BONES, strict=True))), rig, heading=HEADING)
     lt, names, local = read_frames(str(take) + ".frames.csv")
     assert names == list(rig.names)
     # which emulator frame each live frame shows: the latest sample of each sensor by then
@@ -180,7 +178,7 @@ def test_three_trackers_two_sensors_live_equals_offline(tmp_path):
     first_complete = np.argmax(np.cumsum(got.valid, axis=0).min(axis=1) > 0)
     tpose = [] if first_complete == 0 else \
         ["--tpose", f"{got.times[0]:.6f}:{got.times[first_complete]:.6f}"]
-    r = imurig_cli("retarget", take, "--rig", "a", "--heading", HEADING, "--free-limbs", "tpose",
+    r = imurig_cli("retarget", take, "--rig", "a", "--heading", HEADING,
                    "-o", out, *tpose)
     assert r.returncode == 0, r.stderr
     ot, onames, olocal = read_frames(out)

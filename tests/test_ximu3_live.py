@@ -86,11 +86,11 @@ def test_tcp_device_through_the_ximu3_package(tmp_path):
     assert angle_deg(got.q_GS[:, 0], rec.q_GS[:, 0]).max() < 0.02  # 4 decimals in ASCII
     lt, _, local = read_frames(str(take) + ".frames.csv")
     out = tmp_path / "offline.csv"
-    r = imurig_cli("retarget", take, "--rig", "a", "--heading", "10", "--free-limbs", "tpose",
+    r = imurig_cli("retarget", take, "--rig", "a", "--heading", "10",
                    "-o", out)
     assert r.returncode == 0, r.stderr
     assert angle_deg(read_frames(out)[2], local).max() < 1e-4
-    off = retarget(rec, load_rig("a"), heading=10.0, free_limbs="tpose")
+    off = retarget(rec, load_rig("a"), heading=10.0)
     assert angle_deg(local, off.local).max() < 0.05
 
 

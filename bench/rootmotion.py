@@ -5,6 +5,7 @@ Run from the repository root::
 
     python -m bench.rootmotion            # the table of docs/accuracy.md "Root motion"
     python -m bench.rootmotion --walk     # and the real OpenSense walking trial's stride
+    python -m bench.rootmotion --flight hold  # flight holding the take-off height instead
 
 Each cell: the clip (``../shared/assets/motions``, its first ``SECONDS`` s) with the full
 17-sensor suit strapped on at random (:func:`imurig.synth.synthesize`, seeds ``SEEDS``),
@@ -53,8 +54,9 @@ class Cell:
     lock_frames_pct: float = 0.0
 
 
-def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS) -> Cell:
+def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS, flight: str = "arc") -> Cell:
     from imurig import evaluate, mapping, rigs, rooteval, synth
+    from imurig.rootmotion import RootParams
 
     anim = synth.load_clip(SHARED / "assets" / "motions" / clip)
     if anim.times[-1] - anim.times[0] > seconds:
@@ -62,7 +64,7 @@ def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS) -> Cell:
     res = synth.synthesize(anim, "full", seed=seed)
     sk = rigs.load_rig(SHARED / "assets" / "characters" / rig)
     out = mapping.retarget(res.recording, sk, tpose=res.tpose_window, heading=0.0,
-                           root="legs")
+                           root="legs", root_params=RootParams(flight=flight))
     ev = evaluate.evaluate(out, res.truth)
     re = rooteval.evaluate_root(out, res.truth, alignment=ev.alignment, start=res.offset)
     rm = _root_report(out)
@@ -134,8 +136,11 @@ def walking_trial():
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--walk", action="store_true", help="also the real walking trial")
+    ap.add_argument("--flight", choices=("arc", "hold"), default="arc",
+                    help="flight height: the take-off's arc under gravity (the default), or "
+                         "the take-off height held (RootParams.flight)")
     args = ap.parse_args(argv)
-    cells = [cell(c, r, s) for c in CLIPS for r in RIGS for s in SEEDS]
+    cells = [cell(c, r, s, flight=args.flight) for c in CLIPS for r in RIGS for s in SEEDS]
     print(table(cells))
     walk = [c for c in cells if "walk" in c.clip]
     print(f"\nwalking: path error worst {max(c.path_error_pct for c in walk):.2f}%, skate "

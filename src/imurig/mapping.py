@@ -46,7 +46,7 @@ from .freelimbs import MODES as FREE_MODES
 from .freelimbs import reference_world
 from .recording import Recording, resolve_bones
 from .reports import AlignReport, HeadingReport, RetargetReport
-from .rootmotion import ROOT_MODES, RootReport, legs_driven, root_motion
+from .rootmotion import ROOT_MODES, RootParams, RootReport, legs_driven, root_motion
 from .skeleton import Skeleton
 
 _AXIS = re.compile(r"^\s*(?P<bone>[A-Za-z]+)\s*:\s*(?P<vec>[+-]?[xyz]|"
@@ -451,7 +451,8 @@ def _product(flat: np.ndarray, B: np.ndarray) -> np.ndarray:
 def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | None = None,
              tpose=None, heading=DEFAULT_HEADING, target_frame: str | None = None,
              interpolate: bool = False, align=None, root: str = "auto",
-             free_limbs: str = "relaxed", pose: str = "auto") -> Animation:
+             free_limbs: str = "relaxed", pose: str = "auto",
+             root_params: RootParams | None = None) -> Animation:
     """Map a recording onto a rig (module docstring) and return the :class:`Animation`.
 
     ``recording.q_GS`` (N, S, 4) in earth frame G; ``rig`` a T-pose skeleton; ``sensor_map``
@@ -473,8 +474,9 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     the sensored rotations untouched); ``free_limbs`` the
     pose of bones no sensor drives, ``"relaxed"``, ``"rest"`` or ``"tpose"``
     (:mod:`imurig.freelimbs`); ``pose`` the pose stood at the calibration, ``"t"``, ``"n"``,
-    ``"a"`` or ``"auto"`` (from the elbows, :mod:`imurig.calibpose`). Missing samples hold the
-    last valid pose; the counts are in ``animation.report``.
+    ``"a"`` or ``"auto"`` (from the elbows, :mod:`imurig.calibpose`); ``root_params`` the
+    stance detector's :class:`imurig.rootmotion.RootParams` (default its defaults). Missing
+    samples hold the last valid pose; the counts are in ``animation.report``.
     """
     if root not in ("auto",) + ROOT_MODES:
         raise MappingError(f"unknown root mode {root!r}", expected="legs, fixed or auto",
@@ -569,10 +571,11 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
     if root == "fixed" or why:
         report["root_motion"] = RootReport(mode="fixed", why=None if root == "fixed" else why)
     else:
-        root_translation, report["root_motion"], steps = root_motion(sk, q_PJ,
-                                                                     recording.times)
+        root_translation, report["root_motion"], steps = root_motion(
+            sk, q_PJ, recording.times, params=root_params)
         if root == "legs" and steps is not None:  # the legs keep both planted feet put
-            q_PJ, lock = lock_planted_feet(sk, q_PJ, recording.times, root_translation, steps)
+            q_PJ, lock = lock_planted_feet(sk, q_PJ, recording.times, root_translation, steps,
+                                           params=root_params)
             report["root_motion"] = replace(report["root_motion"], foot_lock=lock)
     return Animation(skeleton=sk, times=recording.times, local=q_PJ,
                      root_translation=root_translation,

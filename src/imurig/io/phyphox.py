@@ -22,7 +22,7 @@ import numpy as np
 
 from ..errors import FormatError
 from ..formats import REGISTRY
-from ..raw import RawRecording
+from ..raw import RawRecording, parse_unit
 from ..reports import ReportBuilder
 from ..validate import check_times
 from .named_csv import hold_onto
@@ -31,7 +31,8 @@ from .table import Cursor, parse_block, read_text, sniff_delimiter, split_cells
 _COL = re.compile(r"^(?P<what>.*?)\s*(?P<axis>[xyz])?\s*\((?P<unit>[^)]*)\)$")
 SIGNALS = {"gyr": ("gyroscope",), "acc": ("acceleration",), "mag": ("magnetic field",)}
 UNITS = {"rad/s": "rad/s", "deg/s": "deg/s", "°/s": "deg/s", "m/s^2": "m/s2", "m/s²": "m/s2",
-         "m/s2": "m/s2", "µt": "uT", "μt": "uT", "ut": "uT", "g": "g"}
+         "m/s2": "m/s2", "µt": "uT", "μt": "uT", "ut": "uT", "g": "g",
+         "âµt": "uT", "â°/s": "deg/s"}  # µ and ° of a file read as Latin-1 (not UTF-8)
 FIX = ("export the phyphox experiment as CSV (Gyroscope, Acceleration with g, Magnetometer), "
        "and give the folder or its files")
 _DECIMAL_COMMA = re.compile(r"\d,\d")
@@ -62,7 +63,8 @@ def _signals(path: Path, notes) -> dict[str, tuple[np.ndarray, np.ndarray, str]]
         for sig, words in SIGNALS.items():
             if any(w in what for w in words):
                 found.setdefault(sig, {})[m["axis"]] = i
-                units[sig] = UNITS.get(m["unit"].strip().lower(), m["unit"].strip())
+                units[sig] = parse_unit(sig, UNITS.get(m["unit"].strip().lower(),
+                                                       m["unit"].strip()), file=path, line=1)
     body, first = cur.rest()
     if d in ";\t" and _DECIMAL_COMMA.search(body[:4096]):
         body = body.replace(",", ".")

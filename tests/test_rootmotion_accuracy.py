@@ -30,6 +30,7 @@ def test_walking_feet_stay_on_the_floor_and_do_not_slide(walking):
     for c in walking:
         assert c.stances >= 20, c
         assert c.skate_median_cm <= 1.0, c
+        assert c.skate_max_cm <= 3.0, c  # the worst stance too: foot locking by the legs
         assert c.on_floor_pct >= 95.0, c
         assert c.below_cm <= 1.0, c
         assert c.distance_cm > 300, c  # the clip walks several metres
@@ -39,15 +40,36 @@ def test_the_character_never_sinks_below_its_floor(playground):
     for c in playground:
         assert c.below_cm <= 1.0, c
         assert c.skate_median_cm <= 1.0, c
+        assert c.skate_max_cm <= 3.0, c
         assert c.flight_frames > 0, c  # the forward jumps are seen as flight
 
 
-def test_the_hips_follow_the_jumps_of_the_playground_clip(playground):
-    # the X Bot, CesiumMan and Ready Player Me travel the clip's 8-13 m of forward jumps and
-    # turns within 5 % (the Soldier lands each jump a little short: 7.7 %, docs/accuracy.md)
-    for c in playground:
-        if c.rig != "mixamo_Soldier.glb":
-            assert c.path_error_pct <= 5.0, c
+def test_foot_locking_turns_the_legs_by_a_few_degrees(walking, playground):
+    # against the root alone: the thighs and shanks only, median over the frames it changed
+    for c in walking + playground:
+        assert 0 < c.lock_median_deg <= 2.5, c
+        assert c.lock_max_deg <= 12.0, c  # the walk's near-straight knees: 6.5-11 deg
+
+
+# the hips' path within 5 % of the distance at its worst moment; where it is not met
+# (docs/accuracy.md says why), strict: a cell that starts meeting it must be moved here
+PATH_NOT_MET = {("walk", "mixamo_Xbot_blender.glb"), ("walk", "khronos_CesiumMan.glb"),
+                ("playground", "mixamo_Soldier.glb"), ("playground", "rpm_brunette-t.glb")}
+
+
+def _path_cases():
+    for clip in ("walk", "playground"):
+        for rig in RIGS:
+            marks = [pytest.mark.xfail(strict=True, reason="hips path above 5 % "
+                                       "(docs/accuracy.md, Root motion)")] \
+                if (clip, rig) in PATH_NOT_MET else []
+            yield pytest.param(clip, rig, marks=marks, id=f"{clip}-{rig.removesuffix('.glb')}")
+
+
+@pytest.mark.parametrize(("clip", "rig"), list(_path_cases()))
+def test_the_hips_follow_the_clip_within_5_percent(clip, rig, walking, playground):
+    c = next(c for c in (walking if clip == "walk" else playground) if c.rig == rig)
+    assert c.path_error_pct <= 5.0, c
 
 
 def test_the_real_walking_trial_walks_its_path_on_the_floor_with_arms_hanging():

@@ -84,9 +84,12 @@ def register(sub) -> None:
     r.add_argument("--frame", help="earth frame of the recording if the file does not say")
     r.add_argument("--target-frame", help="frame of the output rotations (default: the rig's)")
     r.add_argument("--root", choices=("legs", "fixed"), default=None,
-                   help="legs: the hips move with the steps, feet planted on the rig's floor "
-                        "(default when both thighs and shanks have sensors); fixed: the "
-                        "hips stay at their rest position (in place)")
+                   help="legs: the hips move with the steps, feet planted on the rig's floor, "
+                        "and where two planted feet disagree the legs' IK keeps each put (a "
+                        "few degrees on the thighs and shanks); default when both thighs and "
+                        "shanks have sensors: the same root motion with the sensors' "
+                        "rotations untouched (no leg IK); fixed: the hips stay at their rest "
+                        "position (in place)")
     r.add_argument("--free-limbs", choices=("relaxed", "rest", "tpose"), default="relaxed",
                    help="bones without a sensor below them: relaxed (arms hang at the sides, "
                         "or the rig's own A-pose; default), rest (the rig's rest pose) or "

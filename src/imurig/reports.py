@@ -1,7 +1,9 @@
-"""What a step found, as frozen values: a reader (:class:`ReadReport`), a rig's file
-(:class:`RigSource`), the T-pose normalisation of a rig (:class:`TposeReport`), the heading of a
-retarget (:class:`HeadingReport`), a retarget (:class:`RetargetReport`) and an animation read
-from a file (:class:`ClipReport`).
+"""What a step found, as frozen values: a reader (:class:`ReadReport`, collected with a
+:class:`ReportBuilder`), a rig's file (:class:`RigSource`), the T-pose normalisation of a rig
+(:class:`TposeReport`), the heading of a retarget (:class:`HeadingReport`), a re-alignment
+(:class:`AlignReport`), a retarget (:class:`RetargetReport`) and an animation read from a file
+(:class:`ClipReport`); and the helpers the frozen Recording, RawRecording, Skeleton and
+Animation share (:func:`readonly`, :class:`ReadOnlyState`).
 
 Each is a frozen dataclass: a field is never reassigned, and the mappings and sequences it
 holds are made read-only when it is built (:class:`FrozenDict`, tuples), so a report handed to
@@ -133,8 +135,8 @@ class ReadReport(_Report):
     and ``rate_given`` True when it was the caller's (``--rate``); ``frame_source`` why the
     earth frame is the one it is, ``frame_stated`` whether the file said; ``aligned_on`` what
     the sensors' samples were aligned on; ``delimiter`` a table's (``"comma"``, ...); ``files``
-    sensor -> file read; ``header`` the file's
-    ``key: value`` header lines; ``warnings`` the messages also emitted as
+    sensor -> file read; ``header`` the file's ``key: value`` header lines; ``warnings`` the
+    messages also emitted as
     :class:`imurig.validate.ImuRigWarning`; per sensor: ``trimmed`` (samples and seconds cut
     at the start and end), ``missing`` samples, ``masked`` and ``renormalised`` (counts by
     reason), ``magnetic_north_deg`` (the magnetometer's north against the frame's) and

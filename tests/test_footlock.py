@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from imurig.footlock import corrections, lock_feet
+from imurig.footlock import MAX_TURN_DEG, corrections, lock_feet
 from imurig.mapping import retarget
 from imurig.recording import read_recording
 from imurig.rigs import builtin_rig
@@ -45,7 +45,7 @@ def test_the_ankle_goes_where_asked_and_the_leg_stays_a_leg():
     n = 50
     local = _bent_legs(sk, n, rng)
     up = foot_geometry(sk).up
-    corr = rng.normal(0, 0.02, (n, 2, 3))
+    corr = rng.normal(0, 0.006, (n, 2, 3))  # within what the legs may turn (MAX_TURN_DEG)
     corr -= (corr @ up)[..., None] * up  # horizontal, as foot locking asks
     rt = np.tile(sk.offsets[0], (n, 1))
     new, rep = lock_feet(sk, local, rt, corr)
@@ -81,6 +81,27 @@ def test_the_ankle_goes_where_asked_and_the_leg_stays_a_leg():
     others = [j for j in range(sk.n_joints) if j not in legs]
     np.testing.assert_allclose(w1[:, others], w0[:, others], atol=1e-9)
     assert rep.frames == n and 0 < rep.median_deg <= rep.max_deg
+
+
+def test_a_straight_knee_is_not_bent_more_than_the_limit():
+    sk = builtin_rig("a")
+    n = 20
+    local = np.tile(sk.tpose_local(), (n, 1, 1))  # straight legs: a singular knee
+    up = foot_geometry(sk).up
+    fwd = sk.facing()
+    corr = np.zeros((n, 2, 3))
+    corr[:, 0] = np.outer(np.linspace(0.001, 0.05, n), fwd - (fwd @ up) * up)
+    rt = np.tile(sk.offsets[0], (n, 1))
+    new, rep = lock_feet(sk, local, rt, corr)
+    h = sk.humanoid
+    legs = [h["leftUpperLeg"], h["leftLowerLeg"]]
+    turn = Rotation.from_quat(_xyzw(sk.fk(new)[:, legs]).reshape(-1, 4)) \
+        * Rotation.from_quat(_xyzw(sk.fk(local)[:, legs]).reshape(-1, 4)).inv()
+    deg = np.degrees(turn.magnitude()).reshape(n, 2).max(axis=1)
+    assert deg.max() <= MAX_TURN_DEG + 1e-6 and rep.max_deg <= MAX_TURN_DEG + 1e-6
+    # the ankle still goes the asked way, as far as the limit lets it
+    moved = sk.positions(new, rt)[:, h["leftFoot"]] - sk.positions(local, rt)[:, h["leftFoot"]]
+    assert np.all(moved @ fwd > 0) and np.all(np.diff(moved @ fwd) >= -1e-9)
 
 
 def test_corrections_start_at_the_plant_follow_the_drift_and_fade_out():

@@ -48,7 +48,7 @@ def test_foot_locking_turns_the_legs_by_a_few_degrees(walking, playground):
     # against the root alone: the thighs and shanks only, median over the frames it changed
     for c in walking + playground:
         assert 0 < c.lock_median_deg <= 2.5, c
-        assert c.lock_max_deg <= 12.0, c  # the walk's near-straight knees: 6.5-11 deg
+        assert c.lock_max_deg <= 5.0 + 1e-6, c  # footlock.MAX_TURN_DEG
 
 
 # the hips' path within 5 % of the distance at its worst moment; where it is not met

@@ -22,7 +22,9 @@ Frames: ``W`` the rig's world, positions in world units. Per side:
    cosines; the reach is clipped just short of straight). Thigh and shank both turn about the
    knee plane's normal after the common swing, so the knee stays a hinge and keeps its swing
    plane. The foot's world rotation is put back: the ankle and foot keep what the sensors
-   say, and every bone outside the two legs is untouched.
+   say, and every bone outside the two legs is untouched. Near a straight knee a few
+   millimetres ask a large bend: the correction is scaled down so that no thigh or shank
+   turns more than :data:`MAX_TURN_DEG`.
 
 The rotation change on each thigh and shank (the angle of its world rotation's change) is
 reported as :class:`LockReport`.
@@ -43,6 +45,8 @@ _SIDES = ("left", "right")
 LOCK_SPEED = 0.6
 #: × leg length: the longest correction (two planted feet disagree by a few cm)
 LOCK_MAX = 0.03
+#: degrees: the most foot locking turns a thigh or shank
+MAX_TURN_DEG = 5.0
 
 
 @dataclass(frozen=True)
@@ -131,6 +135,33 @@ def _fade(c: np.ndarray, s: int, end: int, until: int, times: np.ndarray,
     return np.zeros(3)
 
 
+def _two_bone(H, K, A, target, fwd):
+    """The world turns ``(R_th, R_sh)`` (n, 4) of thigh and shank (hip ``H``, knee ``K``,
+    ankle ``A`` (n, 3)) that put the ankle on ``target`` (module docstring, step 3); ``fwd``
+    where the knee bends when the leg is straight."""
+    l1 = np.linalg.norm(K - H, axis=-1)
+    l2 = np.linalg.norm(A - K, axis=-1)
+    d = np.linalg.norm(target - H, axis=-1)
+    d = np.clip(d, np.abs(l1 - l2) + 1e-9, 0.9999 * (l1 + l2))
+    # the whole leg swings about the hip onto the target's direction
+    R1 = Q.between_vectors(A - H, target - H)
+    u = (target - H) / np.linalg.norm(target - H, axis=-1, keepdims=True)
+    K1 = Q.rotate(R1, K - H)
+    v = K1 - np.sum(K1 * u, -1, keepdims=True) * u
+    f = Q.rotate(R1, fwd)
+    f = f - np.sum(f * u, -1, keepdims=True) * u
+    straight = np.linalg.norm(v, axis=-1) < 1e-6 * l1
+    v = np.where(straight[:, None], f, v)
+    v /= np.linalg.norm(v, axis=-1, keepdims=True)
+    # and bends in the turned knee plane to the distance the target asks
+    x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
+    y = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
+    K2 = x[:, None] * u + y[:, None] * v  # relative to H
+    A2 = d[:, None] * u
+    return (Q.mul(Q.between_vectors(K1, K2), R1),
+            Q.mul(Q.between_vectors(Q.rotate(R1, A - K), A2 - K2), R1))
+
+
 def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
               corr: np.ndarray) -> tuple[np.ndarray, LockReport]:
     """New local rotations (N, J, 4) with each side's ankle moved by ``corr`` (N, 2, 3) in W
@@ -150,30 +181,25 @@ def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
             continue
         th, sh, ft = h[name + "UpperLeg"], h[name + "LowerLeg"], h[name + "Foot"]
         H, K, A = pos[idx, th], pos[idx, sh], pos[idx, ft]
-        l1 = np.linalg.norm(K - H, axis=-1)
-        l2 = np.linalg.norm(A - K, axis=-1)
-        target = A + corr[idx, s]
-        d = np.linalg.norm(target - H, axis=-1)
-        d = np.clip(d, np.abs(l1 - l2) + 1e-9, 0.9999 * (l1 + l2))
-        # the whole leg swings about the hip onto the target's direction
-        R1 = Q.between_vectors(A - H, target - H)
-        u = (target - H) / np.linalg.norm(target - H, axis=-1, keepdims=True)
-        K1 = Q.rotate(R1, K - H)
-        v = K1 - np.sum(K1 * u, -1, keepdims=True) * u
-        # a straight leg has no knee plane: the knee bends forward, the thigh's forward
-        # (the character's at the T-pose, turned with the thigh)
-        fwd = Q.rotate(Q.mul(R1, Q.mul(world[idx, th], Q.conj(tpose[th]))), sk.facing())
-        fwd = fwd - np.sum(fwd * u, -1, keepdims=True) * u
-        straight = np.linalg.norm(v, axis=-1) < 1e-6 * l1
-        v = np.where(straight[:, None], fwd, v)
-        v /= np.linalg.norm(v, axis=-1, keepdims=True)
-        # and bends in the turned knee plane to the distance the target asks
-        x = (l1 ** 2 - l2 ** 2 + d ** 2) / (2 * d)
-        y = np.sqrt(np.maximum(l1 ** 2 - x ** 2, 0.0))
-        K2 = x[:, None] * u + y[:, None] * v  # relative to H
-        A2 = d[:, None] * u
-        R_th = Q.mul(Q.between_vectors(K1, K2), R1)
-        R_sh = Q.mul(Q.between_vectors(Q.rotate(R1, A - K), A2 - K2), R1)
+        # the thigh's forward (the character's at the T-pose, turned with the thigh): where a
+        # straight leg's knee bends
+        fwd = Q.rotate(Q.mul(world[idx, th], Q.conj(tpose[th])), sk.facing())
+        R_th, R_sh = _two_bone(H, K, A, A + corr[idx, s], fwd)
+        # a nearly straight knee bends much for a few millimetres: the correction is scaled
+        # down where the legs would turn more than MAX_TURN_DEG (continuously: the turn grows
+        # as the square root of the reach there, linearly elsewhere), halved if still more
+        turn = np.degrees(np.maximum(Q.angle(R_th), Q.angle(R_sh)))
+        k = np.minimum(1.0, (MAX_TURN_DEG / np.maximum(turn, 1e-12)) ** 2)
+        for _ in range(8):
+            over = turn > MAX_TURN_DEG + 1e-9
+            if not over.any():
+                break
+            R_th, R_sh = _two_bone(H, K, A, A + k[:, None] * corr[idx, s], fwd)
+            turn = np.degrees(np.maximum(Q.angle(R_th), Q.angle(R_sh)))
+            k = np.where(turn > MAX_TURN_DEG + 1e-9, 0.5 * k, k)
+        keep = turn <= MAX_TURN_DEG + 1e-9
+        R_th = np.where(keep[:, None], R_th, Q.identity())
+        R_sh = np.where(keep[:, None], R_sh, Q.identity())
         q_th = Q.mul(R_th, world[idx, th])
         q_sh = Q.mul(R_sh, world[idx, sh])
         q_ft = world[idx, ft]

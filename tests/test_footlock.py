@@ -81,6 +81,12 @@ def test_the_ankle_goes_where_asked_and_the_leg_stays_a_leg():
     others = [j for j in range(sk.n_joints) if j not in legs]
     np.testing.assert_allclose(w1[:, others], w0[:, others], atol=1e-9)
     assert rep.frames == n and 0 < rep.median_deg <= rep.max_deg
+    # a frame without a pose is left as it is, the others locked as before
+    broken = local.copy()
+    broken[3] = np.nan
+    again, _ = lock_feet(sk, broken, rt, corr)
+    assert np.all(np.isnan(again[3]))
+    np.testing.assert_allclose(np.delete(again, 3, 0), np.delete(new, 3, 0))
 
 
 def test_a_straight_knee_is_not_bent_more_than_the_limit():
@@ -122,6 +128,13 @@ def test_corrections_start_at_the_plant_follow_the_drift_and_fade_out():
     np.testing.assert_allclose(c[:, 1], 0.0)  # the other side never planted
     capped = corrections(P, w, np.array([0, 1]), up, times, blend, slow=1.0, cap=0.005)
     assert np.linalg.norm(capped, axis=-1).max() == pytest.approx(0.005)
+    # a frame without a pose (NaN) moves nothing and does not poison the rest of the stance
+    broken = P.copy()
+    broken[10] = np.nan
+    c2 = corrections(broken, w, np.array([0, 1]), up, times, blend, slow=1.0, cap=1.0)
+    assert np.all(np.isfinite(c2))
+    np.testing.assert_allclose(c2[:10], c[:10])
+    np.testing.assert_allclose(c2[12:20, 0, 0], c[12:20, 0, 0] + 0.002, atol=1e-12)
 
 
 @pytest.fixture(scope="module")

@@ -92,7 +92,7 @@ def corrections(points_W: np.ndarray, weights: np.ndarray, side: np.ndarray, up:
     dp = dp - (dp @ up)[..., None] * up
     speed = np.linalg.norm(dp, axis=-1) / np.maximum(np.diff(times), 1e-9)[:, None]
     gate = np.ones(weights.shape, bool)
-    gate[1:] = speed < slow  # a point pushing off is lifting, not drifting
+    gate[1:] = ~(speed >= slow)  # a point pushing off is lifting, not drifting (NaN: no news)
     for s in (0, 1):
         ks = np.nonzero(side == s)[0]
         w = np.where(gate[:, ks], weights[:, ks], 0.0)
@@ -104,6 +104,7 @@ def corrections(points_W: np.ndarray, weights: np.ndarray, side: np.ndarray, up:
         inc[1:] = -np.einsum("nk,nkc->nc", w_both, dp[:, ks]) \
             / np.where(den > 0, den, 1.0)[:, None]
         inc[1:][den <= 0] = 0.0
+        inc[~np.isfinite(inc).all(axis=1)] = 0.0  # a frame without a pose moves nothing
         left = np.zeros(3)   # what a fade leaves at the next plant
         last_end = None
         for a, b in _runs(active):
@@ -174,6 +175,7 @@ def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
     world = sk.fk(local)
     pos = sk.positions(local, root_translation)
     tpose = sk.tpose_world()
+    act &= np.isfinite(pos).all(axis=(1, 2))[:, None]  # a frame without a pose stays as it is
     changes = []
     for s, name in enumerate(_SIDES):
         idx = np.nonzero(act[:, s])[0]

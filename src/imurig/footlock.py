@@ -64,9 +64,9 @@ class LockReport:
     def lines(self) -> list[str]:
         if not self.frames:
             return ["foot locking by the legs: no frame needed it"]
-        return [f"foot locking by the legs on {self.frames} of {self.of} frames (two planted "
-                f"feet disagreeing): thigh and shank turned by at most {self.max_deg:.2f}° "
-                f"(median {self.median_deg:.2f}°)"]
+        return [f"foot locking by the legs on {self.frames} of {self.of} frames (a foot "
+                f"planted while the other was down kept where it was put): thigh and shank "
+                f"turned by at most {self.max_deg:.2f}° (median {self.median_deg:.2f}°)"]
 
     def as_dict(self) -> dict:
         return {"frames": self.frames, "of": self.of, "max_deg": self.max_deg,

@@ -111,6 +111,16 @@ class GuardedHandler(http.server.BaseHTTPRequestHandler):
         self.connection.settimeout(self.timeout)  # the reply: the deadline was for reading
         return ok
 
+    def reply_text(self, code: int, text: str) -> None:
+        """A plain-text reply, never cached (a status or a refusal is of this moment)."""
+        body = text.encode()
+        self.send_response(code)
+        self.send_header("Content-Type", "text/plain; charset=utf-8")
+        self.send_header("Content-Length", str(len(body)))
+        self.send_header("Cache-Control", "no-store")
+        self.end_headers()
+        self.wfile.write(body)
+
     def origin_allowed(self) -> bool:
         """Host is this server's loopback address; Origin absent or one the server allows."""
         return host_ok(self.headers.get_all("Host") or [], self.server.server_address[1]) and \

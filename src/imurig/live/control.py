@@ -37,19 +37,10 @@ class ControlServer:
             def log_message(self, *args):  # quiet: the status line is the session's voice
                 pass
 
-            def _reply(self, code: int, text: str) -> None:
-                body = text.encode()
-                self.send_response(code)
-                self.send_header("Content-Type", "text/plain; charset=utf-8")
-                self.send_header("Content-Length", str(len(body)))
-                self.send_header("Cache-Control", "no-store")
-                self.end_headers()
-                self.wfile.write(body)
-
             def _refused(self) -> bool:
                 if self.origin_allowed():
                     return False
-                self._reply(403, "forbidden: only 127.0.0.1 (Host 127.0.0.1:"
+                self.reply_text(403, "forbidden: only 127.0.0.1 (Host 127.0.0.1:"
                             f"{owner.port}) and the live viewer page may use this port\n")
                 return True
 
@@ -69,7 +60,7 @@ class ControlServer:
                 if n.isdigit() and 0 < int(n) <= MAX_BODY:
                     self.rfile.read(int(n))  # read off (its content means nothing here)
                 if not self._authorised(parse_qs(url.query)):
-                    return self._reply(403, f"forbidden: send the token printed at start "
+                    return self.reply_text(403, f"forbidden: send the token printed at start "
                                        f"(header {TOKEN_HEADER}: TOKEN, or ?token=TOKEN) or a "
                                        "Content-Type: application/json body\n")
                 s = owner.session
@@ -81,19 +72,20 @@ class ControlServer:
                 elif url.path == "/reset":
                     why, done = s.request_reset(), "heading reset at the next sample"
                 else:
-                    return self._reply(404, "not found\n")
+                    return self.reply_text(404, "not found\n")
                 owner.requests += 1
-                return self._reply(409, why + "\n") if why else self._reply(202, done + "\n")
+                return self.reply_text(409, why + "\n") if why else \
+                    self.reply_text(202, done + "\n")
 
             def do_GET(self):  # noqa: N802
                 if self._refused():
                     return None
                 if urlsplit(self.path).path != "/status":
-                    return self._reply(404, "not found\n")
-                return self._reply(200, owner.session.status() + "\n")
+                    return self.reply_text(404, "not found\n")
+                return self.reply_text(200, owner.session.status() + "\n")
 
             def _refuse(self):  # OPTIONS (a CORS preflight) and the rest: never allowed
-                self._reply(405, "method not allowed\n")
+                self.reply_text(405, "method not allowed\n")
 
             do_OPTIONS = do_PUT = do_DELETE = do_PATCH = _refuse  # noqa: N815
 

@@ -97,14 +97,6 @@ class PushSource(Source):
             def log_message(self, *args):  # quiet: the status line is the session's voice
                 pass
 
-            def _reply(self, code: int, text: str) -> None:
-                body = text.encode()
-                self.send_response(code)
-                self.send_header("Content-Type", "text/plain; charset=utf-8")
-                self.send_header("Content-Length", str(len(body)))
-                self.end_headers()
-                self.wfile.write(body)
-
             def _body(self, size: int) -> bytes:
                 """``size`` bytes of the body (the request's socket gives them in pieces)."""
                 parts, left = [], size
@@ -126,21 +118,21 @@ class PushSource(Source):
                 try:
                     size = int(self.headers.get("Content-Length", ""))
                 except ValueError:
-                    return self._reply(411, "Content-Length required\n")
+                    return self.reply_text(411, "Content-Length required\n")
                 if not 0 <= size <= MAX_BODY:
                     source.refused += 1
-                    return self._reply(413, f"a push holds at most {MAX_BODY} bytes\n")
+                    return self.reply_text(413, f"a push holds at most {MAX_BODY} bytes\n")
                 # read whole before any answer: a reply over unread bytes resets the connection
                 body = self._body(size)
                 if not self._allowed():
                     source.refused += 1
-                    return self._reply(403, "forbidden: a push comes from the app, to this "
+                    return self.reply_text(403, "forbidden: a push comes from the app, to this "
                                             "computer's address\n")
                 source._packet(lambda d, now: rebase(parse_push(d, now)), body)
-                return self._reply(200, "ok\n")
+                return self.reply_text(200, "ok\n")
 
             def do_GET(self):  # noqa: N802
-                return self._reply(405, "POST the app's pushes here\n")
+                return self.reply_text(405, "POST the app's pushes here\n")
 
         self.refused = 0
         try:

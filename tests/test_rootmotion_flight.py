@@ -55,7 +55,7 @@ def test_a_jump_keeps_the_last_stance_velocity_never_drifts_sideways_nor_sinks()
     v = np.diff(d, axis=0) * RATE
     v_h = v - np.outer(v @ up, up)
     # the stance glided forward; the flight carries that horizontal velocity unchanged: the
-    # velocity of the stance's last tenth of a second
+    # velocity of the stance's end (RootParams.flight_velocity_s)
     held = v_h[first]
     np.testing.assert_allclose(v_h[first:last], np.broadcast_to(held, v_h[first:last].shape),
                                atol=1e-9)

@@ -34,14 +34,14 @@ gives the root's translation that goes with them.
    times gravity (for a human-sized character, :data:`HUMAN_LEG_M`), the feet have left the
    ground. And sliding: no point qualifies for contact and even the slowest low one moves
    faster than ``flight_speed`` in the world. In flight the root keeps the horizontal velocity
-   of the last stance (at most ``max_flight_s``), so it does not drift; its height is the
-   take-off height plus the take-off's vertical velocity under gravity, never below the
-   take-off height, so it does not sink (tucked feet do not pull it down); it lands when the
-   feet come within ``landing_height`` of the floor, and a landing's absorbing bend is not a
-   new take-off for ``settle_s``. ``flight="hold"`` holds the take-off height instead (no
-   arc): measured on CMU clips it lands late and breaks the path and skate targets
-   (``docs/accuracy.md``, "Flight"). A jump whose take-off shows neither cue is taken for a
-   stance: its feet stay on the floor.
+   of the last stance (smoothed over ``flight_velocity_s``, at most ``max_flight_s``), so it
+   does not drift; its height is the take-off height plus the take-off's vertical velocity
+   under gravity, never below the take-off height, so it does not sink (tucked feet do not
+   pull it down); it lands when the feet come within ``landing_height`` of the floor, and a
+   landing's absorbing bend is not a new take-off for ``settle_s``. ``flight="hold"`` holds
+   the take-off height instead (no arc): measured on CMU clips it lands late and breaks the
+   path and skate targets (``docs/accuracy.md``, "Flight"). A jump whose take-off shows
+   neither cue is taken for a stance: its feet stay on the floor.
 
 **Online (causal) API**, for the live path: :class:`RootMotion` ``(skeleton, *,
 params=RootParams())``; :meth:`RootMotion.step` ``(local, times) -> RootStep`` takes one frame
@@ -87,6 +87,7 @@ class RootParams:
     blend_s: float = 0.08        # a contact's weight ramps in or out over this
     max_flight_s: float = 0.5    # the last stance's velocity is held at most this long
     velocity_s: float = 0.05     # time constant of the root velocity the speeds refer to
+    flight_velocity_s: float = 0.15  # and of the stance velocity a flight carries on
     max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
     lift_off_g: float = 0.8      # × g: the body leaves the ground when asked to fall faster
     landing_height: float = 0.03  # × L: coming down, the feet land this far above the arc
@@ -238,6 +239,7 @@ class _State:
     vu_off: float = 0.0      # and the vertical velocity
     tucked: bool = False     # in flight, the feet have left the floor's level
     since_landing: float = np.inf  # seconds since the last landing
+    v_slow: np.ndarray = field(default_factory=lambda: np.zeros(3))  # over flight_velocity_s
 
 
 class RootMotion:
@@ -335,7 +337,7 @@ class RootMotion:
             down = np.zeros_like(s.down)
             wt = np.zeros_like(s.w)
             v = s.v if s.flight_s <= c.max_flight_s else np.zeros(3)
-            d_h = v * dt
+            d_h = (s.v_slow if s.flight_s <= c.max_flight_s else np.zeros(3)) * dt
             # the arc of the take-off's vertical velocity under gravity, never below the floor
             if c.flight == "hold":
                 # the feet land when they come back down to the floor after leaving it
@@ -363,6 +365,9 @@ class RootMotion:
             wt = np.where(down, np.clip(np.where(s.down, s.w, 0.0) + rate, 0.0, 1.0), 0.0)
             d_h = -(wt @ dp_h) / wt.sum()
             v = s.v + (d_h / dt - s.v) * min(1.0, dt / c.velocity_s)
+            # the push-off's velocity over its last flight_velocity_s: the peak of the last
+            # few frames (velocity_s) carried the playground's jumps 36-66 % too far
+            s.v_slow = s.v_slow + (d_h / dt - s.v_slow) * min(1.0, dt / c.flight_velocity_s)
             top = c.max_speed * L
             v = v if np.linalg.norm(v) <= top else v * (top / np.linalg.norm(v))
             new_h = on_floor

@@ -12,8 +12,11 @@ Frames: ``W`` the rig's world, positions in world units. Per side:
    ``c(t)`` (3,) horizontal in W integrates the weighted world motion of its planted points,
    ``Δc = -Σ w_k Δp_k / Σ w_k``; it starts at zero when the foot plants, so the foot is where
    it was put down. A point that lifts leaves the sum without a jump (increments, not
-   anchors). In single support the root already cancels that motion: ``c`` stays zero and the
-   legs are untouched.
+   anchors), and so does one sliding faster than :data:`LOCK_SPEED` (pushing off, not
+   drifting). In single support the root already cancels that motion: ``c`` does not grow,
+   and keeps what the double support gave it. ``c`` is at most :data:`LOCK_MAX` long (the
+   disagreement of two planted feet is a few centimetres; more is a foot turning or pushing
+   off while still counted as planted).
 2. **Release.** When the foot lifts, ``c`` fades linearly to zero over ``blend_s`` (no pop);
    a foot planted again during the fade starts from what is left.
 3. **Two-bone IK.** The ankle's target is ``A' = A + c``. The leg (thigh at ``H``, knee ``K``,

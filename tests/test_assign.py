@@ -83,7 +83,7 @@ def off(a, b):
 
 
 def check_trial(clip, n, k):
-    """'ok' (every sensor right, heading within 3° or Bandai's 4.5°, the retarget equal to
+    """'ok' (every sensor right, heading within 3°, the retarget equal to
     the true map's, both with --heading auto, to 1e-6°), 'refused' (with its message) or
     raises on a wrong map."""
     rec, truth, h, tw, sk = trial(clip, n, k)
@@ -95,7 +95,7 @@ def check_trial(clip, n, k):
     wrong = {truth[s]: b for s, b in placed(found.bones, sk).items() if b != truth[s]}
     assert not wrong, f"{clip} set {n} trial {k}: silent wrong assignment {wrong}"
     assert set(found.bones) == set(truth)
-    assert off(found.facing_azimuth_deg, h) < (4.5 if clip.startswith("bandai") else 3.0)
+    assert off(found.facing_azimuth_deg, h) < 3.0
     rig = builtin_rig("a")
     auto = retarget(rec, rig, tpose=tw)  # no map, no heading: both from the motion
     # the true map in the names synth was asked for (T8 is upperChest even where the clip

@@ -147,15 +147,34 @@ CLIPS = ["cmu_131_01_walk_3dsmax.bvh", "cmu_01_01_playground.bvh",
 @pytest.mark.parametrize("clip", CLIPS)
 def test_clips_facing_within_tolerance(clip):
     """CMU's knees are hinges (exact to the BVH text's digits); Bandai's walk toes its knee
-    axes out by -4.5° and +13.3° from the hip line, which leaves 4.4° (docs/accuracy.md)."""
+    axes out by -4.5° and +13.3° from the hip line, and the direction of travel brings it
+    within 3° (docs/accuracy.md)."""
     anim = synth.load_clip(shared("assets", "motions", clip))
     rng = np.random.default_rng(seed("clip-heading", clip))
     h = float(rng.uniform(0, 360))
     syn = synth.synthesize(anim, "full", seed=int(rng.integers(1 << 30)), heading_deg=h)
     est = estimate(syn.recording)
-    tol = 4.5 if clip.startswith("bandai") else 1e-3  # BVH text: 6 digits
+    tol = 3.0 if clip.startswith("bandai") else 1e-3  # BVH text: 6 digits
     assert off(azimuth(syn.recording, est), h) < tol
     assert est.confidence > 0.9
+
+
+def test_bandai_walk_facing_needs_the_direction_of_travel():
+    """Bandai's knees alone (no pelvis sensor: no gait cue) leave the facing more than 3°
+    off; with the pelvis the shanks' swing line, whose two sides agree better than the
+    knees' axes, outweighs them and brings it within 3°."""
+    anim = synth.load_clip(shared("assets", "motions", "bandai2_walk_normal_001.bvh"))
+    h = 251.0
+    rec = synth.synthesize(anim, "full", seed=7, heading_deg=h).recording
+    F = fr.get(rec.frame)
+    bones = [rec.bones[s] for s in rec.sensors]
+    with_gait = heading_auto.facing_from_motion(rec.q_GS, rec.q_GS[0], bones, F.up, F.forward)
+    knees = heading_auto.facing_from_motion(
+        rec.q_GS, rec.q_GS[0], [b if b != "hips" else "none" for b in bones], F.up, F.forward)
+    assert knees.gait is None and off(azimuth(rec, knees), h) > 3.0
+    assert with_gait.gait is not None and with_gait.gait["weight"] > 0.5
+    assert with_gait.gait["sides_deg"] < with_gait.spread_deg
+    assert off(azimuth(rec, with_gait), h) < 3.0
 
 
 def test_walking_trial_facing_from_the_knees():

@@ -251,6 +251,12 @@ def assign(q_GS: np.ndarray, times: np.ndarray, sensors: list[str], frame: str, 
         refuse("two sensors move against the thighs equally little, like a pelvis "
                f"({np.degrees(hip[ranked[0]]):.1f}° and {np.degrees(hip[ranked[1]]):.1f}°)",
                "walking a few steps", ranked[:2])
+    # the facing reported is the one retarget uses: with a pelvis the knees' is combined
+    # with the direction of travel (the sides need only the knees': it is within a few °)
+    facing_az = azimuth(facing_from_motion(
+        q, q0, _bones_for(S, {a1: "leftUpperLeg", b1: "leftLowerLeg", a2: "rightUpperLeg",
+                              b2: "rightLowerLeg", pelvis: "hips"}), up, F.forward).facing_G,
+        up, F.forward)
     # abduction of each thigh against the pelvis (about +x for the left leg)
     ab = [float(np.degrees(np.mean(body(pairs.rv(pelvis, t))[:, 0]))) for t in thighs]
     k1 = _joint_axis(q, q0, a1, b1, up, 1.0)

@@ -19,8 +19,11 @@ points along the joint's axis there:
 
 ``forward = left × up``. Each joint's axis is the principal axis of its rotation vectors over
 the samples bent more than :data:`MIN_BEND_DEG`, signed by the joint's range and laid
-horizontal; the two sides are averaged (their axes toe out about symmetrically: Bandai's walk
-has the knees at -4.5° and +13.3° from the hip line). The confidence is how hinge-like the
+horizontal; the two sides are averaged. Their axes toe out, not always symmetrically
+(Bandai's walk has the knees at -4.5° and +13.3° from the hip line), so with a pelvis sensor
+the knees' facing is combined with the direction of travel in gait: the line the shanks swing
+along in the pelvis's turning frame, each cue weighted by how well its two sides agree
+(:func:`_with_gait`). The confidence is how hinge-like the
 joints moved (the principal axis's share of the rotation vectors' second moment, times how
 horizontal that axis is at the calibration; random rotations score about 0.2) times how well
 the joints agree (the length of their unit axes' mean).
@@ -42,6 +45,9 @@ MIN_BEND_DEG = 15.0
 MIN_SAMPLES = 10
 #: Below this confidence ``--heading auto`` does not trust the motion.
 MIN_CONFIDENCE = 0.7
+#: Two sides agreeing closer than this (degrees) weigh as if they agreed to it: the knees of
+#: a clean hinge model agree exactly, which must not make the gait's weight zero by a division.
+SIDES_FLOOR_DEG = 0.1
 
 # (parent bone, child bone, +1 when the mean rotation vector points left, -1 right)
 _KNEES = (("leftUpperLeg", "leftLowerLeg", 1.0), ("rightUpperLeg", "rightLowerLeg", 1.0))
@@ -53,13 +59,16 @@ class FacingEstimate:
     """What :func:`facing_from_motion` found: ``facing_G`` (3,) the unit horizontal forward
     in G at the calibration, ``confidence`` in [0, 1], ``joints`` joint -> (azimuth of its
     own estimate in degrees, bent samples), ``spread_deg`` the largest angle between two
-    joints' estimates, ``method`` "knees" or "hips"."""
+    joints' estimates, ``method`` "knees" or "hips", ``gait`` the direction of travel's
+    part when the knees were combined with it (:func:`_with_gait`: its azimuth, the angle
+    between its two sides and its weight), else None."""
 
     facing_G: np.ndarray
     confidence: float
     joints: dict
     spread_deg: float
     method: str
+    gait: dict | None = None
 
 
 def bent_rotvecs(q_GS, q0_GS, a: int, b: int, min_deg: float) -> np.ndarray:
@@ -137,8 +146,57 @@ def facing_from_motion(q_GS: np.ndarray, q0_GS: np.ndarray, bones: list[str],
     agree = float(np.linalg.norm(np.sum(every, axis=0)) / len(every))
     method = " and ".join(n for n, g in zip(("knees", "hips"), (_KNEES, _HIPS), strict=True)
                           if any(f"{pa}-{ch}" in joints for pa, ch, _ in g))
+    gait = None
+    if method == "knees" and len(every) == 2:
+        facing, gait = _with_gait(facing, every, q_GS, q0_GS, bones, up, north)
     return FacingEstimate(facing_G=facing, confidence=round(hinge * agree, 3), joints=joints,
-                          spread_deg=round(spread, 2), method=method)
+                          spread_deg=round(spread, 2), method=method, gait=gait)
+
+
+def _swing_line(q_GS, q0_GS, pelvis: int, shank: int, up: np.ndarray):
+    """The horizontal line (3,) along which the shank's lower end swings, in G at the
+    calibration, with the pelvis's turns since then taken out (a walk that turns keeps its
+    sagittal plane in the body); None when it swung more than :data:`MIN_BEND_DEG` in fewer
+    than :data:`MIN_SAMPLES` samples."""
+    d_p = Q.mul(q_GS[:, pelvis], Q.conj(q0_GS[pelvis]))
+    turn = Q.yaw_about(up, Q.twist_angle(d_p, up))
+    d_s = Q.mul(Q.conj(turn), Q.mul(q_GS[:, shank], Q.conj(q0_GS[shank])))
+    # the shank hangs straight down at the calibration (T, N or A pose alike)
+    foot = V.horizontal(Q.rotate(d_s, -up), up)
+    ok = np.all(np.isfinite(foot), axis=-1)
+    foot = foot[ok][np.linalg.norm(foot[ok], axis=-1) > np.sin(np.deg2rad(MIN_BEND_DEG))]
+    if len(foot) < MIN_SAMPLES:
+        return None
+    return np.linalg.eigh(foot.T @ foot)[1][:, -1]
+
+
+def _with_gait(facing, knee_axes, q_GS, q0_GS, bones, up, north):
+    """``facing`` from the knees combined with the direction of travel in gait (the line the
+    shanks swing along, :func:`_swing_line`), each cue weighted by the inverse square of the
+    angle between its two sides' estimates (floored at :data:`SIDES_FLOOR_DEG`): a knee toes
+    out, so the two knees' axes disagree by about twice that, and a shank swings off the line
+    of travel by its own amount on each side. Returns (the facing, the gait cue's report), or
+    (``facing``, None) without a pelvis sensor or a swing on both sides."""
+    if "hips" not in bones or not all(s in bones for s in ("leftLowerLeg", "rightLowerLeg")):
+        return facing, None
+    lines = [_swing_line(q_GS, q0_GS, bones.index("hips"), bones.index(s), up)
+             for s in ("leftLowerLeg", "rightLowerLeg")]
+    if any(ln is None for ln in lines):
+        return facing, None
+    lines = [ln if ln @ facing >= 0 else -ln for ln in lines]  # a line: forward by the knees
+
+    def sides_deg(a, b):
+        return float(np.degrees(np.arccos(np.clip(a @ b, -1, 1))))
+
+    w_knees = max(sides_deg(*knee_axes), SIDES_FLOOR_DEG) ** -2
+    w_gait = max(sides_deg(*lines), SIDES_FLOOR_DEG) ** -2
+    travel = lines[0] + lines[1]
+    travel /= np.linalg.norm(travel)
+    both = w_knees * facing + w_gait * travel
+    both /= np.linalg.norm(both)
+    return both, {"facing_azimuth_deg": round(azimuth(travel, up, north), 2),
+                  "sides_deg": round(sides_deg(*lines), 2),
+                  "weight": round(w_gait / (w_gait + w_knees), 3)}
 
 
 def azimuth(v: np.ndarray, up: np.ndarray, north: np.ndarray) -> float:
@@ -187,6 +245,9 @@ def decide(auto: bool, bone: str | None, sensor_axis, q_GS: np.ndarray, q0_GS: n
             return None, (f"the {est.method} gave no clear axis (confidence "
                           f"{est.confidence:.2f} < {MIN_CONFIDENCE})")
         per = ", ".join(f"{k} {v['facing_azimuth_deg']:.1f}°" for k, v in est.joints.items())
+        if est.gait is not None:
+            per += (f"; with the direction of travel {est.gait['facing_azimuth_deg']:.1f}° "
+                    f"weighing {est.gait['weight']:.2f}")
         return azimuth(est.facing_G, up, north), (f"the motion ({est.method}: {per}; "
                                                   f"confidence {est.confidence:.2f})")
     if est is None or est.confidence < MIN_CONFIDENCE or bone not in bones:

@@ -225,7 +225,7 @@ def test_assign_command_refusal_names_the_sensors(tmp_path):
 def test_sweep_never_assigns_wrongly():
     """Every clip and set, ten trials each: correct or refused, never wrong (the table of
     docs/accuracy.md)."""
-    rows = []
+    rows, headings = [], {}
     for clip in CLIPS:
         for n in SETS:
             ok = refused = 0
@@ -236,10 +236,24 @@ def test_sweep_never_assigns_wrongly():
                 refused += got == "refused"
                 if why:
                     reasons.add(why.split(":")[0])
+                headings.setdefault(clip, []).append(heading_off(clip, n, k))
             rows.append((clip, n, ok, refused, "; ".join(sorted(reasons))))
     print("\n| clip | sensors | correct | refused | wrong | refusals |\n|---|---|---|---|---|---|")
     for clip, n, ok, refused, why in rows:
         print(f"| {clip} | {n} | {ok} | {refused} | 0 | {why} |")
+    print("\n| clip | trials | heading error ° (median) | (largest) |\n|---|---|---|---|")
+    for clip, errs in headings.items():
+        print(f"| {clip} | {len(errs)} | {np.median(errs):.2g} | {max(errs):.2g} |")
+    assert max(max(e) for e in headings.values()) < 3.0
+
+
+def heading_off(clip, n, k):
+    """How far (°) ``--heading auto`` puts the facing of trial ``k`` from the synthesised one,
+    with the true map (a refused assignment still has a heading to check)."""
+    rec, truth, h, tw, _ = trial(clip, n, k)
+    named = Recording(times=rec.times, sensors=[truth[s] for s in rec.sensors],
+                      q_GS=rec.q_GS, frame=rec.frame, bones={b: b for b in truth.values()})
+    return off(retarget(named, builtin_rig("a"), tpose=tw).report.heading.facing_azimuth_deg, h)
 
 
 def _walk_with(change):
@@ -394,3 +408,50 @@ def test_a_long_take_is_read_evenly_spaced_and_gives_the_same_map():
     assert len(q) > A.MAX_SAMPLES
     found = assign(q, np.arange(len(q)) / rec.rate, rec.sensors, rec.frame)
     assert found.bones == rec.bones
+
+
+def _bent_slowly(upper, lower, deg=60.0):
+    """``upper`` made to read ``lower``'s motion with a slow bend about up between them (one
+    cycle over the take, up to ``deg``): an elbow-like hinge whose two sides turn alike."""
+    def change(ids, q):
+        q = q.copy()
+        lo = q[:, ids.index(lower)]
+        n = len(q)
+        angle = np.deg2rad(deg) * (1 - np.cos(2 * np.pi * np.arange(n) / n)) / 2
+        up_S = Rotation.from_quat(lo[0], scalar_first=True).inv().apply([0.0, 0.0, 1.0])
+        bend = Rotation.from_rotvec(np.outer(-angle, up_S))  # in the lower sensor's frame
+        q[:, ids.index(upper)] = (Rotation.from_quat(lo, scalar_first=True) * bend
+                                  ).as_quat(scalar_first=True)
+        return ids, q
+    return change
+
+
+def test_an_upper_and_a_lower_arm_moving_alike_are_refused():
+    """An elbow that bends (a hinge) while its two segments turn at the same rate: which is
+    the upper arm cannot be told from the activity."""
+    rec, tw = _synth_walk(ARMS_AND_LEGS, _bent_slowly("leftUpperArm", "leftLowerArm"))
+    e = _refusal(rec, tpose=tw)
+    assert e.message.startswith("an upper and a lower arm move alike (activity ratio 1.0")
+    assert "leftUpperArm" in e.message and "leftLowerArm" in e.message
+    assert "swinging the arms with the elbows bending" in e.expected
+
+
+def test_a_sensor_moving_equally_with_both_upper_arms_is_refused():
+    """A sensor on the trunk rocking ±5° about the forward axis twice a second (no shoulder,
+    no head, not the torso: it moves more against the pelvis): on Bandai's walk, whose arms
+    swing alike, it moves less than either upper arm and as far from each (1.20 and 1.24
+    rad RMS for the chest), so it cannot be given a side."""
+    anim = synth.load_clip(shared("assets", "motions", CLIPS[1]))
+    syn = synth.synthesize(anim, ARMS_AND_LEGS, seed=21, heading_deg=130.0)
+    r = syn.recording
+    ids = list(r.sensors)
+    chest = Rotation.from_quat(r.q_GS[:, ids.index("chest")], scalar_first=True)
+    roll = np.deg2rad(5.0) * np.sin(2 * np.pi * r.times / 0.5)
+    extra = (Rotation.from_rotvec(np.outer(roll, [1.0, 0.0, 0.0])) * chest
+             ).as_quat(scalar_first=True)
+    extra *= np.where(np.sum(extra * r.q_GS[:, ids.index("chest")], axis=-1) < 0, -1, 1)[:, None]
+    rec = Recording(times=r.times, sensors=ids + ["extra"], frame=r.frame,
+                    q_GS=np.concatenate((r.q_GS, extra[:, None]), axis=1))
+    e = _refusal(rec, tpose=syn.tpose_window)
+    assert e.message == "a sensor moves equally with both upper arms: extra"
+    assert "lifting one arm after the other" in e.expected

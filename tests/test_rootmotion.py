@@ -79,8 +79,23 @@ def test_a_planted_point_does_not_slide(walked):
     moved = H[1:] - H[:-1]  # each point's horizontal motion in the world, frame to frame
     contact = w.sum(axis=1) > 0
     assert contact.mean() > 0.9  # a walk: a foot is on the floor almost always
-    # foot locking: the contacts' weighted mean does not move in the world
-    locked = np.einsum("nk,nkc->nc", w, moved)[contact] / w.sum(axis=1)[contact, None]
+    # foot locking: the contacts' weighted mean does not move in the world, a flat foot (heel
+    # and ball down) counted by its pivot, the point between them that moves least relative
+    # to the body (the root)
+    root = pos[:, geo.root] - (pos[:, geo.root] @ up)[:, None] * up
+    rel = moved - np.diff(root, axis=0)[:, None]
+    pivot = moved.copy()
+    for side in (0, 1):
+        ks = np.nonzero(geo.side == side)[0]
+        flat = (w[:, ks] > 0).all(axis=1)
+        a, b = moved[:, ks[0]], moved[:, ks[1]]
+        d = b - a
+        ra = rel[:, ks[0]]
+        lam = np.clip(-np.sum(ra * d, -1) / np.maximum(np.sum(d * d, -1), 1e-300), 0.0, 1.0)
+        p = a + lam[:, None] * d
+        for k in ks:
+            pivot[flat, k] = p[flat]
+    locked = np.einsum("nk,nkc->nc", w, pivot)[contact] / w.sum(axis=1)[contact, None]
     assert np.abs(locked).max() < 1e-9 * geo.leg_length
     # and a point planted alone stays where it is
     alone = (w > 0).sum(axis=1) == 1

@@ -25,8 +25,11 @@ gives the root's translation that goes with them.
 4. **Foot locking.** The horizontal root motion cancels the weighted mean horizontal motion of
    the contact points, ``Δroot = -Σ w_k Δp_k / Σ w_k``: a single planted point does not move
    in the world at all; two (double support) share the small disagreement their proportions
-   make. Vertically the lowest point is put on the floor, so the character never sinks below
-   it and a squat or a kneel lowers the hips.
+   make. A flat foot (heel and ball both down) counts by its pivot, the point between them
+   that moves least (a foot turning on the floor turns about it, and the character's heel and
+   ball are not the subject's); the root velocity the speeds refer to keeps the points' mean.
+   Vertically the lowest point is put on the floor, so the character never sinks below it and
+   a squat or a kneel lowers the hips.
 5. **Flight.** Orientations alone cannot observe flight: a leg tucked in the air and a leg
    bent on the floor have the same rotations, and nothing in them says how high or how far the
    body flies. Two cues remain. Gravity: the ground pushes and never pulls, so when keeping the
@@ -284,6 +287,24 @@ class RootMotion:
         rt = self._rest_offset + Q.rotate(self._q_root_parent_inv, disp)
         return RootStep(root_translation=rt, displacement=disp, weights=w, flight=flight)
 
+    def _pivot_motion(self, dp_h: np.ndarray, wt: np.ndarray) -> np.ndarray:
+        """Each point's horizontal motion ``dp_h`` (K, 3), a flat planted foot's (heel and ball
+        both down) replaced by the motion of its pivot: the point of the heel-ball line
+        (between them) that moves least, where a foot turning on the floor turns (its motion
+        is affine along the line)."""
+        out = dp_h.copy()
+        g = self.geometry
+        for s in (0, 1):
+            ks = np.nonzero(g.side == s)[0]
+            if len(ks) != 2 or not (wt[ks] > 0).all():
+                continue
+            a, b = dp_h[ks[0]], dp_h[ks[1]]
+            d = b - a
+            dd = float(d @ d)
+            lam = 0.0 if dd <= 0 else float(np.clip(-(a @ d) / dd, 0.0, 1.0))
+            out[ks] = a + lam * d
+        return out
+
     def _advance(self, p: np.ndarray, t: float):
         g, c = self.geometry, self.params
         up, L = g.up, g.leg_length
@@ -363,8 +384,9 @@ class RootMotion:
             # a point ramps in over blend_s; a lifted one stops counting at once (its motion
             # is the swing's, which must not drag the body)
             wt = np.where(down, np.clip(np.where(s.down, s.w, 0.0) + rate, 0.0, 1.0), 0.0)
-            d_h = -(wt @ dp_h) / wt.sum()
-            v = s.v + (d_h / dt - s.v) * min(1.0, dt / c.velocity_s)
+            d_mean = -(wt @ dp_h) / wt.sum()
+            d_h = -(wt @ self._pivot_motion(dp_h, wt)) / wt.sum()
+            v = s.v + (d_mean / dt - s.v) * min(1.0, dt / c.velocity_s)
             # the push-off's velocity over its last flight_velocity_s: the peak of the last
             # few frames (velocity_s) carried the playground's jumps 36-66 % too far
             s.v_slow = s.v_slow + (d_h / dt - s.v_slow) * min(1.0, dt / c.flight_velocity_s)

@@ -177,6 +177,19 @@ def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
                             character_forward=np.round(forward_W, 4).tolist())
 
 
+def recording_bones(recording: Recording, sensor_map=None, tpose=None):
+    """Sensor id -> canonical bone as :func:`retarget` takes it: ``sensor_map`` (a dict) over
+    the recording's own, or found from the motion when it is ``"auto"`` or when no sensor is
+    named and no map given (:func:`_assignment`); returns (bones, the assignment or None)."""
+    bones = dict(recording.bones)
+    if sensor_map == "auto" or (not sensor_map and not bones):
+        assignment = _assignment(recording, tpose, bones)
+        return dict(assignment.bones), assignment
+    if sensor_map:
+        bones.update(resolve_bones(recording.sensors, sensor_map))
+    return bones, None
+
+
 def _assignment(recording: Recording, tpose, known: dict[str, str]):
     """The sensors' segments found from the motion (:func:`imurig.assign.assign`), the
     named ones kept; the calibration is ``tpose`` when it is a time or window of this
@@ -209,7 +222,7 @@ def _calibration_pose(pose, sk: Skeleton, joints, reference, q_GS, q0_GS, bones,
     return reference, f"{calibpose.NAMES[kind]} ({how})"
 
 
-def _motion_heading(heading: Heading, q_GS, q0_GS, bones, recording: Recording):
+def motion_heading(heading: Heading, q_GS, q0_GS, bones, recording: Recording):
     """``--heading auto`` read from the motion, and an explicit pelvis axis checked against
     it (:func:`imurig.heading_auto.decide`); returns the heading to use and how it was
     found (empty when it is the one given)."""
@@ -485,13 +498,7 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
         raise MappingError(f"unknown free-limbs mode {free_limbs!r}",
                            expected=", ".join(FREE_MODES), fix="use --free-limbs relaxed")
     sk = rig.in_frame(target_frame) if target_frame else rig
-    bones = dict(recording.bones)
-    assignment = None
-    if sensor_map == "auto" or (not sensor_map and not bones):
-        assignment = _assignment(recording, tpose, bones)
-        bones = dict(assignment.bones)
-    elif sensor_map:
-        bones.update(resolve_bones(recording.sensors, sensor_map))
+    bones, assignment = recording_bones(recording, sensor_map, tpose)
     cols, joints, names, bone_list, assigned = assign_sensors(recording.sensors, bones, sk,
                                                               recording.source)
     report: dict = {}  # RetargetReport fields, beyond the assignment's
@@ -533,7 +540,7 @@ def retarget(recording: Recording, rig: Skeleton, sensor_map: dict[str, str] | N
             tilt_mismatch_deg={s: round(float(np.degrees(t)), 3)
                                for s, t in zip(names, tilt, strict=True)})
 
-    heading, found = _motion_heading(Heading.parse(heading), q_GS, q0_GS, bone_list, recording)
+    heading, found = motion_heading(Heading.parse(heading), q_GS, q0_GS, bone_list, recording)
     H, report["heading"] = heading_yaw(q0_GS, bone_list, heading, recording.frame, sk.frame,
                                        sk.facing(), found)
 

@@ -17,7 +17,8 @@ EXAMPLE = """example:
 FILE is a .glb/.vrm/.gltf character (mesh, skin and animation), a .bvh (drawn as a skeleton),
 an animation .csv from `imurig retarget` (needs --rig) or a .vrma VRM Animation (on the VRM
 given with --rig, else on its own skeleton). With --recording the sensors are
-drawn as boxes in their measured orientation (--heading/--map/--tpose as for retarget). The
+drawn as boxes in their measured orientation (--heading/--map/--tpose as for retarget:
+without them the map and the heading are found from the recording as retarget finds them). The
 page's three.js ships with imurig: no network and no Node are needed."""
 
 
@@ -30,11 +31,13 @@ def add_scene_arguments(p: argparse.ArgumentParser) -> None:
                                  "the VRM character a .vrma plays on")
     p.add_argument("--recording", metavar="REC",
                    help="draw this recording's sensors on their bones (native CSV)")
-    p.add_argument("--map", help="TOML sensor map for the recording")
+    p.add_argument("--map", help="sensor map for the recording (TOML or myIMUMappings.xml), or "
+                                 "auto; default: the ids' names, else found from the motion "
+                                 "as by retarget")
     p.add_argument("--frame", help="earth frame of the recording if the file does not say")
     p.add_argument("--heading",
-                   help="as for retarget: pelvis:+x style sensor axis or degrees "
-                        "(default pelvis:+x)")
+                   help="as for retarget: auto (default: from the motion), pelvis:+x "
+                        "style sensor axis or degrees")
     p.add_argument("--tpose", help="as for retarget: T-pose time or window T0:T1")
     p.add_argument("--errors", metavar="EVAL.json",
                    help="per-bone errors from `imurig evaluate --json` "

@@ -128,7 +128,7 @@ def sensor_boxes(rec, sk, heading: str, tpose=None) -> list[dict]:
     """Per sensor on a bone of ``sk``: the bone, the joint to place the box towards and the
     box orientations ``q_WS(t) = H ⊗ C_WG ⊗ q_GS(t)`` (module docstring) as [x, y, z, w]
     (None for a missing sample)."""
-    from ..mapping import Heading, heading_yaw
+    from ..mapping import Heading, heading_yaw, motion_heading
 
     bones = [rec.bones.get(s) for s in rec.sensors]
     on_rig = [i for i, b in enumerate(bones) if b in sk.humanoid]
@@ -140,8 +140,12 @@ def sensor_boxes(rec, sk, heading: str, tpose=None) -> list[dict]:
     # the T-pose the way the mapper takes it, so that the boxes ride on the retargeted bones
     q0, _ = window.tpose_reference(rec.q_GS[:, on_rig], rec.valid[:, on_rig], rec.times,
                                    tpose, [rec.sensors[i] for i in on_rig], rec.source)
-    H, _ = heading_yaw(q0, [bones[i] for i in on_rig], Heading.parse(heading), rec.frame,
-                       sk.frame, sk.facing())
+    on_bones = [bones[i] for i in on_rig]
+    # the heading found as retarget finds it (from the motion with "auto"), so that a
+    # recording without --heading draws its boxes on the animation retarget made of it
+    q_GS, _ = window.fill_missing(rec.q_GS[:, on_rig])
+    heading, found = motion_heading(Heading.parse(heading), q_GS, q0, on_bones, rec)
+    H, _ = heading_yaw(q0, on_bones, heading, rec.frame, sk.frame, sk.facing(), found)
     c = Q.from_matrix(C)
     q_WS = Q.mul(Q.mul(H, c)[None, None], rec.q_GS)  # (N, S, 4); NaN rows stay NaN
     out = []
@@ -318,9 +322,15 @@ def build_scene(site: Site, files: list[str], opts: SceneOptions) -> dict:
                           fix="use --layout side or --layout overlay")
     rec = None
     if opts.recording:
+        from ..mapping import recording_bones
         from ..recording import read_recording
 
-        rec = read_recording(opts.recording, frame=opts.frame, sensor_map=opts.sensor_map)
+        auto = (opts.sensor_map or "").strip().lower() == "auto"
+        rec = read_recording(opts.recording, frame=opts.frame,
+                             sensor_map=None if auto else opts.sensor_map)
+        # no map and no sensor named after a segment: the segments found from the motion,
+        # as retarget finds them
+        rec = rec.with_bones(recording_bones(rec, "auto" if auto else None, opts.tpose)[0])
     models = []
     with tempfile.TemporaryDirectory(prefix="imurig-view-") as tmp:
         for spec in files:

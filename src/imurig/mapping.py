@@ -158,9 +158,12 @@ def heading_yaw(q0_GS: np.ndarray, sensor_bones: list[str], heading: Heading,
         horiz = V.horizontal(facing_G, FG.up)
         if np.linalg.norm(horiz) < 0.5:
             tilt = np.rad2deg(np.arccos(np.clip(np.linalg.norm(horiz), 0, 1)))
+            why = (" (--heading auto found no motion to read the facing from, as in a live "
+                   "T-pose, and assumed the pelvis sensor's +x points forward)" if assumed
+                   else "")
             raise MappingError(
                 f"the {heading.bone} sensor's forward axis is {tilt:.0f}° from horizontal at "
-                "the T-pose, so it cannot give the subject's facing",
+                f"the T-pose, so it cannot give the subject's facing{why}",
                 expected="the sensor axis that points forward (e.g. pelvis:+z)",
                 fix="name the axis that points forward, or give --heading DEG")
         facing_G = horiz / np.linalg.norm(horiz)

@@ -122,6 +122,14 @@ def _bones(args, source):
                               expected=", ".join(BONES), fix="use --map for other sensor ids")
     elif rec is not None:
         bones = dict(rec.bones)
+        if not bones:  # retarget would find them; a live session has seen no motion yet
+            replayed = args.source.partition("?")[0].removeprefix("replay:")
+            raise ImuRigError(
+                f"the sensor ids of {replayed} name no segment, and a live session cannot "
+                "find which sensor is where: it has not seen the motion yet",
+                expected="a map from sensor ids to segments",
+                fix=f"write one from the recording with `imurig assign {replayed} -o map.toml` "
+                    "(about 10 s of walking), then pass --map map.toml")
     else:
         raise ImuRigError("a network source needs to know its sensors",
                           fix="pass --map suit.toml or --sensors hips,rightUpperArm,...")

@@ -303,8 +303,11 @@ def test_the_live_viewer_walks_the_root_and_rings_the_planted_foot(walk_rec, tmp
         if m["visible"]:
             assert m["position"][1] == pytest.approx(ground["floor"], abs=0.01)
     # the camera followed: its target is near the hips, not where the walk began; the grid
-    # went along (by whole cells)
-    assert abs(ground["target"][2] - want[2]) < 0.5
+    # went along (by whole cells). The page smooths the live hips over 0.5 s, so at walking
+    # speed its target trails them by about that speed times 0.5 s
+    hips_z = off.positions()[:, rig.humanoid["hips"], 2]
+    speed = abs(hips_z[-1] - hips_z[-1 - int(round(off.fps))])  # over the last second, m/s
+    assert abs(ground["target"][2] - want[2]) < 0.5 * speed + 0.15 < 1.0
     assert abs(ground["grid"][2] - want[2]) < 1.0 and ground["grid"][1] == ground["floor"]
 
 

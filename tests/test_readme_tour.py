@@ -17,7 +17,7 @@ import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 README = REPO / "README.md"
-OUTPUT_FLAGS = ("-o", "--record", "--truth-out")
+OUTPUT_FLAGS = ("-o", "--record", "--truth-out", "--cycles", "--plot")
 
 
 def tour_blocks() -> tuple[list[str], str]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import importlib.util
 import os
+import signal
 import subprocess
 import sys
 import zlib
@@ -86,6 +87,12 @@ def imurig_cli(*args, cwd=None, timeout: float = 600, **kw) -> subprocess.Comple
     """``python -m imurig ARGS`` as a user runs it: exit code and text output captured."""
     return subprocess.run([sys.executable, "-m", "imurig", *map(str, args)], cwd=cwd,
                           capture_output=True, text=True, timeout=timeout, **kw)
+
+
+def stop_live(proc, timeout: float = 20) -> str:
+    """Stop an ``imurig live`` child as a user does (Ctrl-C); returns its stderr."""
+    proc.send_signal(signal.SIGINT)
+    return proc.communicate(timeout=timeout)[1]
 
 
 @pytest.fixture(scope="session")

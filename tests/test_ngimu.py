@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -24,7 +23,7 @@ from imurig.mapping import retarget
 from imurig.rigs import load_rig
 from imurig.synth import arm_circles, virtual_recording
 
-from .conftest import imurig_cli
+from .conftest import imurig_cli, stop_live
 from .test_slimevr import angle_deg, free_port, read_frames, write_map
 
 HEADING = -20.0
@@ -110,8 +109,7 @@ def test_ngimu_round_trip_live_equals_offline(tmp_path):
                          ("127.0.0.1", p))
         time.sleep(0.5)
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        err = stop_live(proc)
     assert proc.returncode == 0, err
     got = read_live_samples(take)
     assert got.n_frames == N and got.valid.all()  # one row per time tag, all four sensors
@@ -160,8 +158,7 @@ def test_ngimu_sensors_fused_live(tmp_path):
                                                              1013])]), ("127.0.0.1", port))
         time.sleep(0.5)
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        err = stop_live(proc)
     assert proc.returncode == 0, err
     assert "fused 1 raw at 50 Hz" in err
     got = read_live_samples(take)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import http.client
 import json
 import re
-import signal
 import subprocess
 import sys
 import time
@@ -22,7 +21,7 @@ from imurig.mapping import retarget
 from imurig.rigs import load_rig
 from imurig.synth import arm_circles, virtual_recording
 
-from .conftest import imurig_cli
+from .conftest import imurig_cli, stop_live
 from .test_slimevr import angle_deg, free_port, read_frames, write_map
 
 T0_NS = 1_700_000_000_000_000_000
@@ -73,8 +72,7 @@ def test_two_phones_push_live_equals_offline(tmp_path):
                 assert code == 200
         time.sleep(0.5)
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        err = stop_live(proc)
     assert proc.returncode == 0, err
     got = read_live_samples(take)
     assert got.n_frames == rec.n_frames and got.valid.all()

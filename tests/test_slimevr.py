@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import re
-import signal
 import struct
 import subprocess
 import sys
@@ -28,7 +27,7 @@ from imurig.recording import Recording
 from imurig.rigs import load_rig
 from imurig.synth import arm_circles, virtual_recording
 
-from .conftest import imurig_cli, seed
+from .conftest import imurig_cli, seed, stop_live
 from .test_live import free_port
 from .trackers.slimevr_emulator import Tracker
 
@@ -126,8 +125,7 @@ def test_three_trackers_two_sensors_live_equals_offline(tmp_path):
         time.sleep(1.2)  # a heartbeat and a ping more
         statuses["end"] = get_status(control)
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        err = stop_live(proc)
         for t in trackers:
             t.close()
     assert proc.returncode == 0, err

@@ -5,7 +5,6 @@ package's own Connection, through imurig live, against offline retarget."""
 from __future__ import annotations
 
 import re
-import signal
 import socket
 import subprocess
 import sys
@@ -22,7 +21,7 @@ from imurig.mapping import retarget
 from imurig.rigs import load_rig
 from imurig.synth import arm_circles, virtual_recording
 
-from .conftest import imurig_cli, needs
+from .conftest import imurig_cli, needs, stop_live
 from .test_slimevr import angle_deg, read_frames
 
 pytestmark = needs("ximu3")
@@ -77,8 +76,7 @@ def test_tcp_device_through_the_ximu3_package(tmp_path):
             time.sleep(0.05)
         time.sleep(0.5)
     finally:
-        proc.send_signal(signal.SIGINT)
-        _, err = proc.communicate(timeout=20)
+        err = stop_live(proc)
     assert proc.returncode == 0, err
     got = read_live_samples(take)
     assert got.n_frames == rec.n_frames  # every message decoded and recorded

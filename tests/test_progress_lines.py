@@ -13,7 +13,8 @@ import imurig.samples
 def _retarget(run_cli, tmp_path, env):
     clip = Path(imurig.samples.__file__).parent / "files" / "jumping_jacks.bvh"
     rec = tmp_path / "rec.csv"
-    assert run_cli("synth", clip, "--sensors", "paper", "--duration", "2", "-o", rec).returncode == 0
+    made = run_cli("synth", clip, "--sensors", "paper", "--duration", "2", "-o", rec)
+    assert made.returncode == 0, made.stderr
     return run_cli("retarget", rec, "--rig", "a", "-o", tmp_path / "out.bvh", env=env)
 
 

@@ -63,7 +63,7 @@ def test_vrma_on_a_vrm_moves_it_as_the_vrm_export_does(on_vrm, record_property):
     first = out["results"][2]["bones"]
     for f, res in zip(FRAMES, out["results"][2:], strict=True):
         assert res["frame"] == f
-        for bone, j in sk.humanoid.items():
+        for j in sk.humanoid.values():
             got = xyzw_to_rot(res["bones"][sk.names[j]])
             worst = max(worst, float(angle_deg(got, wxyz_to_rot(world[f, j]))))
         arm = sk.names[sk.humanoid["rightUpperArm"]]

@@ -4,7 +4,8 @@ The floor is the rig's rest floor, the height root motion puts a planted foot on
 (:func:`imurig.rootmotion.foot_geometry`), used where the clip's feet do stand on it (a motion
 capture clip with its own floor, or an in-place clip whose feet float, keeps the page's own
 floor: the lowest point of the clip). A moving clip whose rig has no rest height (a BVH root at
-the origin at rest, ``OFFSET 0 0 0``, as imurig writes it) gets the floor its feet stand on. The contacts are the stance weights of root motion run
+the origin at rest, ``OFFSET 0 0 0``, as imurig writes it) gets the floor its feet stand on.
+The contacts are the stance weights of root motion run
 on the clip's rotations (:class:`imurig.rootmotion.RootMotion` over the clip, the result a
 retarget with ``--root legs`` computed), per foot: planted while a contact point of that foot
 carries at least half its weight. They are drawn only when the clip's root moves: a character

@@ -30,7 +30,7 @@ from imurig.synth import virtual_recording
 
 from ..conftest import AXES_BY_HAND, REPO, SHARED
 from ..test_live_root import walking_truth
-from .test_programs import run_blender
+from .test_programs import _node_of_joint, run_blender
 
 HERE = Path(__file__).resolve().parent
 CHARS = SHARED / "assets" / "characters"
@@ -200,13 +200,6 @@ def three_glb(walks, tmp_path_factory):
     return dict(zip(names, json.loads((work / "out.json").read_text()), strict=True))
 
 
-def _nodes(w: Walk) -> list[int]:
-    sk = w.anim.skeleton
-    if sk.source.kind == "gltf":
-        return list(sk.source.nodes)
-    return [1 + j for j in range(sk.n_joints)]  # a new document: node 0 is the armature
-
-
 @pytest.mark.parametrize("name", list(SUBJECTS))
 def test_threejs_gltf_walks_the_hips_path_with_the_feet_on_the_floor(name, walks, three_glb,
                                                                     record_property):
@@ -214,7 +207,7 @@ def test_threejs_gltf_walks_the_hips_path_with_the_feet_on_the_floor(name, walks
     res = three_glb[name]
     assert res["ok"], res
     sk = w.anim.skeleton
-    nodes = _nodes(w)
+    nodes = _node_of_joint(w)
     joints = [sk.humanoid["hips"]] + w.feet()
     got = np.stack([res["positions"][str(nodes[j])] for j in joints], axis=1)
     _check(w, got, _basis("gltf", sk.frame), f"three.js {name}.glb", record_property)

@@ -31,6 +31,19 @@ Frames: ``W`` the rig's world, positions in world units. Per side:
 
 The rotation change on each thigh and shank (the angle of its world rotation's change) is
 reported as :class:`LockReport`.
+
+**Online (causal) API**, for the live path (``imurig live --root legs``): :class:`FootLock`
+``(skeleton, *, params=RootParams())``; :meth:`FootLock.step` ``(local, times, root_step,
+root_translation) -> (local, corrections)`` takes the frames :class:`imurig.rootmotion.
+RootMotion` has just stepped (one frame or a chunk) and gives their foot-locked local
+rotations and the ankle corrections, holding each side's state between calls;
+:meth:`FootLock.reset` starts again. Every step looks only backwards (the correction starts at
+the plant, the speed gate compares with the frame before, the fade starts at lift-off), so it
+adds no frame of latency. The offline path (:func:`lock_planted_feet`, ``imurig retarget
+--root legs``) runs the same class over the whole take, so live and offline agree exactly.
+A frame whose points are not finite moves nothing: its increment and the next frame's are
+zero (no news of where the points were) and the state keeps nothing else of it; a frame
+without a finite time is no news at the time before it.
 """
 
 from __future__ import annotations
@@ -76,67 +89,111 @@ class LockReport:
                 "median_deg": self.median_deg, "max_correction": self.max_correction}
 
 
-def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    on = np.concatenate(([False], mask, [False])).astype(int)
-    d = np.diff(on)
-    return list(zip(np.nonzero(d == 1)[0].tolist(), np.nonzero(d == -1)[0].tolist(),
-                    strict=True))
+class _Drift:
+    """The corrections of steps 1-2 (module docstring), causal: :meth:`step` takes the next
+    frames of the contact points in W ``points_W`` (n, K, 3), their ``weights`` (n, K) and
+    ``times`` (n,) and gives ``c`` (n, 2, 3), holding each side's state between calls. ``side``
+    (K,) 0 left / 1 right, ``up`` (3,); a point counts while it slides slower than ``slow``
+    (world units per s); a correction is at most ``cap`` long (world units)."""
+
+    def __init__(self, side: np.ndarray, up: np.ndarray, blend_s: float, slow: float,
+                 cap: float):
+        self.side, self.up = np.asarray(side), np.asarray(up, float)
+        self.blend_s, self.slow, self.cap = blend_s, slow, cap
+        self.sides = [np.nonzero(self.side == s)[0] for s in (0, 1)]
+        self.reset()
+
+    def reset(self) -> None:
+        self._p = None   # (K, 3) the previous frame's points (NaN: no news of them)
+        self._t = None   # its time
+        self._w = None   # (K,) its weights, gated
+        # per side: planted at the previous frame; the correction at the last planted frame
+        # and its time (the fade's start); at the current plant, what the fade left and the
+        # sum of the increments since
+        self._on = [False, False]
+        self._end: list = [None, None]
+        self._t_end: list = [None, None]
+        self._left = [np.zeros(3), np.zeros(3)]
+        self._sum = [np.zeros(3), np.zeros(3)]
+
+    def step(self, points_W: np.ndarray, weights: np.ndarray, times: np.ndarray) -> np.ndarray:
+        P = np.array(points_W, float)
+        W = np.nan_to_num(np.asarray(weights, float), nan=0.0, posinf=0.0, neginf=0.0)
+        t = np.array(times, float)
+        c = np.zeros((len(t), 2, 3))
+        # a frame without a time is no news of its points, at the time before it; before any
+        # time at all it is forgotten
+        bad_t = ~np.isfinite(t)
+        if bad_t.any():
+            last = np.maximum.accumulate(np.where(bad_t, -1, np.arange(len(t))))
+            have = last >= 0
+            t = np.where(have, t[np.maximum(last, 0)],
+                         self._t if self._t is not None else np.nan)
+            P[bad_t] = np.nan
+            use = np.isfinite(t)
+            if not use.all():
+                c[use] = self.step(P[use], W[use], t[use])
+                return c
+        n = len(t)
+        if n == 0:
+            return c
+        first = self._p is None
+        P_all = P if first else np.concatenate([self._p[None], P])
+        t_all = t if first else np.concatenate([[self._t], t])
+        dp = np.diff(P_all, axis=0)
+        dp = dp - (dp @ self.up)[..., None] * self.up
+        speed = np.linalg.norm(dp, axis=-1) / np.maximum(np.diff(t_all), 1e-9)[:, None]
+        gate = np.ones(W.shape, bool)
+        # a point pushing off is lifting, not drifting (NaN: no news)
+        gate[int(first):] = ~(speed >= self.slow)
+        w = np.where(gate, W, 0.0)
+        w_all = w if first else np.concatenate([self._w[None], w])
+        fade = max(self.blend_s, 1e-9)
+        for s, ks in enumerate(self.sides):
+            active = w[:, ks].sum(axis=1) > 0
+            # the increment between a frame and the one before, over the points planted at both
+            w_both = np.minimum(w_all[1:, ks], w_all[:-1, ks])
+            den = w_both.sum(axis=1)
+            inc = np.zeros((n, 3))
+            inc[int(first):] = -np.einsum("nk,nkc->nc", w_both, dp[:, ks]) \
+                / np.where(den > 0, den, 1.0)[:, None]
+            inc[int(first):][den <= 0] = 0.0
+            inc[~np.isfinite(inc).all(axis=1)] = 0.0  # a frame without a pose moves nothing
+            on, end, t_end = self._on[s], self._end[s], self._t_end[s]
+            left, total = self._left[s], self._sum[s]
+            for i in range(n):
+                if active[i]:
+                    if not on:  # planted: from zero, or from what the last fade left
+                        left = np.zeros(3) if end is None else \
+                            end * max(0.0, 1.0 - (t[i] - t_end) / fade)
+                        total = np.zeros(3)
+                    else:
+                        total = total + inc[i]
+                    run = left + total
+                    # the disagreement of two planted feet is a few cm; more is a foot turning
+                    # or pushing off while still counted as planted, which the legs must not
+                    # pull back
+                    size = np.linalg.norm(run[None], axis=-1)[0]
+                    end = run * min(1.0, self.cap / max(size, 1e-12))
+                    t_end = t[i]
+                    c[i, s] = end
+                elif end is not None:  # lifted: fades linearly to zero over blend_s
+                    c[i, s] = end * np.clip(1.0 - (t[i] - t_end) / fade, 0.0, 1.0)
+                on = bool(active[i])
+            self._on[s], self._end[s], self._t_end[s] = on, end, t_end
+            self._left[s], self._sum[s] = left, total
+        self._p, self._t, self._w = P[-1].copy(), float(t[-1]), w[-1].copy()
+        return c
 
 
 def corrections(points_W: np.ndarray, weights: np.ndarray, side: np.ndarray, up: np.ndarray,
                 times: np.ndarray, blend_s: float, slow: float, cap: float) -> np.ndarray:
     """``c`` (N, 2, 3): each side's horizontal ankle correction (module docstring, steps 1-2)
-    from the contact points in W ``points_W`` (N, K, 3) with their ``weights`` (N, K); a point
-    counts while it slides slower than ``slow`` (world units per s); a correction is at most
-    ``cap`` long (world units)."""
-    N = len(times)
-    c = np.zeros((N, 2, 3))
-    dp = np.diff(points_W, axis=0)
-    dp = dp - (dp @ up)[..., None] * up
-    speed = np.linalg.norm(dp, axis=-1) / np.maximum(np.diff(times), 1e-9)[:, None]
-    gate = np.ones(weights.shape, bool)
-    gate[1:] = ~(speed >= slow)  # a point pushing off is lifting, not drifting (NaN: no news)
-    for s in (0, 1):
-        ks = np.nonzero(side == s)[0]
-        w = np.where(gate[:, ks], weights[:, ks], 0.0)
-        active = w.sum(axis=1) > 0
-        # the increment between frames t-1 and t, over the points planted at both
-        w_both = np.minimum(w[1:], w[:-1])
-        den = w_both.sum(axis=1)
-        inc = np.zeros((N, 3))
-        inc[1:] = -np.einsum("nk,nkc->nc", w_both, dp[:, ks]) \
-            / np.where(den > 0, den, 1.0)[:, None]
-        inc[1:][den <= 0] = 0.0
-        inc[~np.isfinite(inc).all(axis=1)] = 0.0  # a frame without a pose moves nothing
-        left = np.zeros(3)   # what a fade leaves at the next plant
-        last_end = None
-        for a, b in _runs(active):
-            if last_end is not None:
-                left = _fade(c, s, last_end, a, times, blend_s)
-            inc[a] = 0.0
-            run = left + np.cumsum(inc[a:b], axis=0)
-            # the disagreement of two planted feet is a few cm; more is a foot turning or
-            # pushing off while still counted as planted, which the legs must not pull back
-            size = np.linalg.norm(run, axis=-1, keepdims=True)
-            c[a:b, s] = run * np.minimum(1.0, cap / np.maximum(size, 1e-12))
-            last_end = b
-        if last_end is not None:
-            _fade(c, s, last_end, N, times, blend_s)
-    return c
-
-
-def _fade(c: np.ndarray, s: int, end: int, until: int, times: np.ndarray,
-          blend_s: float) -> np.ndarray:
-    """Fade side ``s``'s correction from frame ``end - 1`` to zero over ``blend_s``, on frames
-    ``end .. until - 1``; returns the value left at ``until``."""
-    c0 = c[end - 1, s].copy()
-    if until <= end:
-        return c0
-    k = np.clip(1.0 - (times[end:until] - times[end - 1]) / max(blend_s, 1e-9), 0.0, 1.0)
-    c[end:until, s] = c0 * k[:, None]
-    if until < len(times):
-        return c0 * max(0.0, 1.0 - (times[until] - times[end - 1]) / max(blend_s, 1e-9))
-    return np.zeros(3)
+    over a whole take, from the contact points in W ``points_W`` (N, K, 3) with their
+    ``weights`` (N, K); a point counts while it slides slower than ``slow`` (world units per
+    s); a correction is at most ``cap`` long (world units). The causal stepper
+    :class:`FootLock` runs, over the frames in order."""
+    return _Drift(side, up, blend_s, slow, cap).step(points_W, weights, times)
 
 
 def _two_bone(H, K, A, target, fwd):
@@ -167,17 +224,21 @@ def _two_bone(H, K, A, target, fwd):
 
 
 def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
-              corr: np.ndarray) -> tuple[np.ndarray, LockReport]:
+              corr: np.ndarray, *, tpose: np.ndarray | None = None
+              ) -> tuple[np.ndarray, LockReport]:
     """New local rotations (N, J, 4) with each side's ankle moved by ``corr`` (N, 2, 3) in W
-    (module docstring, step 3), and the :class:`LockReport`. ``local`` is not changed."""
+    (module docstring, step 3), and the :class:`LockReport`. ``local`` is not changed;
+    ``tpose`` the rig's :meth:`Skeleton.tpose_world` when the caller keeps it."""
     h = sk.humanoid
     local = np.array(local, float)
     N = local.shape[0]
     mag = np.linalg.norm(corr, axis=-1)  # (N, 2)
     act = mag > 0
+    if not act.any():  # most frames of a live stream: no forward kinematics for nothing
+        return local, LockReport(of=N)
     world = sk.fk(local)
     pos = sk.positions(local, root_translation)
-    tpose = sk.tpose_world()
+    tpose = sk.tpose_world() if tpose is None else tpose
     act &= np.isfinite(pos).all(axis=(1, 2))[:, None]  # a frame without a pose stays as it is
     changes = []
     for s, name in enumerate(_SIDES):
@@ -229,17 +290,63 @@ def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
                              max_correction=float(mag.max()))
 
 
+class FootLock:
+    """Causal foot locking (module docstring, "Online API"): feed frames in time order with
+    :meth:`step`, after :class:`imurig.rootmotion.RootMotion` has stepped them; ``geometry``
+    is :func:`imurig.rootmotion.foot_geometry`'s, or raises ``ValueError`` with the reason
+    when the rig has none. :attr:`report` is the :class:`LockReport` of the last step."""
+
+    latency_frames = 0
+
+    def __init__(self, skeleton: Skeleton, *, params: RootParams | None = None):
+        geo = foot_geometry(skeleton)
+        if isinstance(geo, str):
+            raise ValueError(geo)
+        self.skeleton = skeleton
+        self.geometry = geo
+        self.params = params or RootParams()
+        self._tpose = skeleton.tpose_world()
+        self._drift = _Drift(geo.side, geo.up, self.params.blend_s,
+                             LOCK_SPEED * geo.leg_length, LOCK_MAX * geo.leg_length)
+        self.report = LockReport()
+
+    def reset(self) -> None:
+        """Start again: no foot is planted, no correction is left to fade."""
+        self._drift.reset()
+        self.report = LockReport()
+
+    def step(self, local, times, root_step: RootStep, root_translation
+             ) -> tuple[np.ndarray, np.ndarray]:
+        """The foot-locked local rotations and the ankle corrections in W of one frame
+        (``local`` (J, 4), ``times`` a float: (J, 4) and (2, 3)) or a chunk (``local``
+        (n, J, 4), ``times`` (n,): (n, J, 4) and (n, 2, 3)), following the frames already
+        stepped; ``root_step`` is what :meth:`RootMotion.step` gave for the same frames and
+        ``root_translation`` (n, 3) the root's translation they are posed with."""
+        local = np.asarray(local, float)
+        one = local.ndim == 2
+        if one:
+            local = local[None]
+        t = np.atleast_1d(np.asarray(times, float))
+        if t.shape != (local.shape[0],):
+            raise ValueError(f"times {t.shape} do not match {local.shape[0]} frame(s)")
+        P = contact_points(self.skeleton, self.geometry, local) \
+            + np.asarray(root_step.displacement, float)[:, None]
+        corr = self._drift.step(P, root_step.weights, t)
+        new, self.report = lock_feet(self.skeleton, local,
+                                     np.asarray(root_translation, float).reshape(-1, 3), corr,
+                                     tpose=self._tpose)
+        return (new[0], corr[0]) if one else (new, corr)
+
+
 def lock_planted_feet(sk: Skeleton, local: np.ndarray, times: np.ndarray,
                       root_translation: np.ndarray, step: RootStep, *,
                       params: RootParams | None = None) -> tuple[np.ndarray, LockReport]:
     """Foot locking (module docstring) after :func:`imurig.rootmotion.root_motion`: its
     ``root_translation`` (N, 3) and per-frame ``step``; returns the new local rotations and the
-    :class:`LockReport`."""
-    geo = foot_geometry(sk)
-    if isinstance(geo, str):
+    :class:`LockReport`. :class:`FootLock` run over the whole take, as live."""
+    try:
+        lock = FootLock(sk, params=params)
+    except ValueError:  # the rig's feet do not hang from its legs
         return np.asarray(local), LockReport(of=len(times))
-    P = contact_points(sk, geo, local) + step.displacement[:, None]
-    blend = (params or RootParams()).blend_s
-    corr = corrections(P, step.weights, geo.side, geo.up, np.asarray(times, float), blend,
-                       LOCK_SPEED * geo.leg_length, LOCK_MAX * geo.leg_length)
-    return lock_feet(sk, local, root_translation, corr)
+    new, _ = lock.step(local, np.asarray(times, float), step, root_translation)
+    return new, lock.report

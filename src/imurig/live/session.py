@@ -470,9 +470,9 @@ class Session:
         return group[-1][0], max(s[3] for s in group), local
 
     def _send(self, frames: list[tuple]) -> None:
-        """Root motion over the step's frames at once (one chunk per mapper: after a backlog
-        the stance logic's forward kinematics runs vectorised), then each frame to the sinks,
-        in order."""
+        """Root motion (and foot locking, --root legs) over the step's frames at once (one
+        chunk per mapper: after a backlog the stance logic's forward kinematics runs
+        vectorised), then each frame, its feet locked, to the sinks, in order."""
         if not frames:
             return
         times = np.array([f[0] for f in frames], float)
@@ -481,7 +481,7 @@ class Session:
             if not (vmc or rig):  # nobody gets this mapper's frames, in the whole session
                 continue
             local = np.stack([f[2][k] for f in frames])
-            roots, planted = r.steps(times, local)
+            roots, planted, local = r.steps(times, local)  # feet locked with --root legs
             for i, f in enumerate(frames):
                 t = f[0]
                 if vmc:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -16,12 +17,15 @@ from scipy.spatial.transform import Rotation
 
 from imurig.animation import Animation
 from imurig.errors import ImuRigError
+from imurig.footlock import lock_planted_feet
 from imurig.live.root import LiveRoot
 from imurig.live.session import Session
 from imurig.live.sinks import VmcSink, normalised_humanoid
 from imurig.live.sources import Source
 from imurig.mapping import retarget
+from imurig.recording import read_recording
 from imurig.rigs import builtin_rig, load_rig
+from imurig.rootmotion import root_motion
 from imurig.synth import virtual_recording
 
 from .conftest import AXES_BY_HAND, seed
@@ -178,8 +182,10 @@ def walk_rec():
 def test_live_root_motion_reaches_vmc_and_the_recorder_as_offline(walk_rec, tmp_path):
     rec = walk_rec
     off_vmc = retarget(rec, normalised_humanoid(), heading=HEADING, root="legs")
+    auto_vmc = retarget(rec, normalised_humanoid(), heading=HEADING, root="auto")
     rig = load_rig("a")
     off_rig = retarget(rec, rig, heading=HEADING, root="legs")
+    auto_rig = retarget(rec, rig, heading=HEADING, root="auto")
     assert np.ptp(off_rig.root_translation[:, 2]) > 3.0  # it walks (+z: rig a's forward)
     rx = RootReceiver()
     src = Feed()
@@ -223,6 +229,30 @@ def test_live_root_motion_reaches_vmc_and_the_recorder_as_offline(walk_rec, tmp_
     keep = np.abs(frames[:, 0] - rec.times[fi]) < 1e-5
     np.testing.assert_allclose(frames[keep, 1:4], off_rig.root_translation[fi[keep]],
                                atol=1e-5)
+    # --root legs locks the feet as offline: the thighs and shanks sent on VMC and recorded
+    # are the offline legs' (float32 on the wire, 9 digits in the file), not the sensors' alone
+    for side in ("left", "right"):
+        for bone in ("UpperLeg", "LowerLeg"):
+            j = off_vmc.skeleton.humanoid[side + bone]
+            got = np.array([rx.frames[k][side.capitalize() + bone][3:] for k in times])[ok]
+            _same_rotations(got, off_vmc.local[idx[ok], j][:, [1, 2, 3, 0]], 1e-5)
+            auto = auto_vmc.local[idx[ok], j][:, [1, 2, 3, 0]]
+            assert _rotation_deg(got, auto).max() > 1.0  # the legs' IK turned this bone
+            j = rig.humanoid[side + bone]
+            got = frames[keep][:, 4 + 4 * j:8 + 4 * j]
+            _same_rotations(got, off_rig.local[fi[keep], j], 1e-6)
+            assert _rotation_deg(got, auto_rig.local[fi[keep], j]).max() > 1.0
+
+
+def _rotation_deg(a, b) -> np.ndarray:
+    """The angle (degrees) between unit quaternions ``a`` and ``b`` (n, 4) of the same order."""
+    return np.degrees(2 * np.arccos(np.clip(np.abs(np.sum(a * b, -1)), 0, 1)))
+
+
+def _same_rotations(a, b, atol: float) -> None:
+    """``a`` equals ``b`` (n, 4) up to each quaternion's sign."""
+    sign = np.where(np.sum(a * b, -1) < 0, -1.0, 1.0)[:, None]
+    np.testing.assert_allclose(a * sign, b, rtol=0, atol=atol)
 
 
 def test_live_root_modes(walk_rec):
@@ -333,3 +363,86 @@ def test_live_free_limbs_are_offlines(walk_rec):
         # the arm's direction (+x of rig a's left arm at rest) against the vertical
         down = world.apply([1.0, 0, 0])[1]
         assert (down < -0.9) if mode == "relaxed" else (abs(down) < 1e-6)
+
+
+# --------------------------------------------------------------------------------------------
+# foot locking live (--root legs): the offline retarget's, frame by frame or in chunks
+# --------------------------------------------------------------------------------------------
+SAMPLE = Path(__file__).resolve().parents[1] / "src" / "imurig" / "samples" / "files" / "walking"
+
+
+@pytest.fixture(scope="module")
+def sample_walks():
+    """The built-in walking trial on rig a, ``--root auto`` (the mapper's rotations, the root
+    from the legs) and ``--root legs`` (the feet locked)."""
+    rec = read_recording(SAMPLE / "IMUData", sensor_map=SAMPLE / "myIMUMappings.xml")
+    rig = builtin_rig("a")
+    auto = retarget(rec, rig, heading="pelvis:+z", root="auto")
+    legs = retarget(rec, rig, heading="pelvis:+z", root="legs")
+    return list(dict(rec.bones).values()), auto, legs
+
+
+def _live(r: LiveRoot, times, local, sizes) -> tuple[np.ndarray, np.ndarray]:
+    """The roots and rotations ``r`` gives for the frames fed in chunks of ``sizes`` (cycled)."""
+    roots, out, a, k = [], [], 0, 0
+    while a < len(times):
+        b = min(len(times), a + sizes[k % len(sizes)])
+        rt, _, q = r.steps(times[a:b], local[a:b])
+        roots.append(rt.copy())
+        out.append(q.copy())
+        a, k = b, k + 1
+    return np.concatenate(roots), np.concatenate(out)
+
+
+def test_live_root_legs_locks_the_feet_as_the_offline_retarget(sample_walks):
+    bones, auto, legs = sample_walks
+    rig = auto.skeleton
+    h = rig.humanoid
+    thighs_shanks = [h[s + b] for s in ("left", "right") for b in ("UpperLeg", "LowerLeg")]
+    # offline, the legs' IK changed the leg bones on most frames: there is something to match
+    moved = np.abs(legs.local[:, thighs_shanks] - auto.local[:, thighs_shanks]).max(axis=(1, 2))
+    assert (moved > 1e-4).mean() > 0.5
+    for sizes in ([1], [1, 7, 2, 50, 3, 311, 13]):  # frame by frame, and uneven chunks
+        r = LiveRoot(rig, bones, "legs")
+        roots, local = _live(r, auto.times, auto.local, sizes)
+        assert r.errors == 0
+        np.testing.assert_allclose(local, legs.local, rtol=0, atol=1e-9)
+        np.testing.assert_allclose(roots, legs.root_translation, rtol=0, atol=1e-9)
+    # a new T-pose starts the lock again: the take once more gives the same
+    r.reset()
+    _, again = _live(r, auto.times[:200], auto.local[:200], [5])
+    np.testing.assert_allclose(again, legs.local[:200], rtol=0, atol=1e-9)
+
+
+def test_live_root_auto_leaves_the_mappers_rotations_untouched(sample_walks):
+    bones, auto, _ = sample_walks
+    r = LiveRoot(auto.skeleton, bones, "auto")
+    roots, local = _live(r, auto.times, auto.local, [1, 9, 40])
+    assert r.moving and r.lock is None
+    np.testing.assert_array_equal(local, auto.local)
+    np.testing.assert_allclose(roots, auto.root_translation, rtol=0, atol=1e-9)
+
+
+def test_a_nan_frame_in_a_locked_walk_is_survived_and_counted(sample_walks):
+    bones, auto, legs = sample_walks
+    rig = auto.skeleton
+    k = auto.n_frames // 2
+    assert np.abs(legs.local[k] - auto.local[k]).max() > 1e-4  # the feet locked there
+    broken = auto.local.copy()
+    broken[k] = np.nan
+    # offline over the same frames: both steppers take the NaN frame as no news
+    rt, _, steps = root_motion(rig, broken, auto.times)
+    want, _ = lock_planted_feet(rig, broken, auto.times, rt, steps)
+    for sizes in ([1], [3, 17, 250]):
+        r = LiveRoot(rig, bones, "legs")
+        roots, local = _live(r, auto.times, broken, sizes)
+        assert r.errors == 1
+        assert np.all(np.isfinite(local)) and np.all(np.isfinite(roots))
+        # the bad frame holds the last good output
+        np.testing.assert_array_equal(local[k], local[k - 1])
+        np.testing.assert_array_equal(roots[k], roots[k - 1])
+        others = np.arange(auto.n_frames) != k
+        np.testing.assert_allclose(local[others], want[others], rtol=0, atol=1e-9)
+        np.testing.assert_allclose(roots[others], rt[others], rtol=0, atol=1e-9)
+        # and the frames before it are the clean take's
+        np.testing.assert_allclose(local[:k], legs.local[:k], rtol=0, atol=1e-9)

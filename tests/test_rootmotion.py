@@ -287,3 +287,33 @@ def test_pelvis_thighs_and_shanks_are_enough(walk, walked):
     # the feet follow the shanks rigidly: the walk is the same within a tenth
     assert rep.distance == pytest.approx(full.distance, rel=0.1)
     assert rep.stride_length == pytest.approx(full.stride_length, rel=0.1)
+
+
+def test_a_toes_joint_short_of_the_ball_puts_the_ball_along_the_foot():
+    # CesiumMan's toes joint sits 8 % of a leg ahead of its heel (its mid-foot); a human's
+    # ball is 15 % (rootmotion.BALL_MIN): the ball goes that far along the foot, on the floor,
+    # in the toes' direction. Rig b's toes lie beyond that and keep their own point.
+    from imurig.rigs import load_rig
+    from imurig.rootmotion import BALL_MIN
+
+    for rig, moved in ((load_rig(WALK.parent / "CesiumMan.glb"), True), (builtin_rig("b"), False)):
+        geo = foot_geometry(rig)
+        up = geo.up
+        pos = rig.positions(rig.tpose_local())
+        P = contact_points(rig, geo, rig.tpose_local())  # (K, 3) in W, the root at rest
+        for s in ("left", "right"):
+            heel = P[geo.labels.index(f"{s} heel")]
+            ball = P[geo.labels.index(f"{s} ball")]
+            toe = pos[rig.humanoid[s + "Toes"]]
+            toe_floor = toe - (toe @ up - geo.floor) * up
+            np.testing.assert_allclose([heel @ up, ball @ up], geo.floor, atol=1e-12)
+            own = np.linalg.norm(toe_floor - heel)
+            assert (own < BALL_MIN * geo.leg_length) == moved, (rig.name, own / geo.leg_length)
+            if moved:
+                np.testing.assert_allclose(np.linalg.norm(ball - heel),
+                                           BALL_MIN * geo.leg_length, rtol=1e-12)
+                np.testing.assert_allclose(np.cross(ball - heel, toe_floor - heel), 0.0,
+                                           atol=1e-12)
+                assert (ball - heel) @ (toe_floor - heel) > 0
+            else:
+                np.testing.assert_allclose(ball, toe_floor, atol=1e-12)

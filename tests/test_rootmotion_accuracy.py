@@ -53,7 +53,7 @@ def test_foot_locking_turns_the_legs_by_a_few_degrees(walking, playground):
 
 # the hips' path within 5 % of the distance at its worst moment; where it is not met
 # (docs/accuracy.md says why), strict: a cell that starts meeting it must be moved here
-PATH_NOT_MET = {("walk", "khronos_CesiumMan.glb")}
+PATH_NOT_MET: set[tuple[str, str]] = set()
 
 
 def _path_cases():

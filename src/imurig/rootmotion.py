@@ -9,7 +9,11 @@ gives the root's translation that goes with them.
    root at its rest offset, each contact point ``p_k(t)`` (K, 3) relative to a fixed root.
    The contact points are each foot's **heel** (the point of the floor under the ankle in the
    reference pose) and, where the rig has toes, its **ball** (the floor under the toes joint),
-   carried by the foot bone.
+   carried by the foot bone. A toes joint is the rig maker's choice: where it sits nearer the
+   heel than a human's ball does (:data:`BALL_MIN`, 15 % of the leg; CesiumMan's sits at the
+   mid-foot, 8 %), the ball is put that far along the foot. A foot turning on its ball swings
+   the body by the ball's distance from the ankle: on the short foot CesiumMan's hips swung
+   7 cm more than the subject's in the walk's last turn (``docs/accuracy.md``).
 2. **Floor.** The rig's rest floor: the lowest foot point (foot and toe joints and their end
    sites) of the reference T-pose the mapper refers to (:meth:`Skeleton.tpose_world`; the rest
    pose for a T-pose rig), so the character stands on it at the T-pose.
@@ -71,6 +75,10 @@ from .skeleton import Skeleton
 LATENCY_FRAMES = 0
 #: The leg length (hip to floor, metres) of the human the gravity cue assumes.
 HUMAN_LEG_M = 0.9
+#: × leg length (hip to floor): the least horizontal distance of a foot's ball from its heel
+#: (the CMU subjects' is 15.1 %, the Mixamo Soldier's 17 %, the X Bot's 11.6 %, Ready Player
+#: Me's 13.8 %, CesiumMan's 8 %)
+BALL_MIN = 0.15
 #: The bones whose sensors root motion needs (feet optional).
 LEG_BONES = ("leftUpperLeg", "leftLowerLeg", "rightUpperLeg", "rightLowerLeg")
 ROOT_MODES = ("legs", "fixed")
@@ -157,22 +165,26 @@ def foot_geometry(sk: Skeleton) -> FootGeometry | str:
             if j in sk.end_sites:
                 low.append((pos[j] + Q.rotate(world[j], sk.end_sites[j])) @ up)
     floor = float(min(low))
-    joints, offsets, labels, side = [], [], [], []
-    for k, s in enumerate(_SIDES):
-        f = h[s + "Foot"]
-        places = [("heel", pos[f])]
-        if s + "Toes" in h and h[s + "Toes"] in _subtree(sk, f):
-            places.append(("ball", pos[h[s + "Toes"]]))
-        for name, p in places:
-            on_floor = p - (p @ up - floor) * up
-            joints.append(f)
-            offsets.append(Q.rotate(Q.conj(world[f]), on_floor - pos[f]))
-            labels.append(f"{s} {name}")
-            side.append(k)
     hip = np.mean([pos[h[s + "UpperLeg"]] @ up for s in _SIDES])
     leg = float(hip - floor)
     if not leg > 0:
         return "the rig's hips are not above its feet in its T-pose"
+    joints, offsets, labels, side = [], [], [], []
+    for k, s in enumerate(_SIDES):
+        f = h[s + "Foot"]
+        heel = pos[f] - (pos[f] @ up - floor) * up
+        places = [("heel", heel)]
+        if s + "Toes" in h and h[s + "Toes"] in _subtree(sk, f):
+            ball = pos[h[s + "Toes"]] - (pos[h[s + "Toes"]] @ up - floor) * up
+            d = float(np.linalg.norm(ball - heel))
+            if 0 < d < BALL_MIN * leg:  # a toes joint short of where a human's ball is
+                ball = heel + (ball - heel) * (BALL_MIN * leg / d)
+            places.append(("ball", ball))
+        for name, on_floor in places:
+            joints.append(f)
+            offsets.append(Q.rotate(Q.conj(world[f]), on_floor - pos[f]))
+            labels.append(f"{s} {name}")
+            side.append(k)
     chain = sorted(set().union(*(_ancestors(sk, h[s + "Foot"]) for s in _SIDES)))
     roots = np.nonzero(sk.parents < 0)[0]
     root = int(_ancestors(sk, h["leftFoot"])[0])

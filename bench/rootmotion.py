@@ -5,7 +5,7 @@ Run from the repository root::
 
     python -m bench.rootmotion            # the table of docs/accuracy.md "Root motion"
     python -m bench.rootmotion --walk     # and the real OpenSense walking trial's stride
-    python -m bench.rootmotion --flight hold  # flight holding the take-off height instead
+    python -m bench.rootmotion --flight arc   # flight rising and falling under gravity instead
 
 Each cell: the clip (``../shared/assets/motions``, its first ``SECONDS`` s) with the full
 17-sensor suit strapped on at random (:func:`imurig.synth.synthesize`, seeds ``SEEDS``),
@@ -54,7 +54,7 @@ class Cell:
     lock_frames_pct: float = 0.0
 
 
-def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS, flight: str = "arc") -> Cell:
+def cell(clip: str, rig: str, seed: int, seconds: float = SECONDS, flight: str = "hold") -> Cell:
     from imurig import evaluate, mapping, rigs, rooteval, synth
     from imurig.rootmotion import RootParams
 
@@ -136,9 +136,9 @@ def walking_trial():
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--walk", action="store_true", help="also the real walking trial")
-    ap.add_argument("--flight", choices=("arc", "hold"), default="arc",
-                    help="flight height: the take-off's arc under gravity (the default), or "
-                         "the take-off height held (RootParams.flight)")
+    ap.add_argument("--flight", choices=("hold", "arc"), default="hold",
+                    help="flight height: the take-off height held (the default), or the "
+                         "take-off's arc under gravity (RootParams.flight)")
     args = ap.parse_args(argv)
     cells = [cell(c, r, s, flight=args.flight) for c in CLIPS for r in RIGS for s in SEEDS]
     print(table(cells))

@@ -5,10 +5,11 @@ jump on the built-in rig: crouched stance gliding forward, push-off, tuck, landi
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from scipy.spatial.transform import Rotation
 
 from imurig.rigs import builtin_rig
-from imurig.rootmotion import RootMotion, contact_points, foot_geometry
+from imurig.rootmotion import RootMotion, RootParams, contact_points, foot_geometry
 
 RATE = 100.0
 
@@ -39,11 +40,12 @@ def jump(sk):
     return local, t, {"push": int(RATE * 1.0), "tuck": int(RATE * 1.12)}
 
 
-def test_a_jump_keeps_the_last_stance_velocity_never_drifts_sideways_nor_sinks():
+@pytest.mark.parametrize("flight", ["hold", "arc"])
+def test_a_jump_keeps_the_last_stance_velocity_never_drifts_sideways_nor_sinks(flight):
     sk = builtin_rig("a")
     geo = foot_geometry(sk)
     local, t, at = jump(sk)
-    step = RootMotion(sk).step(local, t)
+    step = RootMotion(sk, params=RootParams(flight=flight)).step(local, t)
     assert step.flight.any()
     fly = np.nonzero(step.flight)[0]
     first, last = fly[0], fly[-1]
@@ -71,3 +73,19 @@ def test_a_jump_keeps_the_last_stance_velocity_never_drifts_sideways_nor_sinks()
     # in the air the hips never fall below where the legs would put them on the floor
     on_floor = geo.floor - (contact_points(sk, geo, local) @ up).min(axis=1)
     assert np.all(d[fly] @ up >= on_floor[fly] - 1e-9)
+    # the height in the air: held where it left the ground (the default), the legs' reach
+    # only lifting it; or the take-off's arc, which rises above it
+    took_off = d[first - 1] @ up
+    if flight == "hold":
+        np.testing.assert_allclose(d[fly] @ up, np.maximum(took_off, on_floor[fly]),
+                                   atol=1e-12)
+    else:
+        assert (d[fly] @ up).max() > max(took_off, on_floor[fly].max()) + 1e-4 * geo.leg_length
+
+
+def test_flight_holds_the_take_off_height_by_default():
+    sk = builtin_rig("a")
+    local, t, _ = jump(sk)
+    plain = RootMotion(sk).step(local, t).displacement
+    np.testing.assert_array_equal(
+        plain, RootMotion(sk, params=RootParams(flight="hold")).step(local, t).displacement)

@@ -42,13 +42,14 @@ gives the root's translation that goes with them.
    ground. And sliding: no point qualifies for contact and even the slowest low one moves
    faster than ``flight_speed`` in the world. In flight the root keeps the horizontal velocity
    of the last stance (smoothed over ``flight_velocity_s``, at most ``max_flight_s``), so it
-   does not drift; its height is the take-off height plus the take-off's vertical velocity
-   under gravity, never below the take-off height, so it does not sink (tucked feet do not
-   pull it down); it lands when the feet come within ``landing_height`` of the floor, and a
-   landing's absorbing bend is not a new take-off for ``settle_s``. ``flight="hold"`` holds
-   the take-off height instead (no arc): measured on CMU clips it lands late and breaks the
-   path and skate targets (``docs/accuracy.md``, "Flight"). A jump whose take-off shows
-   neither cue is taken for a stance: its feet stay on the floor.
+   does not drift, and it holds the take-off height, so it does not sink (tucked feet do not
+   pull it down); legs reaching lower than at take-off lift it, so the feet never go below
+   the floor. When it lands is the one thing the take-off tells: its vertical velocity under
+   gravity gives the arc the body flies on, and the root lands when the feet come within
+   ``landing_height`` of that arc on its way down (or reach it before). A landing's
+   absorbing bend is not a new take-off for ``settle_s``. ``flight="arc"`` also moves the
+   root along that arc (the same landings; ``docs/accuracy.md``, "Flight"). A jump whose
+   take-off shows neither cue is taken for a stance: its feet stay on the floor.
 
 **Online (causal) API**, for the live path: :class:`RootMotion` ``(skeleton, *,
 params=RootParams())``; :meth:`RootMotion.step` ``(local, times) -> RootStep`` takes one frame
@@ -102,7 +103,8 @@ class RootParams:
     max_speed: float = 8.0       # × L per s: the root velocity is never taken above this
     lift_off_g: float = 0.8      # × g: the body leaves the ground when asked to fall faster
     landing_height: float = 0.03  # × L: coming down, the feet land this far above the arc
-    flight: str = "arc"          # "hold": the take-off height; "arc": under gravity
+    flight: str = "hold"         # the root's height in flight: "hold" the take-off height;
+    #                              "arc" the take-off's velocity under gravity
     settle_s: float = 0.15       # after a landing the legs absorb it: no take-off this soon
 
 
@@ -252,7 +254,6 @@ class _State:
     flight_s: float = 0.0
     hold: float = 0.0        # the height at take-off
     vu_off: float = 0.0      # and the vertical velocity
-    tucked: bool = False     # in flight, the feet have left the floor's level
     since_landing: float = np.inf  # seconds since the last landing
     v_slow: np.ndarray = field(default_factory=lambda: np.zeros(3))  # over flight_velocity_s
 
@@ -364,30 +365,24 @@ class RootMotion:
             settled = s.since_landing >= c.settle_s
             if not down.any() or (settled and s.vu > 0 and acc < -c.lift_off_g * gravity):
                 s.flying, s.flight_s, s.hold, s.vu_off = True, 0.0, height, max(s.vu, 0.0)
-                s.tucked = False
         if s.flying:
             s.flight_s += dt
             down = np.zeros_like(s.down)
             wt = np.zeros_like(s.w)
             v = s.v if s.flight_s <= c.max_flight_s else np.zeros(3)
             d_h = (s.v_slow if s.flight_s <= c.max_flight_s else np.zeros(3)) * dt
-            # the arc of the take-off's vertical velocity under gravity, never below the floor
-            if c.flight == "hold":
-                # the feet land when they come back down to the floor after leaving it
-                arc = s.hold
-                s.tucked |= on_floor < s.hold - c.landing_height * L
-                falling = s.tucked
-            else:
-                # the take-off's vertical velocity under gravity, never below the take-off
-                # height: a body in the air does not sink below where it left the ground
-                # (tucked feet would otherwise pull it down and land it on them)
-                arc = s.hold + max(0.0, s.vu_off * s.flight_s - 0.5 * gravity * s.flight_s ** 2)
-                falling = s.flight_s * gravity > s.vu_off
-            new_h = max(arc, on_floor)
+            # when the body comes down: the take-off's vertical velocity under gravity, never
+            # below the take-off height (a body in the air does not sink below where it left
+            # the ground; tucked feet would otherwise pull it down and land it on them)
+            arc = s.hold + max(0.0, s.vu_off * s.flight_s - 0.5 * gravity * s.flight_s ** 2)
+            falling = s.flight_s * gravity > s.vu_off
+            # the root holds the take-off height ("hold"), or rises and falls on the arc;
+            # either way it lands when the arc says the feet reach the floor
+            new_h = max(arc if c.flight == "arc" else s.hold, on_floor)
             # the feet reach the floor (coming down, within landing_height: the arc is only an
             # estimate of the body's)
             if (on_floor >= arc - (c.landing_height * L if falling else 0.0)
-                    and (falling or c.flight != "hold")) or s.flight_s > c.max_flight_s:
+                    or s.flight_s > c.max_flight_s):
                 s.flying, s.since_landing = False, 0.0
                 down = e < c.enter_height * L
                 wt = down * rate
@@ -418,7 +413,7 @@ class RootReport:
     a heel's successive plants, world units) and ``distance`` travelled by the hips
     horizontally, ``flight_frames`` frames without contact, ``floor`` the floor height,
     ``foot_lock`` what foot locking by the legs did (:class:`imurig.footlock.LockReport`,
-    ``--root legs`` only)."""
+    ``--root legs`` only), ``flight`` the height in flight (:attr:`RootParams.flight`)."""
 
     mode: str = "fixed"
     why: str | None = None
@@ -429,6 +424,7 @@ class RootReport:
     flight_frames: int = 0
     floor: float | None = None
     foot_lock: object | None = None
+    flight: str = "hold"
 
     def lines(self) -> list[str]:
         if self.mode != "legs":
@@ -440,9 +436,10 @@ class RootReport:
             out.append(f"stride length {self.stride_length:.3g} (median distance between a "
                        "heel's plants)")
         if self.flight_frames:
-            out.append(f"{self.flight_frames} frames in flight: the last stance's velocity "
-                       "held, the take-off's arc under gravity never below the take-off height "
-                       "(orientations do not observe flight)")
+            height = ("the take-off height held" if self.flight == "hold" else
+                      "the take-off's arc under gravity, never below the take-off height")
+            out.append(f"{self.flight_frames} frames in flight: the last stance's horizontal "
+                       f"velocity and {height} (orientations do not observe flight)")
         if self.foot_lock is not None:
             out.extend(self.foot_lock.lines())
         return out
@@ -451,7 +448,7 @@ class RootReport:
         return {"mode": self.mode, "why": self.why, "points": list(self.points),
                 "stances": dict(self.stances), "stride_length": self.stride_length,
                 "distance": self.distance, "flight_frames": self.flight_frames,
-                "floor": self.floor,
+                "floor": self.floor, "flight": self.flight,
                 "foot_lock": None if self.foot_lock is None else self.foot_lock.as_dict()}
 
 
@@ -500,5 +497,6 @@ def root_motion(sk: Skeleton, local: np.ndarray, times: np.ndarray, *,
     report = RootReport(mode="legs", points=geo.labels, stances=counts,
                         stride_length=float(np.median(strides)) if strides else None,
                         distance=float(np.linalg.norm(dh, axis=-1).sum()),
-                        flight_frames=int(res.flight.sum()), floor=geo.floor)
+                        flight_frames=int(res.flight.sum()), floor=geo.floor,
+                        flight=rm.params.flight)
     return res.root_translation, report, res

@@ -223,23 +223,53 @@ def _two_bone(H, K, A, target, fwd):
             Q.mul(Q.between_vectors(Q.rotate(R1, A - K), A2 - K2), R1))
 
 
+def _leg_pose(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray
+              ) -> tuple[np.ndarray, np.ndarray]:
+    """World rotations (N, J, 4) and positions (N, J, 3) of the joints from the root to both
+    feet (the others NaN), as :meth:`Skeleton.fk` and :meth:`Skeleton.positions` compute them:
+    the IK needs no other joint, and a live frame no forward kinematics of the arms."""
+    h = sk.humanoid
+    chain: set[int] = set()
+    for name in _SIDES:
+        j = h[name + "Foot"]
+        while j >= 0:
+            chain.add(j)
+            j = int(sk.parents[j])
+    world = np.full(local.shape, np.nan)
+    pos = np.full(local.shape[:-1] + (3,), np.nan)
+    for j in sorted(chain):  # parents first, as fk goes
+        p = int(sk.parents[j])
+        if p < 0:
+            world[:, j] = Q.mul(sk.root_parent, local[:, j])
+            pos[:, j] = sk.root_parent_position + Q.rotate(sk.root_parent, root_translation)
+        else:
+            world[:, j] = Q.mul(world[:, p], local[:, j])
+            pos[:, j] = pos[:, p] + Q.rotate(world[:, p], sk.offsets[j])
+    return world, pos
+
+
 def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
-              corr: np.ndarray, *, tpose: np.ndarray | None = None
-              ) -> tuple[np.ndarray, LockReport]:
+              corr: np.ndarray, *, tpose: np.ndarray | None = None,
+              facing: np.ndarray | None = None) -> tuple[np.ndarray, LockReport]:
     """New local rotations (N, J, 4) with each side's ankle moved by ``corr`` (N, 2, 3) in W
     (module docstring, step 3), and the :class:`LockReport`. ``local`` is not changed;
-    ``tpose`` the rig's :meth:`Skeleton.tpose_world` when the caller keeps it."""
+    ``tpose`` and ``facing`` the rig's :meth:`Skeleton.tpose_world` and
+    :meth:`Skeleton.facing` when the caller keeps them."""
     h = sk.humanoid
     local = np.array(local, float)
     N = local.shape[0]
     mag = np.linalg.norm(corr, axis=-1)  # (N, 2)
     act = mag > 0
-    if not act.any():  # most frames of a live stream: no forward kinematics for nothing
+    if not act.any():  # no correction asked: no forward kinematics for nothing
         return local, LockReport(of=N)
-    world = sk.fk(local)
-    pos = sk.positions(local, root_translation)
+    world, pos = _leg_pose(sk, local, np.asarray(root_translation, float))
     tpose = sk.tpose_world() if tpose is None else tpose
-    act &= np.isfinite(pos).all(axis=(1, 2))[:, None]  # a frame without a pose stays as it is
+    facing = sk.facing() if facing is None else facing
+    # a frame without a pose stays as it is: every joint's position is finite when the
+    # rotations of all joints with a child are (and the root's translation)
+    inner = np.unique(sk.parents[sk.parents >= 0])
+    act &= (np.isfinite(local[:, inner]).all(axis=(1, 2))
+            & np.isfinite(root_translation).all(axis=-1))[:, None]
     changes = []
     for s, name in enumerate(_SIDES):
         idx = np.nonzero(act[:, s])[0]
@@ -249,7 +279,7 @@ def lock_feet(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray,
         H, K, A = pos[idx, th], pos[idx, sh], pos[idx, ft]
         # the thigh's forward (the character's at the T-pose, turned with the thigh): where a
         # straight leg's knee bends
-        fwd = Q.rotate(Q.mul(world[idx, th], Q.conj(tpose[th])), sk.facing())
+        fwd = Q.rotate(Q.mul(world[idx, th], Q.conj(tpose[th])), facing)
         R_th, R_sh = _two_bone(H, K, A, A + corr[idx, s], fwd)
         # a nearly straight knee bends much for a few millimetres: the correction is scaled
         # down where the legs would turn more than MAX_TURN_DEG (continuously: the turn grows
@@ -305,7 +335,7 @@ class FootLock:
         self.skeleton = skeleton
         self.geometry = geo
         self.params = params or RootParams()
-        self._tpose = skeleton.tpose_world()
+        self._tpose, self._facing = skeleton.tpose_world(), skeleton.facing()
         self._drift = _Drift(geo.side, geo.up, self.params.blend_s,
                              LOCK_SPEED * geo.leg_length, LOCK_MAX * geo.leg_length)
         self.report = LockReport()
@@ -334,7 +364,7 @@ class FootLock:
         corr = self._drift.step(P, root_step.weights, t)
         new, self.report = lock_feet(self.skeleton, local,
                                      np.asarray(root_translation, float).reshape(-1, 3), corr,
-                                     tpose=self._tpose)
+                                     tpose=self._tpose, facing=self._facing)
         return (new[0], corr[0]) if one else (new, corr)
 
 

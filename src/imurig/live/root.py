@@ -32,7 +32,8 @@ PLANTED = 0.5  # a foot is planted while one of its contact points has this much
 
 class LiveRoot:
     """The root of one mapper's rig (``skeleton``, the canonical ``bones`` its sensors drive)
-    in session mode ``mode``; :meth:`step` gives each frame's root translation."""
+    in session mode ``mode``; :meth:`steps` gives each frame's root translation, planted feet
+    and the rotations to send (foot-locked in mode ``"legs"``, :attr:`lock`)."""
 
     def __init__(self, skeleton, bones, mode: str = "auto"):
         if mode not in MODES:

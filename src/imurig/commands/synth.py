@@ -183,7 +183,10 @@ def run(args) -> int:
     print(f"next: imurig retarget {src} --rig RIG --heading {args.heading:g} {tpose}"
           "-o anim.glb")
     if args.truth_out:
-        print(f"then: imurig evaluate anim.glb --truth {args.truth_out}")
+        # the truth holds the T-pose lead too, where the legs move and the hips do not: root
+        # motion is judged from the clip's start
+        start = f" --root-from {res.offset:.6g}" if res.offset > 0 else ""
+        print(f"then: imurig evaluate anim.glb --truth {args.truth_out}{start}")
     else:
         print(f"then: imurig evaluate anim.glb --truth {clip_path} "
               f"--offset {res.offset - args.start:.6g}")

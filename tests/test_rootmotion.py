@@ -86,7 +86,7 @@ def test_a_planted_point_does_not_slide(walked):
     rel = moved - np.diff(root, axis=0)[:, None]
     pivot = moved.copy()
     for side in (0, 1):
-        ks = np.nonzero(geo.side == side)[0]
+        ks = np.nonzero((geo.side == side) & geo.on_foot)[0]  # heel and ball
         flat = (w[:, ks] > 0).all(axis=1)
         a, b = moved[:, ks[0]], moved[:, ks[1]]
         d = b - a
@@ -178,14 +178,21 @@ def test_evaluate_judges_root_motion_from_the_command_line(tmp_path, run_cli):
     clip = Path(__file__).resolve().parents[1] / "src" / "imurig" / "samples" / "files" \
         / "jumping_jacks.bvh"
     rec, truth, anim, js = (tmp_path / n for n in ("jj.csv", "truth.bvh", "jj.glb", "e.json"))
-    assert run_cli("synth", str(clip), "--seed", "2", "--truth-out", str(truth), "-o",
-                   str(rec)).returncode == 0
+    r = run_cli("synth", str(clip), "--seed", "2", "--truth-out", str(truth), "-o", str(rec))
+    assert r.returncode == 0, r.stderr
+    # synth says how to judge it: from the clip's start, after the T-pose lead and its blend
+    then = next(x for x in r.stdout.splitlines() if x.startswith("then: imurig evaluate"))
+    start = float(then.split("--root-from")[1].split()[0])
+    from imurig.io.bvh import read_bvh
+
+    full, own = read_bvh(truth), read_bvh(clip)
+    np.testing.assert_allclose(start, full.times[full.n_frames - own.n_frames], atol=1e-4)
     r = run_cli("retarget", str(rec), "--rig", "a", "--heading", "0", "--tpose", "0:1", "-o",
                 str(anim))
     assert r.returncode == 0, r.stderr
     assert "root motion from the legs" in r.stdout
-    r = run_cli("evaluate", str(anim), "--truth", str(truth), "--root-from", "2", "--json",
-                str(js))
+    r = run_cli("evaluate", str(anim), "--truth", str(truth), "--root-from", f"{start:g}",
+                "--json", str(js))
     assert r.returncode == 0, r.stderr
     assert "root motion: hips path error" in r.stdout
     d = json.loads(js.read_text())["root_motion"]
@@ -223,8 +230,9 @@ def test_a_squat_lowers_the_hips_and_keeps_the_feet_on_the_floor():
     geo = foot_geometry(rig)
     P = contact_points(rig, geo, local) + (rt - rt[0])[:, None]
     np.testing.assert_allclose((P @ up).min(axis=1), geo.floor, atol=1e-9)
-    # the planted feet do not move while the hips go down and forward over them
-    H = P - (P @ up)[..., None] * up
+    # the planted feet do not move while the hips go down and forward over them (the
+    # knees go forward with the hips)
+    H = P[:, geo.on_foot] - (P[:, geo.on_foot] @ up)[..., None] * up
     assert np.abs(H - H[:1]).max() < 1e-9
 
 
@@ -317,3 +325,44 @@ def test_a_toes_joint_short_of_the_ball_puts_the_ball_along_the_foot():
                 assert (ball - heel) @ (toe_floor - heel) > 0
             else:
                 np.testing.assert_allclose(ball, toe_floor, atol=1e-12)
+
+
+def test_a_kneel_puts_the_knees_on_the_floor_not_through_it():
+    from scipy.spatial.transform import Rotation
+
+    from imurig.rootmotion import KNEE_RADIUS
+
+    rig = builtin_rig("a")  # glTF frame: y up, the character faces +z, +x is its left
+    h = rig.humanoid
+    n = 241
+    # down onto both knees (shins back to horizontal, the feet pointed behind), held, and up
+    s = np.clip(1.6 * np.sin(np.linspace(0, np.pi, n)), 0, 1)
+    local = np.repeat(rig.tpose_local()[None], n, axis=0)
+    shank = Rotation.from_rotvec(np.outer(s * np.pi / 2, [1.0, 0, 0]))
+    foot = Rotation.from_rotvec(np.outer(s * 0.4 * np.pi, [1.0, 0, 0]))
+    for side in ("left", "right"):
+        for b, r in (("LowerLeg", shank), ("Foot", foot)):
+            j = h[side + b]
+            local[:, j] = (r * Rotation.from_quat(local[:, j], scalar_first=True)).as_quat(
+                scalar_first=True)
+    times = np.arange(n) / 60.0
+    rt, rep, steps = root_motion(rig, local, times)
+    geo = foot_geometry(rig)
+    up = geo.up
+    pos = rig.positions(local, rt)
+    rest = rig.positions(rig.tpose_local())
+    P = contact_points(rig, geo, local) + (pos[:, geo.root] - rig.positions(local)[:, geo.root]
+                                           )[:, None]
+    # nothing goes through the floor, the lowest point is on it
+    np.testing.assert_allclose((P @ up).min(axis=1), geo.floor, atol=1e-9)
+    knelt = np.nonzero(s == 1.0)[0]
+    r = KNEE_RADIUS * geo.leg_length
+    for side in ("left", "right"):
+        knee = pos[knelt, h[side + "LowerLeg"]] @ up
+        np.testing.assert_allclose(knee, geo.floor + r, atol=1e-9)  # its front on the floor
+    # the hips come down to the thigh's length above the knees (the thighs stay vertical)
+    thigh = (rest[h["leftUpperLeg"]] - rest[h["leftLowerLeg"]]) @ up
+    np.testing.assert_allclose(pos[knelt, h["leftUpperLeg"]] @ up, geo.floor + r + thigh,
+                               atol=1e-9)
+    assert rep.stances["left knee"] >= 1 and rep.flight_frames == 0
+    assert any("knee" in line for line in rep.lines())

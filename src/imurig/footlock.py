@@ -336,7 +336,8 @@ class FootLock:
         self.geometry = geo
         self.params = params or RootParams()
         self._tpose, self._facing = skeleton.tpose_world(), skeleton.facing()
-        self._drift = _Drift(geo.side, geo.up, self.params.blend_s,
+        # the feet's points only (a knee knelt on is no foot to lock; side -1 is neither)
+        self._drift = _Drift(np.where(geo.on_foot, geo.side, -1), geo.up, self.params.blend_s,
                              LOCK_SPEED * geo.leg_length, LOCK_MAX * geo.leg_length)
         self.report = LockReport()
 

@@ -12,7 +12,7 @@ ankle; ``docs/accuracy.md``).
 
 * **Hips path error**: ``|h(t) - h(t0) - s A (h_truth(t) - h_truth(t0))|`` (3-D), its worst
   moment as a % of the distance the scaled truth's hips travel horizontally.
-* **Foot skate**: the truth's stances per contact point (heel, ball; the point within
+* **Foot skate**: the truth's stances per contact point of a foot (heel, ball; the point within
   :data:`STANCE_HEIGHT` leg lengths of its own low level and slower than
   :data:`STANCE_SPEED` leg lengths per second for at least :data:`STANCE_MIN_S`); for each,
   the animation's same point's horizontal slide, its farthest distance from where it was at
@@ -201,6 +201,8 @@ def evaluate_root(anim, truth, *, alignment=None, offset: float = 0.0,
     skates, labels, starts = [], [], []
     Pa_h = Pa - (Pa @ up_a)[..., None] * up_a
     for k, label in enumerate(keep):
+        if label.endswith("knee"):  # skate is the feet's: a walk's knee is slow at its lowest
+            continue
         for a, b in _runs(planted[:, k], max(2, int(round(STANCE_MIN_S * rate)))):
             slide = np.linalg.norm(Pa_h[a:b, k] - Pa_h[a, k], axis=-1).max()
             skates.append(float(slide) * cm)

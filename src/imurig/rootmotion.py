@@ -13,7 +13,10 @@ gives the root's translation that goes with them.
    heel than a human's ball does (:data:`BALL_MIN`, 15 % of the leg; CesiumMan's sits at the
    mid-foot, 8 %), the ball is put that far along the foot. A foot turning on its ball swings
    the body by the ball's distance from the ankle: on the short foot CesiumMan's hips swung
-   7 cm more than the subject's in the walk's last turn (``docs/accuracy.md``).
+   7 cm more than the subject's in the walk's last turn (``docs/accuracy.md``). Each
+   **knee** is a point too, the front of the knee (:data:`KNEE_RADIUS` ahead of the knee
+   joint at the T-pose, carried by the shank): it is never the lowest while the person
+   stands, walks or squats, and in a kneel it is what touches the floor.
 2. **Floor.** The rig's rest floor: the lowest foot point (foot and toe joints and their end
    sites) of the reference T-pose the mapper refers to (:meth:`Skeleton.tpose_world`; the rest
    pose for a T-pose rig), so the character stands on it at the T-pose.
@@ -80,6 +83,9 @@ HUMAN_LEG_M = 0.9
 #: (the CMU subjects' is 15.1 %, the Mixamo Soldier's 17 %, the X Bot's 11.6 %, Ready Player
 #: Me's 13.8 %, CesiumMan's 8 %)
 BALL_MIN = 0.15
+#: × leg length: how far the front of the knee, which a kneel puts on the floor, is ahead of
+#: the knee joint (a human knee is about 10 cm deep on a 0.9 m leg)
+KNEE_RADIUS = 0.05
 #: The bones whose sensors root motion needs (feet optional).
 LEG_BONES = ("leftUpperLeg", "leftLowerLeg", "rightUpperLeg", "rightLowerLeg")
 ROOT_MODES = ("legs", "fixed")
@@ -112,8 +118,10 @@ class RootParams:
 class FootGeometry:
     """Where a rig's feet touch its floor (module docstring, steps 1-2).
 
-    ``joints`` (K,) the foot joint carrying each point, ``offsets`` (K, 3) the point in that
-    joint's frame, ``labels`` (K,) ``"left heel"``..., ``side`` (K,) 0 left / 1 right,
+    ``joints`` (K,) the joint carrying each point (the foot's heel and ball, the shank's
+    knee), ``offsets`` (K, 3) the point in that joint's frame, ``labels`` (K,) ``"left
+    heel"``, ``"left ball"``..., the feet's points first, then ``"left knee"``, ``"right
+    knee"``; ``side`` (K,) 0 left / 1 right, ``on_foot`` (K,) True for a heel or a ball,
     ``floor`` the floor's height along ``up`` (3,), ``leg_length`` hip to floor (world units),
     ``chain`` the joints (parents first) whose world pose the points need, ``root`` the root
     joint."""
@@ -122,6 +130,7 @@ class FootGeometry:
     offsets: np.ndarray
     labels: tuple[str, ...]
     side: np.ndarray
+    on_foot: np.ndarray
     floor: float
     up: np.ndarray
     leg_length: float
@@ -187,14 +196,22 @@ def foot_geometry(sk: Skeleton) -> FootGeometry | str:
             offsets.append(Q.rotate(Q.conj(world[f]), on_floor - pos[f]))
             labels.append(f"{s} {name}")
             side.append(k)
+    on_foot = [True] * len(joints)
+    for k, s in enumerate(_SIDES):  # the knees after the feet: the feet keep their places
+        sh = h[s + "LowerLeg"]
+        joints.append(sh)
+        offsets.append(Q.rotate(Q.conj(world[sh]), KNEE_RADIUS * leg * sk.facing()))
+        labels.append(f"{s} knee")
+        side.append(k)
+        on_foot.append(False)
     chain = sorted(set().union(*(_ancestors(sk, h[s + "Foot"]) for s in _SIDES)))
     roots = np.nonzero(sk.parents < 0)[0]
     root = int(_ancestors(sk, h["leftFoot"])[0])
     if root != int(roots[0]):
         return "the rig's legs hang from a second root joint, which the writers do not move"
     return FootGeometry(joints=np.array(joints), offsets=np.array(offsets), labels=tuple(labels),
-                        side=np.array(side), floor=floor, up=up, leg_length=leg,
-                        chain=np.array(chain), root=root)
+                        side=np.array(side), on_foot=np.array(on_foot), floor=floor, up=up,
+                        leg_length=leg, chain=np.array(chain), root=root)
 
 
 def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.ndarray:
@@ -215,6 +232,19 @@ def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.nda
             pos[j] = pos[p] + Q.rotate(world[p], sk.offsets[j])
     return np.stack([pos[j] + Q.rotate(world[j], o)
                      for j, o in zip(geo.joints.tolist(), geo.offsets, strict=True)], axis=-2)
+
+
+#: a foot is planted while one of its points carries this much contact weight
+PLANTED = 0.5
+
+
+def planted_feet(geo: FootGeometry, weights: np.ndarray) -> np.ndarray:
+    """(n, 2) bool, left and right: a point of that foot (its heel or ball; a knee is no foot)
+    carries at least :data:`PLANTED` of its contact weight (``weights`` (n, K) or (K,) of
+    :class:`RootStep`): the contact the viewer rings and the live stream flags."""
+    w = np.atleast_2d(weights)
+    return np.stack([w[:, (geo.side == k) & geo.on_foot].max(axis=1) >= PLANTED
+                     for k in range(2)], axis=1)
 
 
 def legs_driven(driven_bones) -> str | None:
@@ -308,7 +338,7 @@ class RootMotion:
         out = dp_h.copy()
         g = self.geometry
         for s in (0, 1):
-            ks = np.nonzero(g.side == s)[0]
+            ks = np.nonzero((g.side == s) & g.on_foot)[0]
             if len(ks) != 2 or not (wt[ks] > 0).all():
                 continue
             a, b = dp_h[ks[0]], dp_h[ks[1]]
@@ -431,7 +461,8 @@ class RootReport:
             return [f"root fixed at its rest position: {self.why}"] if self.why else \
                 ["root fixed at its rest position (--root fixed)"]
         out = [f"root motion from the legs: {self.distance:.3g} rig units travelled, "
-               + ", ".join(f"{k} {v} stances" for k, v in self.stances.items())]
+               + ", ".join(f"{k} {v} stances" for k, v in self.stances.items()
+                           if v or not k.endswith("knee"))]  # a knee only when knelt on
         if self.stride_length is not None:
             out.append(f"stride length {self.stride_length:.3g} (median distance between a "
                        "heel's plants)")

@@ -24,10 +24,9 @@ import numpy as np
 
 from ..errors import ImuRigError
 from ..footlock import FootLock
-from ..rootmotion import ROOT_MODES, RootMotion, legs_driven
+from ..rootmotion import ROOT_MODES, RootMotion, legs_driven, planted_feet
 
 MODES = ("auto",) + ROOT_MODES
-PLANTED = 0.5  # a foot is planted while one of its contact points has this much weight
 
 
 class LiveRoot:
@@ -94,9 +93,7 @@ class LiveRoot:
             # both steppers take a non-finite frame as no news and go on after it
             r = self.motion.step(local, t)
             roots = r.root_translation
-            side = self.motion.geometry.side
-            planted = np.stack([r.weights[:, side == k].max(axis=1) >= PLANTED
-                                for k in range(2)], axis=1)
+            planted = planted_feet(self.motion.geometry, r.weights)
             out = local if self.lock is None else \
                 self.lock.step(local, t, r, roots)[0]
         except (ValueError, FloatingPointError):

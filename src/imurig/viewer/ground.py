@@ -23,7 +23,6 @@ from .. import quat as Q
 from ..errors import ImuRigError
 
 ON_FLOOR = 0.02     # × leg length: the clip's feet stand on the rig floor (median lowest point)
-PLANTED = 0.5       # a foot is planted while one of its points has this much contact weight
 CHUNK = 5000        # frames per step of the stance logic (a progress bar beyond 4 of them)
 _SIDES = ("left", "right")
 
@@ -35,20 +34,13 @@ def feet(sk, geo) -> list[dict]:
             for k, side in enumerate(_SIDES)]
 
 
-def planted(geo, weights: np.ndarray) -> np.ndarray:
-    """(n, 2) bool, left and right: a point of that foot carries at least :data:`PLANTED` of
-    its contact weight (``weights`` (n, K) of :class:`imurig.rootmotion.RootStep`)."""
-    w = np.atleast_2d(weights)
-    return np.stack([w[:, geo.side == k].max(axis=1) >= PLANTED for k in range(2)], axis=1)
-
-
 def ground_info(anim) -> dict:
     """``{"floor", "rootJoint", "feet", "contact"}`` for the page from an :class:`Animation`
     whose skeleton is T-pose normalised as :func:`imurig.rigs.load_rig` does it: ``floor``
     the rig floor's height or None, ``rootJoint`` the root joint's name (the live stream moves
     it), ``feet`` (:func:`feet`, empty for a rig without), ``contact`` None or ``{"times":
     [s], "planted": [[0/1 per frame] per foot]}``."""
-    from ..rootmotion import RootMotion, contact_points, foot_geometry
+    from ..rootmotion import RootMotion, contact_points, foot_geometry, planted_feet
 
     sk = anim.skeleton
     root = int(np.nonzero(sk.parents < 0)[0][0])
@@ -77,7 +69,7 @@ def ground_info(anim) -> dict:
                               for a in (progress.bar(starts, desc="foot contacts",
                                                      unit="chunk")
                                         if len(starts) > 4 else starts)])
-    out["contact"] = {"planted": planted(geo, weights).T.astype(int).tolist(),
+    out["contact"] = {"planted": planted_feet(geo, weights).T.astype(int).tolist(),
                       "times": np.round(anim.times - anim.times[0], 6).tolist()}
     return out
 

@@ -76,9 +76,11 @@ def register(sub) -> None:
                         "one), e.g. --ws-port 8081")
     p.add_argument("--record", metavar="OUT", help="append every sample (and mapped frame)")
     p.add_argument("--root", default="auto", choices=("auto", "legs", "fixed"),
-                   help="root motion as imurig retarget: legs (from the thigh and shank "
-                        "sensors: the character walks, to VMC, the viewer and the recorded "
-                        "frames), fixed (in place), auto (legs when mapped; default)")
+                   help="root motion as imurig retarget, to VMC, the viewer and the "
+                        "recorded frames: legs (from the thigh and shank sensors the character "
+                        "walks, and the legs' IK keeps each planted foot put), auto (the same "
+                        "root motion with the sensors' rotations untouched when those sensors "
+                        "are mapped, else in place; default), fixed (in place)")
     p.add_argument("--free-limbs", default="relaxed", choices=("relaxed", "rest", "tpose"),
                    help="bones no sensor drives, as imurig retarget: relaxed (arms hang; "
                         "default), rest (the rig's rest pose) or tpose (held in the T-pose)")

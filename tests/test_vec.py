@@ -93,3 +93,12 @@ def test_wrap_angle_range():
     w = Q.wrap_angle(a)
     assert np.all((w >= -np.pi) & (w < np.pi))
     np.testing.assert_allclose(np.exp(1j * w), np.exp(1j * a), atol=1e-12)
+
+
+def test_cross_is_numpys_bit_for_bit_broadcast_included():
+    from imurig.vec import cross
+
+    rng = np.random.default_rng(7)
+    for sa, sb in (((3,), (3,)), ((5, 3), (3,)), ((3,), (4, 3)), ((2, 1, 3), (1, 6, 3))):
+        a, b = rng.normal(size=sa), rng.normal(size=sb)
+        np.testing.assert_array_equal(cross(a, b), np.cross(a, b))

@@ -18,6 +18,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .vec import cross
+
 IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
@@ -119,8 +121,8 @@ def rotate(q_AB, v_B) -> np.ndarray:
     w = q[..., :1]
     u = q[..., 1:]
     # v' = v + 2w (u × v) + 2 u × (u × v), valid for unit q
-    t = 2.0 * np.cross(u, v)
-    return v + w * t + np.cross(u, t)
+    t = 2.0 * cross(u, v)
+    return v + w * t + cross(u, t)
 
 
 def to_matrix(q_AB) -> np.ndarray:
@@ -329,13 +331,13 @@ def between_vectors(a, b) -> np.ndarray:
     a = a / np.linalg.norm(a, axis=-1, keepdims=True)
     b = b / np.linalg.norm(b, axis=-1, keepdims=True)
     d = np.sum(a * b, axis=-1, keepdims=True)
-    c = np.cross(a, b)
+    c = cross(a, b)
     q = np.concatenate((1.0 + d, c), axis=-1)
     # antiparallel: any axis perpendicular to a
     anti = (d[..., 0] < -1 + 1e-12)
     if np.any(anti):
-        perp = np.cross(a, np.array([1.0, 0.0, 0.0]))
+        perp = cross(a, np.array([1.0, 0.0, 0.0]))
         bad = np.linalg.norm(perp, axis=-1) < 1e-6
-        perp = np.where(bad[..., None], np.cross(a, np.array([0.0, 1.0, 0.0])), perp)
+        perp = np.where(bad[..., None], cross(a, np.array([0.0, 1.0, 0.0])), perp)
         q = np.where(anti[..., None], np.concatenate((np.zeros_like(d), perp), axis=-1), q)
     return normalize(q)

@@ -12,6 +12,17 @@ from __future__ import annotations
 import numpy as np
 
 
+def cross(a, b) -> np.ndarray:
+    """``a × b`` of (..., 3) arrays, broadcast: the same products in the same order as
+    ``np.cross`` (bit-identical), without its axis handling, which made it 3 times slower on
+    the few vectors of one live frame (``python -m bench.live_root``)."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack((a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0), axis=-1)
+
+
 def horizontal(v, up) -> np.ndarray:
     """The part of ``v`` (..., 3) perpendicular to the unit ``up`` (3,): ``v - (v·u) u``."""
     v = np.asarray(v, dtype=np.float64)
@@ -24,7 +35,7 @@ def signed_angle(a, b, axis) -> np.ndarray:
     (..., 3), both perpendicular to ``axis``: ``atan2((a × b)·axis, a·b)``."""
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
-    return np.arctan2(np.cross(a, b) @ np.asarray(axis, dtype=np.float64),
+    return np.arctan2(cross(a, b) @ np.asarray(axis, dtype=np.float64),
                       np.sum(a * b, axis=-1))
 
 

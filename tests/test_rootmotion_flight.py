@@ -89,3 +89,51 @@ def test_flight_holds_the_take_off_height_by_default():
     plain = RootMotion(sk).step(local, t).displacement
     np.testing.assert_array_equal(
         plain, RootMotion(sk, params=RootParams(flight="hold")).step(local, t).displacement)
+
+
+def _mul(a, b):
+    """Hamilton products of (w, x, y, z) rows, from scipy (a then b in the parent's frame)."""
+    r = Rotation.from_quat(a[:, [1, 2, 3, 0]]) * Rotation.from_quat(b[:, [1, 2, 3, 0]])
+    return r.as_quat()[:, [3, 0, 1, 2]]
+
+
+def _roll(phi):
+    """(w, x, y, z) rotations about the rig's forward axis (z), from scipy: +phi swings a
+    hanging bone towards +x, the character's left."""
+    q = Rotation.from_rotvec(np.outer(phi, [0.0, 0.0, 1.0])).as_quat()
+    return q[:, [3, 0, 1, 2]]
+
+
+def test_a_jump_landing_with_the_legs_spread_comes_down_onto_them_without_a_pop():
+    # a jumping jack: push-off from a crouch, the straight legs spread fast in the air and land
+    # apart, so the feet never come back down to the height they took off from
+    sk = builtin_rig("a")
+    geo = foot_geometry(sk)
+    up, L = geo.up, geo.leg_length
+    t = np.arange(0.0, 2.5, 1.0 / RATE)
+    alpha = np.interp(t, [0.0, 1.0, 1.12, 2.5], [0.45, 0.45, 0.0, 0.0])  # half the knee bend
+    spread = np.deg2rad(np.interp(t, [0.0, 1.12, 1.16, 2.0, 2.5], [0, 0, 25, 25, 0]))
+    local = np.tile(sk.tpose_local(), (t.size, 1, 1))
+    h = sk.humanoid
+    for side, sign in (("left", 1.0), ("right", -1.0)):
+        th, sh, ft = (h[side + b] for b in ("UpperLeg", "LowerLeg", "Foot"))
+        q_roll = _roll(sign * spread)
+        local[:, th] = _mul(q_roll, _pitch(alpha))
+        local[:, sh] = _pitch(-2 * alpha)
+        local[:, ft] = _mul(_pitch(alpha), _roll(-sign * spread))  # the sole level again
+    step = RootMotion(sk).step(local, t)
+    fly = np.nonzero(step.flight)[0]
+    assert fly.size > 0 and 1.0 < t[fly[0]] < 1.25
+    # the feet never come back to the take-off height: it lands at the latest when the last
+    # stance's velocity stops being held (RootParams.max_flight_s)
+    assert t[fly[-1]] - t[fly[0]] <= RootParams().max_flight_s + 1.5 / RATE
+    # and comes down onto the spread feet over RootParams.blend_s, not in one frame
+    gap = L * (1 - np.cos(np.deg2rad(25)))  # hips over straight legs spread by 25°
+    height = step.displacement @ up
+    steps = np.abs(np.diff(height))
+    assert gap > 0.05 * L
+    assert steps.max() < gap / 4
+    after = fly[-1] + int(round(RATE * RootParams().blend_s)) + 2
+    P = contact_points(sk, geo, local) + step.displacement[:, None]
+    np.testing.assert_allclose((P[after:] @ up).min(axis=1), geo.floor, atol=1e-9)
+    assert (P @ up).min() >= geo.floor - 1e-9

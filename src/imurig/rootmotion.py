@@ -49,8 +49,10 @@ gives the root's translation that goes with them.
    pull it down); legs reaching lower than at take-off lift it, so the feet never go below
    the floor. When it lands is the one thing the take-off tells: its vertical velocity under
    gravity gives the arc the body flies on, and the root lands when the feet come within
-   ``landing_height`` of that arc on its way down (or reach it before). A landing's
-   absorbing bend is not a new take-off for ``settle_s``. ``flight="arc"`` also moves the
+   ``landing_height`` of that arc on its way down (or reach it before), at the latest after
+   ``max_flight_s`` (legs spread in the air never come back to the take-off height), and
+   comes down onto the feet over ``blend_s``, never in one frame. A landing's absorbing bend
+   is not a new take-off for ``settle_s``. ``flight="arc"`` also moves the
    root along that arc (the same landings; ``docs/accuracy.md``, "Flight"). A jump whose
    take-off shows neither cue is taken for a stance: its feet stay on the floor.
 
@@ -285,6 +287,8 @@ class _State:
     hold: float = 0.0        # the height at take-off
     vu_off: float = 0.0      # and the vertical velocity
     since_landing: float = np.inf  # seconds since the last landing
+    above: float = 0.0       # after a landing, the height still to come down (eased)
+    above_rate: float = 0.0  # and how fast it goes (over blend_s)
     v_slow: np.ndarray = field(default_factory=lambda: np.zeros(3))  # over flight_velocity_s
 
 
@@ -410,13 +414,18 @@ class RootMotion:
             # either way it lands when the arc says the feet reach the floor
             new_h = max(arc if c.flight == "arc" else s.hold, on_floor)
             # the feet reach the floor (coming down, within landing_height: the arc is only an
-            # estimate of the body's)
+            # estimate of the body's); at the latest after max_flight_s (legs spread in the air
+            # never come back down to the take-off height: the body comes down onto them)
             if (on_floor >= arc - (c.landing_height * L if falling else 0.0)
                     or s.flight_s > c.max_flight_s):
                 s.flying, s.since_landing = False, 0.0
                 down = e < c.enter_height * L
                 wt = down * rate
-                new_h = on_floor
+                # the body comes down onto the feet over blend_s, not in one frame (a take-off
+                # that lands in its own frame was no flight: nothing to come down from)
+                s.above = new_h - on_floor if s.flight_s > dt else 0.0
+                s.above_rate = s.above / c.blend_s if c.blend_s > 0 else np.inf
+                new_h = on_floor + s.above
         else:
             # a point ramps in over blend_s; a lifted one stops counting at once (its motion
             # is the swing's, which must not drag the body)
@@ -429,7 +438,8 @@ class RootMotion:
             s.v_slow = s.v_slow + (d_h / dt - s.v_slow) * min(1.0, dt / c.flight_velocity_s)
             top = c.max_speed * L
             v = v if np.linalg.norm(v) <= top else v * (top / np.linalg.norm(v))
-            new_h = on_floor
+            s.above = max(0.0, s.above - s.above_rate * dt)
+            new_h = on_floor + s.above
         disp += d_h + (new_h - height) * up
         s.vu += (vu - s.vu) * min(1.0, dt / c.velocity_s)
         s.t, s.p, s.disp, s.down, s.w, s.v, s.on_floor = t, p.copy(), disp, down, wt, v, on_floor

@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quat as Q
-from .rootmotion import RootParams, RootStep, contact_points, foot_geometry
+from .rootmotion import RootParams, RootStep, contact_points, usable_geometry
 from .skeleton import Skeleton
 
 _SIDES = ("left", "right")
@@ -329,11 +329,8 @@ class FootLock:
     latency_frames = 0
 
     def __init__(self, skeleton: Skeleton, *, params: RootParams | None = None):
-        geo = foot_geometry(skeleton)
-        if isinstance(geo, str):
-            raise ValueError(geo)
         self.skeleton = skeleton
-        self.geometry = geo
+        self.geometry = geo = usable_geometry(skeleton)
         self.params = params or RootParams()
         self._tpose, self._facing = skeleton.tpose_world(), skeleton.facing()
         # the feet's points only (a knee knelt on is no foot to lock; side -1 is neither)

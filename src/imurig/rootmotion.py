@@ -216,6 +216,15 @@ def foot_geometry(sk: Skeleton) -> FootGeometry | str:
                         leg_length=leg, chain=np.array(chain), root=root)
 
 
+def usable_geometry(sk: Skeleton) -> FootGeometry:
+    """:func:`foot_geometry`, or ``ValueError`` with its reason when the rig has none (the
+    steppers' constructors)."""
+    geo = foot_geometry(sk)
+    if isinstance(geo, str):
+        raise ValueError(geo)
+    return geo
+
+
 def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.ndarray:
     """``p_k`` (..., K, 3) in W of the contact points for local rotations ``local``
     (..., J, 4), the root at its rest offset; forward kinematics along ``geo.chain`` only."""
@@ -300,11 +309,8 @@ class RootMotion:
     latency_frames = LATENCY_FRAMES
 
     def __init__(self, skeleton: Skeleton, *, params: RootParams | None = None):
-        geo = foot_geometry(skeleton)
-        if isinstance(geo, str):
-            raise ValueError(geo)
         self.skeleton = skeleton
-        self.geometry = geo
+        self.geometry = geo = usable_geometry(skeleton)
         self.params = params or RootParams()
         self._state: _State | None = None
         self._q_root_parent_inv = Q.conj(skeleton.root_parent)

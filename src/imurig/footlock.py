@@ -53,7 +53,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quat as Q
-from .rootmotion import RootParams, RootStep, contact_points, usable_geometry
+from .rootmotion import RootParams, RootStep, contact_points, step_frames, usable_geometry
 from .skeleton import Skeleton
 
 _SIDES = ("left", "right")
@@ -350,13 +350,7 @@ class FootLock:
         (n, J, 4), ``times`` (n,): (n, J, 4) and (n, 2, 3)), following the frames already
         stepped; ``root_step`` is what :meth:`RootMotion.step` gave for the same frames and
         ``root_translation`` (n, 3) the root's translation they are posed with."""
-        local = np.asarray(local, float)
-        one = local.ndim == 2
-        if one:
-            local = local[None]
-        t = np.atleast_1d(np.asarray(times, float))
-        if t.shape != (local.shape[0],):
-            raise ValueError(f"times {t.shape} do not match {local.shape[0]} frame(s)")
+        local, t, one = step_frames(local, times)
         P = contact_points(self.skeleton, self.geometry, local) \
             + np.asarray(root_step.displacement, float)[:, None]
         corr = self._drift.step(P, root_step.weights, t)

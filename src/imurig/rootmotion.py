@@ -225,6 +225,20 @@ def usable_geometry(sk: Skeleton) -> FootGeometry:
     return geo
 
 
+def step_frames(local, times) -> tuple[np.ndarray, np.ndarray, bool]:
+    """What a stepper's ``step`` takes, as a chunk: ``local`` (n, J, 4) and ``times`` (n,)
+    from one frame (``local`` (J, 4), ``times`` a float: ``one`` True) or a chunk; a count
+    that does not match is a ``ValueError``."""
+    local = np.asarray(local, float)
+    one = local.ndim == 2
+    if one:
+        local = local[None]
+    t = np.atleast_1d(np.asarray(times, float))
+    if t.shape != (local.shape[0],):
+        raise ValueError(f"times {t.shape} do not match {local.shape[0]} frame(s)")
+    return local, t, one
+
+
 def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.ndarray:
     """``p_k`` (..., K, 3) in W of the contact points for local rotations ``local``
     (..., J, 4), the root at its rest offset; forward kinematics along ``geo.chain`` only."""
@@ -323,13 +337,7 @@ class RootMotion:
     def step(self, local, times) -> RootStep:
         """Root motion of one frame (``local`` (J, 4), ``times`` a float) or a chunk
         (``local`` (n, J, 4), ``times`` (n,)), following the frames already stepped."""
-        local = np.asarray(local, float)
-        one = local.ndim == 2
-        if one:
-            local = local[None]
-        t = np.atleast_1d(np.asarray(times, float))
-        if t.shape != (local.shape[0],):
-            raise ValueError(f"times {t.shape} do not match {local.shape[0]} frame(s)")
+        local, t, one = step_frames(local, times)
         P = contact_points(self.skeleton, self.geometry, local)
         n, K = P.shape[0], P.shape[1]
         disp = np.empty((n, 3))

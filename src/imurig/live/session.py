@@ -339,6 +339,7 @@ class Session:
     def step(self) -> int:
         """Process what the source has queued; returns the number of frames emitted."""
         samples = self.source.drain(BATCH)
+        self._record_stale()
         if not samples:
             return 0
         if self.clocks is not None:
@@ -389,6 +390,17 @@ class Session:
                     emitted += 1
         self._send(frames)
         return emitted
+
+    def _record_stale(self) -> None:
+        """Record the samples the source dropped as stale while the session stalled (older
+        than those just drained, so the take stays in time order): the live output skips
+        them, the take does not."""
+        stale = self.source.take_stale()
+        if not stale or not self.recorder:
+            return
+        if self.clocks is not None:
+            stale = self.clocks.apply(stale)
+        self.recorder.add_samples(self._recorded(self.raw.process(stale)))
 
     def _recorded(self, samples) -> list[tuple]:
         """``samples`` but those of ids outside the map beyond the first

@@ -296,7 +296,9 @@ class Source:
     The queue drops its oldest samples when it holds ``maxlen``, and :meth:`drain` drops
     those that waited longer than ``max_age`` seconds (None: never, for a replayed file), so
     after a flood the backlog is at most ``max_age`` old and the latency recovers within about
-    that; both count in :attr:`overflow`. A packet the parser refuses counts in
+    that; both count in :attr:`overflow`. The stale ones are not lost to a recording:
+    :meth:`take_stale` gives them to the session's recorder, which keeps every sample that
+    arrived while the live output skips ahead. A packet the parser refuses counts in
     :attr:`malformed`; any other exception while reading one counts in :attr:`errors` (with
     the latest in :attr:`last_error`), and the receive thread goes on."""
 
@@ -305,6 +307,7 @@ class Source:
     def __init__(self, maxlen: int = MAX_QUEUE, max_age: float | None = MAX_AGE):
         self.queue: deque = deque(maxlen=maxlen)
         self.max_age = max_age
+        self.stale: deque = deque(maxlen=maxlen)  # dropped from the live output, not recorded yet
         self.malformed = 0
         self.packets = 0
         self.pushed = 0  # samples queued, dropped ones included
@@ -361,10 +364,19 @@ class Source:
                         out.append(s)
                     else:
                         self.overflow += 1
+                        self.stale.append(s)
             n = len(q) if limit is None else min(limit, len(q))
             out.extend(q.popleft() for _ in range(n))
             while q and out and q[0][0] == out[-1][0]:
                 out.append(q.popleft())
+        return out
+
+    def take_stale(self) -> list[tuple]:
+        """The samples :meth:`drain` dropped as stale since the last call, oldest first (for
+        the recorder: a stall of the session skips live frames, never recorded samples)."""
+        with self._lock:
+            out = list(self.stale)
+            self.stale.clear()
         return out
 
     def status_text(self) -> str:

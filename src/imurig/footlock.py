@@ -53,7 +53,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import quat as Q
-from .rootmotion import RootParams, RootStep, contact_points, step_frames, usable_geometry
+from .rootmotion import (
+    RootParams,
+    RootStep,
+    chain_pose,
+    contact_points,
+    step_frames,
+    usable_geometry,
+)
 from .skeleton import Skeleton
 
 _SIDES = ("left", "right")
@@ -235,16 +242,11 @@ def _leg_pose(sk: Skeleton, local: np.ndarray, root_translation: np.ndarray
         while j >= 0:
             chain.add(j)
             j = int(sk.parents[j])
+    w, p = chain_pose(sk, sorted(chain), local, root_translation)  # parents first
     world = np.full(local.shape, np.nan)
     pos = np.full(local.shape[:-1] + (3,), np.nan)
-    for j in sorted(chain):  # parents first, as fk goes
-        p = int(sk.parents[j])
-        if p < 0:
-            world[:, j] = Q.mul(sk.root_parent, local[:, j])
-            pos[:, j] = sk.root_parent_position + Q.rotate(sk.root_parent, root_translation)
-        else:
-            world[:, j] = Q.mul(world[:, p], local[:, j])
-            pos[:, j] = pos[:, p] + Q.rotate(world[:, p], sk.offsets[j])
+    for j in w:
+        world[:, j], pos[:, j] = w[j], p[j]
     return world, pos
 
 

@@ -183,12 +183,15 @@ def foot_geometry(sk: Skeleton) -> FootGeometry | str:
     if not leg > 0:
         return "the rig's hips are not above its feet in its T-pose"
     joints, offsets, labels, side = [], [], [], []
+    def under(p):  # the point of the floor under p
+        return p - (p @ up - floor) * up
+
     for k, s in enumerate(_SIDES):
         f = h[s + "Foot"]
-        heel = pos[f] - (pos[f] @ up - floor) * up
+        heel = under(pos[f])
         places = [("heel", heel)]
         if s + "Toes" in h and h[s + "Toes"] in _subtree(sk, f):
-            ball = pos[h[s + "Toes"]] - (pos[h[s + "Toes"]] @ up - floor) * up
+            ball = under(pos[h[s + "Toes"]])
             d = float(np.linalg.norm(ball - heel))
             if 0 < d < BALL_MIN * leg:  # a toes joint short of where a human's ball is
                 ball = heel + (ball - heel) * (BALL_MIN * leg / d)
@@ -239,22 +242,31 @@ def step_frames(local, times) -> tuple[np.ndarray, np.ndarray, bool]:
     return local, t, one
 
 
-def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.ndarray:
-    """``p_k`` (..., K, 3) in W of the contact points for local rotations ``local``
-    (..., J, 4), the root at its rest offset; forward kinematics along ``geo.chain`` only."""
+def chain_pose(sk: Skeleton, chain, local: np.ndarray, root_translation
+               ) -> tuple[dict, dict]:
+    """World rotations ``{j: q_WJ (..., 4)}`` and positions ``{j: (..., 3)}`` in W of the
+    joints ``chain`` (each one's parent before it, from the root), as :meth:`Skeleton.fk` and
+    :meth:`Skeleton.positions` compute them, for local rotations ``local`` (..., J, 4) and the
+    root's translation ``root_translation`` ((3,) or (..., 3))."""
     local = np.asarray(local, float)
-    world = {}
-    pos = {}
-    for j in geo.chain:
+    world, pos = {}, {}
+    for j in chain:
         p = int(sk.parents[j])
         if p < 0:
             world[j] = Q.mul(sk.root_parent, local[..., j, :])
-            pos[j] = np.broadcast_to(sk.root_parent_position + Q.rotate(sk.root_parent,
-                                                                        sk.offsets[j]),
+            pos[j] = np.broadcast_to(sk.root_parent_position
+                                     + Q.rotate(sk.root_parent, root_translation),
                                      local.shape[:-2] + (3,))
         else:
             world[j] = Q.mul(world[p], local[..., j, :])
             pos[j] = pos[p] + Q.rotate(world[p], sk.offsets[j])
+    return world, pos
+
+
+def contact_points(sk: Skeleton, geo: FootGeometry, local: np.ndarray) -> np.ndarray:
+    """``p_k`` (..., K, 3) in W of the contact points for local rotations ``local``
+    (..., J, 4), the root at its rest offset; forward kinematics along ``geo.chain`` only."""
+    world, pos = chain_pose(sk, geo.chain.tolist(), local, sk.offsets[geo.root])
     return np.stack([pos[j] + Q.rotate(world[j], o)
                      for j, o in zip(geo.joints.tolist(), geo.offsets, strict=True)], axis=-2)
 

@@ -201,7 +201,7 @@ def evaluate_root(anim, truth, *, alignment=None, offset: float = 0.0,
     skates, labels, starts = [], [], []
     Pa_h = Pa - (Pa @ up_a)[..., None] * up_a
     for k, label in enumerate(keep):
-        if label.endswith("knee"):  # skate is the feet's: a walk's knee is slow at its lowest
+        if not geo_a.on_foot[ka[k]]:  # skate is the feet's: a walk's knee is slow at its lowest
             continue
         for a, b in _runs(planted[:, k], max(2, int(round(STANCE_MIN_S * rate)))):
             slide = np.linalg.norm(Pa_h[a:b, k] - Pa_h[a, k], axis=-1).max()
